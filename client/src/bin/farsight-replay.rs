@@ -1,0 +1,2 @@
+//! farsight-replay.
+fn main() {}

@@ -1,0 +1,4 @@
+//! # farsight-client
+#![deny(missing_docs)]
+
+pub mod datasets;

@@ -1,0 +1,52 @@
+//! # farsight-proto
+//!
+//! The wire types of farsight, shared by the server and its clients. No I/O, no async.
+//!
+//! - [`Frame`]: what a vehicle sends — vehicle id, sequence number, [`Camera`], the
+//!   [`FrameImages`] (a stereo pair, or an image and its disparity) and per-frame
+//!   parameter overrides.
+//! - [`FrameResult`]: what comes back — status, the traversability mask, per-patch
+//!   decision values, support-vector count, the 38 feature weights, the ground plane,
+//!   label counts and per-stage [`Timings`].
+//! - [`Params`]: every parameter of the learning cycle with its documented default.
+//! - Label codes [`GROUND`], [`OBSTACLE`], [`UNKNOWN`] and the [`FEATURE_NAMES`].
+//! - [`pixels`]: decoding [`ImageData`] to buffers, and PNG encodings of masks and
+//!   disparity maps.
+//!
+//! All types derive serde; the service speaks JSON and CBOR (see `proto/README.md` for
+//! the encodings).
+//!
+//! ```
+//! use farsight_proto::{Camera, Frame, FrameImages, ImageData, Params, pixels};
+//!
+//! let frame = Frame {
+//!     vehicle: "ugv1".into(),
+//!     seq: 7,
+//!     timestamp_ns: 0,
+//!     camera: Camera { focal_px: 500.0, baseline_m: 0.12 },
+//!     images: FrameImages::Disparity {
+//!         image: ImageData::Gray8 { width: 2, height: 1, data: vec![10, 20] },
+//!         disparity: pixels::disparity_f32_le(2, 1, &[8.0, f32::NAN]),
+//!     },
+//!     overrides: Default::default(),
+//! };
+//! let mut params = Params::default();
+//! params.set("labeling", "basic").unwrap();
+//! assert_eq!(frame.camera.disparity_at(params.near_range_m), 500.0 * 0.12 / 7.0);
+//! ```
+#![deny(missing_docs)]
+
+mod frame;
+mod labels;
+mod params;
+pub mod pixels;
+mod result;
+
+pub use frame::{Camera, Frame, FrameImages, ImageData};
+pub use labels::{
+    FEATURE_COUNT, FEATURE_NAMES, GABOR_ORIENTATIONS, GABOR_SCALES, GROUND, OBSTACLE, UNKNOWN,
+};
+pub use params::{Kernel, Labeling, ParamError, ParamValue, Params, Weighting};
+pub use result::{
+    Degenerate, DegenerateReason, FrameResult, GroundPlane, LabelCounts, Status, Timings,
+};

@@ -1,0 +1,379 @@
+//! Decoding [`ImageData`] into plain pixel buffers, and encoding masks and disparity maps
+//! as PNG. Pure functions over bytes: no files, no network.
+
+use std::io::Cursor;
+
+use image::{ImageDecoder, ImageFormat, ImageReader, Limits};
+
+use crate::frame::ImageData;
+use crate::labels::{GROUND, OBSTACLE, UNKNOWN};
+
+/// Scale of the 16-bit disparity PNG convention: value = disparity x 256.
+pub const DISPARITY_PNG_SCALE: f32 = 256.0;
+
+/// Default cap on decoded pixels per image (4096 x 4096).
+pub const DEFAULT_MAX_PIXELS: u64 = 4096 * 4096;
+
+/// A decoded image: row-major, top row first, `channels` bytes per pixel.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Pixels {
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// Bytes per pixel: 3 for RGB, 1 for grey.
+    pub channels: usize,
+    /// `width * height * channels` bytes.
+    pub data: Vec<u8>,
+}
+
+/// A decoded disparity map: row-major, NaN where invalid.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DisparityMap {
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// `width * height` disparities in pixels.
+    pub data: Vec<f32>,
+}
+
+/// An image that could not be decoded.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum PixelError {
+    /// The bytes are not a decodable image of the declared format.
+    #[error("undecodable {format}: {reason}")]
+    Undecodable {
+        /// Declared format.
+        format: &'static str,
+        /// Decoder message.
+        reason: String,
+    },
+    /// More pixels than allowed.
+    #[error("image of {width}x{height} exceeds the limit of {limit} pixels")]
+    TooLarge {
+        /// Width.
+        width: u64,
+        /// Height.
+        height: u64,
+        /// The pixel limit.
+        limit: u64,
+    },
+    /// A raw buffer whose length does not match its size.
+    #[error("raw {format} buffer of {len} bytes does not match {width}x{height}")]
+    BadLength {
+        /// Declared format.
+        format: &'static str,
+        /// Bytes given.
+        len: usize,
+        /// Declared width.
+        width: u32,
+        /// Declared height.
+        height: u32,
+    },
+    /// A disparity map given in a format that cannot carry one.
+    #[error("disparity must be a 16-bit grey PNG or raw f32, not {0}")]
+    NotADisparity(&'static str),
+    /// An empty image.
+    #[error("image has no pixels")]
+    Empty,
+}
+
+impl ImageData {
+    /// Short name of the format, as used in errors.
+    pub fn format_name(&self) -> &'static str {
+        match self {
+            ImageData::Png { .. } => "png",
+            ImageData::Jpeg { .. } => "jpeg",
+            ImageData::Rgb8 { .. } => "rgb8",
+            ImageData::Gray8 { .. } => "gray8",
+            ImageData::DisparityF32Le { .. } => "disparity_f32_le",
+        }
+    }
+}
+
+fn check_size(width: u64, height: u64, max_pixels: u64) -> Result<(), PixelError> {
+    if width == 0 || height == 0 {
+        return Err(PixelError::Empty);
+    }
+    if width * height > max_pixels {
+        return Err(PixelError::TooLarge {
+            width,
+            height,
+            limit: max_pixels,
+        });
+    }
+    Ok(())
+}
+
+fn raw_len_ok(
+    format: &'static str,
+    len: usize,
+    width: u32,
+    height: u32,
+    bytes_per_pixel: usize,
+    max_pixels: u64,
+) -> Result<(), PixelError> {
+    check_size(width as u64, height as u64, max_pixels)?;
+    if len != width as usize * height as usize * bytes_per_pixel {
+        return Err(PixelError::BadLength {
+            format,
+            len,
+            width,
+            height,
+        });
+    }
+    Ok(())
+}
+
+fn decode_file(
+    bytes: &[u8],
+    format: ImageFormat,
+    max_pixels: u64,
+) -> Result<image::DynamicImage, PixelError> {
+    let name = if format == ImageFormat::Png { "png" } else { "jpeg" };
+    let undecodable = |e: image::ImageError| PixelError::Undecodable {
+        format: name,
+        reason: e.to_string(),
+    };
+    let mut reader = ImageReader::with_format(Cursor::new(bytes), format);
+    let mut limits = Limits::default();
+    limits.max_alloc = Some(max_pixels.saturating_mul(8));
+    reader.limits(limits);
+    let decoder = reader.into_decoder().map_err(undecodable)?;
+    let (w, h) = decoder.dimensions();
+    check_size(w as u64, h as u64, max_pixels)?;
+    image::DynamicImage::from_decoder(decoder).map_err(undecodable)
+}
+
+/// Decodes a colour (or grey) image to 8-bit RGB.
+pub fn decode_rgb(image: &ImageData, max_pixels: u64) -> Result<Pixels, PixelError> {
+    let (width, height, data) = match image {
+        ImageData::Png { data } | ImageData::Jpeg { data } => {
+            let format = if matches!(image, ImageData::Png { .. }) {
+                ImageFormat::Png
+            } else {
+                ImageFormat::Jpeg
+            };
+            let rgb = decode_file(data, format, max_pixels)?.into_rgb8();
+            (rgb.width(), rgb.height(), rgb.into_raw())
+        }
+        ImageData::Rgb8 {
+            width,
+            height,
+            data,
+        } => {
+            raw_len_ok("rgb8", data.len(), *width, *height, 3, max_pixels)?;
+            (*width, *height, data.clone())
+        }
+        ImageData::Gray8 {
+            width,
+            height,
+            data,
+        } => {
+            raw_len_ok("gray8", data.len(), *width, *height, 1, max_pixels)?;
+            (*width, *height, data.iter().flat_map(|&g| [g, g, g]).collect())
+        }
+        ImageData::DisparityF32Le { .. } => {
+            return Err(PixelError::Undecodable {
+                format: "disparity_f32_le",
+                reason: "a disparity map is not a colour image".into(),
+            });
+        }
+    };
+    Ok(Pixels {
+        width: width as usize,
+        height: height as usize,
+        channels: 3,
+        data,
+    })
+}
+
+/// Decodes a disparity map: a 16-bit grey PNG (value / 256, 0 = invalid) or raw f32
+/// (non-finite or `<= 0` = invalid). Invalid pixels become NaN.
+pub fn decode_disparity(image: &ImageData, max_pixels: u64) -> Result<DisparityMap, PixelError> {
+    match image {
+        ImageData::Png { data } => {
+            let img = decode_file(data, ImageFormat::Png, max_pixels)?;
+            let grey16 = match img {
+                image::DynamicImage::ImageLuma16(g) => g,
+                other => {
+                    return Err(PixelError::Undecodable {
+                        format: "png",
+                        reason: format!(
+                            "disparity PNG must be 16-bit grey, found {:?}",
+                            other.color()
+                        ),
+                    });
+                }
+            };
+            let (w, h) = grey16.dimensions();
+            let data = grey16
+                .into_raw()
+                .into_iter()
+                .map(|v| {
+                    if v == 0 {
+                        f32::NAN
+                    } else {
+                        v as f32 / DISPARITY_PNG_SCALE
+                    }
+                })
+                .collect();
+            Ok(DisparityMap {
+                width: w as usize,
+                height: h as usize,
+                data,
+            })
+        }
+        ImageData::DisparityF32Le {
+            width,
+            height,
+            data,
+        } => {
+            raw_len_ok("disparity_f32_le", data.len(), *width, *height, 4, max_pixels)?;
+            let data = data
+                .chunks_exact(4)
+                .map(|b| {
+                    let d = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+                    if d.is_finite() && d > 0.0 { d } else { f32::NAN }
+                })
+                .collect();
+            Ok(DisparityMap {
+                width: *width as usize,
+                height: *height as usize,
+                data,
+            })
+        }
+        other => Err(PixelError::NotADisparity(other.format_name())),
+    }
+}
+
+/// Raw little-endian f32 [`ImageData`] from a disparity buffer (NaN stays NaN).
+pub fn disparity_f32_le(width: usize, height: usize, disparity: &[f32]) -> ImageData {
+    ImageData::DisparityF32Le {
+        width: width as u32,
+        height: height as u32,
+        data: disparity.iter().flat_map(|d| d.to_le_bytes()).collect(),
+    }
+}
+
+/// Encodes a disparity map as a 16-bit grey PNG (value = round(d x 256), 0 = invalid or
+/// non-positive; values above 255.996 saturate).
+pub fn encode_disparity_png(width: usize, height: usize, disparity: &[f32]) -> Vec<u8> {
+    let values: Vec<u16> = disparity
+        .iter()
+        .map(|&d| {
+            if d.is_finite() && d > 0.0 {
+                (d * DISPARITY_PNG_SCALE).round().clamp(1.0, u16::MAX as f32) as u16
+            } else {
+                0
+            }
+        })
+        .collect();
+    let img = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(width as u32, height as u32, values)
+        .expect("buffer length matches width * height");
+    let mut out = Vec::new();
+    img.write_to(&mut Cursor::new(&mut out), ImageFormat::Png)
+        .expect("PNG encoding to memory cannot fail");
+    out
+}
+
+/// Encodes a label mask (codes 0/1/2) as an 8-bit grey PNG holding the codes themselves.
+pub fn encode_mask_png(width: usize, height: usize, mask: &[u8]) -> Vec<u8> {
+    encode_grey_png(width, height, mask.to_vec())
+}
+
+/// Encodes 8-bit grey pixels as a PNG.
+pub fn encode_grey_png(width: usize, height: usize, grey: Vec<u8>) -> Vec<u8> {
+    let img = image::GrayImage::from_raw(width as u32, height as u32, grey)
+        .expect("buffer length matches width * height");
+    let mut out = Vec::new();
+    img.write_to(&mut Cursor::new(&mut out), ImageFormat::Png)
+        .expect("PNG encoding to memory cannot fail");
+    out
+}
+
+/// Encodes 8-bit RGB pixels as a PNG.
+pub fn encode_rgb_png(width: usize, height: usize, rgb: Vec<u8>) -> Vec<u8> {
+    let img = image::RgbImage::from_raw(width as u32, height as u32, rgb)
+        .expect("buffer length matches width * height * 3");
+    let mut out = Vec::new();
+    img.write_to(&mut Cursor::new(&mut out), ImageFormat::Png)
+        .expect("PNG encoding to memory cannot fail");
+    out
+}
+
+/// Decodes an 8-bit label PNG (codes 0/1/2; any other value becomes unknown).
+pub fn decode_labels(png: &[u8], max_pixels: u64) -> Result<Pixels, PixelError> {
+    let grey = decode_file(png, ImageFormat::Png, max_pixels)?.into_luma8();
+    let (w, h) = grey.dimensions();
+    let data = grey
+        .into_raw()
+        .into_iter()
+        .map(|v| if v == GROUND || v == OBSTACLE { v } else { UNKNOWN })
+        .collect();
+    Ok(Pixels {
+        width: w as usize,
+        height: h as usize,
+        channels: 1,
+        data,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn disparity_png_round_trips_at_1_over_256() {
+        let d = [0.0, f32::NAN, 1.5, 63.75, 100.1];
+        let png = encode_disparity_png(5, 1, &d);
+        let back = decode_disparity(&ImageData::Png { data: png }, DEFAULT_MAX_PIXELS).unwrap();
+        assert!(back.data[0].is_nan() && back.data[1].is_nan());
+        assert_eq!(back.data[2], 1.5);
+        assert_eq!(back.data[3], 63.75);
+        assert!((back.data[4] - 100.1).abs() <= 0.5 / 256.0);
+    }
+
+    #[test]
+    fn raw_buffers_are_length_checked() {
+        let bad = ImageData::Rgb8 {
+            width: 2,
+            height: 2,
+            data: vec![0; 11],
+        };
+        assert!(matches!(
+            decode_rgb(&bad, DEFAULT_MAX_PIXELS),
+            Err(PixelError::BadLength { .. })
+        ));
+        let big = ImageData::Gray8 {
+            width: 100,
+            height: 100,
+            data: vec![0; 10_000],
+        };
+        assert!(matches!(decode_rgb(&big, 99), Err(PixelError::TooLarge { .. })));
+    }
+
+    #[test]
+    fn garbage_is_undecodable_not_a_panic() {
+        let junk = ImageData::Png {
+            data: b"not a png".to_vec(),
+        };
+        assert!(matches!(
+            decode_rgb(&junk, DEFAULT_MAX_PIXELS),
+            Err(PixelError::Undecodable { .. })
+        ));
+        assert!(matches!(
+            decode_disparity(&ImageData::Jpeg { data: vec![] }, DEFAULT_MAX_PIXELS),
+            Err(PixelError::NotADisparity("jpeg"))
+        ));
+    }
+
+    #[test]
+    fn raw_f32_disparity_marks_non_positive_invalid() {
+        let img = disparity_f32_le(3, 1, &[2.5, -1.0, f32::INFINITY]);
+        let d = decode_disparity(&img, DEFAULT_MAX_PIXELS).unwrap();
+        assert_eq!(d.data[0], 2.5);
+        assert!(d.data[1].is_nan() && d.data[2].is_nan());
+    }
+}

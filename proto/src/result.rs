@@ -1,0 +1,158 @@
+//! What the service answers for one frame.
+
+use serde::{Deserialize, Serialize};
+
+/// Whether a frame produced a classification.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Status {
+    /// A model was trained and the whole image classified.
+    Ok,
+    /// No model could be trained; the mask is all unknown and `degenerate` says why.
+    Degenerate,
+}
+
+/// Why a frame was degenerate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DegenerateReason {
+    /// No pixel has valid disparity inside the near-field range.
+    NoNearField,
+    /// RANSAC found no plausible ground plane.
+    NoGroundPlane,
+    /// The training patches hold only one class.
+    OneClass,
+    /// Fewer training patches than the minimum.
+    TooFewTrainingPatches,
+}
+
+/// The reason and a human-readable account of a degenerate frame.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Degenerate {
+    /// Machine-readable reason.
+    pub reason: DegenerateReason,
+    /// Human-readable detail, e.g. the counts that fell short.
+    pub message: String,
+}
+
+/// The fitted ground plane `d = a*u + b*v + c` (u = column, v = row, d = disparity px).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GroundPlane {
+    /// Disparity change per column.
+    pub a: f64,
+    /// Disparity change per row.
+    pub b: f64,
+    /// Disparity at pixel (0, 0).
+    pub c: f64,
+    /// Near-field pixels within the inlier band of the final plane.
+    pub inliers: u32,
+    /// Camera height above the plane implied by the fit, metres.
+    pub camera_height_m: f64,
+    /// Angle between the plane normal and the camera's down axis, degrees.
+    pub tilt_deg: f64,
+}
+
+/// Label counts through the auto-labelling stages.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LabelCounts {
+    /// Valid near-field pixels.
+    pub near_field_pixels: u32,
+    /// Pixels labelled ground by eq. 1.
+    pub basic_ground: u32,
+    /// Pixels labelled obstacle by eq. 1.
+    pub basic_obstacle: u32,
+    /// Ground pixels kept after labelling (after the eq. 2-3 filter when it is on).
+    pub kept_ground: u32,
+    /// Obstacle pixels kept after labelling.
+    pub kept_obstacle: u32,
+    /// Training patches labelled ground.
+    pub training_ground: u32,
+    /// Training patches labelled obstacle.
+    pub training_obstacle: u32,
+}
+
+/// Wall-clock time per pipeline stage, milliseconds.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Timings {
+    /// Image decoding.
+    pub decode: f64,
+    /// Stereo matching (0 for image + disparity frames).
+    pub stereo: f64,
+    /// RANSAC ground plane.
+    pub ground: f64,
+    /// Auto labels and confidence filter.
+    pub labels: f64,
+    /// Patch feature extraction.
+    pub features: f64,
+    /// Saliency weights and feature scaling.
+    pub saliency: f64,
+    /// SVM training.
+    pub svm_train: f64,
+    /// Classification of every patch and the mask.
+    pub classify: f64,
+    /// The whole cycle.
+    pub total: f64,
+}
+
+impl Timings {
+    /// `(stage name, milliseconds)` in pipeline order, `total` last.
+    pub fn stages(&self) -> [(&'static str, f64); 9] {
+        [
+            ("decode", self.decode),
+            ("stereo", self.stereo),
+            ("ground", self.ground),
+            ("labels", self.labels),
+            ("features", self.features),
+            ("saliency", self.saliency),
+            ("svm_train", self.svm_train),
+            ("classify", self.classify),
+            ("total", self.total),
+        ]
+    }
+}
+
+/// The result of one learning cycle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FrameResult {
+    /// Vehicle id, copied from the frame.
+    pub vehicle: String,
+    /// Sequence number, copied from the frame.
+    pub seq: u64,
+    /// `ok` or `degenerate`.
+    pub status: Status,
+    /// Why the frame was degenerate, when it was.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub degenerate: Option<Degenerate>,
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+    /// Patch side in pixels.
+    pub patch_size: u32,
+    /// Patch columns, `ceil(width / patch_size)`.
+    pub patches_x: u32,
+    /// Patch rows, `ceil(height / patch_size)`.
+    pub patches_y: u32,
+    /// Per-pixel label codes (0 ground, 1 obstacle, 2 unknown), row-major, `width * height`.
+    #[serde(with = "serde_bytes")]
+    pub mask: Vec<u8>,
+    /// Per-patch SVM decision values, row-major `patches_y * patches_x`; positive means
+    /// obstacle. Empty for degenerate frames.
+    pub decision_values: Vec<f32>,
+    /// Support vectors of this frame's SVM.
+    pub support_vectors: u32,
+    /// Feature names, in the order of `feature_weights`.
+    pub feature_names: Vec<String>,
+    /// The 38 feature weights used for training (all 1 without saliency weighting).
+    pub feature_weights: Vec<f32>,
+    /// The ground plane, when one was found.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ground_plane: Option<GroundPlane>,
+    /// Label counts through the stages.
+    pub label_counts: LabelCounts,
+    /// Time per stage.
+    pub timings_ms: Timings,
+    /// Older frames of this vehicle dropped unprocessed since the previous result.
+    #[serde(default)]
+    pub skipped_frames: u32,
+}

@@ -1,0 +1,5 @@
+//! # farsight-server
+#![deny(missing_docs)]
+
+pub mod pipeline;
+pub mod stereo;

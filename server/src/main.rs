@@ -1,0 +1,2 @@
+//! The farsight-server binary.
+fn main() {}

@@ -1,0 +1,1 @@
+//! Shared helpers for farsight's end-to-end tests and benchmarks.
