@@ -1,2 +1,6 @@
 //! The farsight-server binary.
-fn main() {}
+mod cli;
+
+fn main() {
+    let _ = cli::ParamArgs::default().params();
+}

@@ -3,6 +3,8 @@
 //! OWNED BY THE DATA HELPER (this file, `mat.rs`, `lagr.rs`, `dir.rs`); `synth/` is the
 //! synth helper's. The trait below is the contract between them.
 
+pub mod synth;
+
 use farsight_proto::{Camera, Frame};
 
 /// One frame of a dataset with its hand labels.

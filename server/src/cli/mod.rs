@@ -1,0 +1,24 @@
+//! Command-line arguments of `farsight-server`, one file per subcommand.
+//!
+//! Parsing only validates; each subcommand's `run` does the work. OWNED BY THE LEAD
+//! (subcommand files by their owners: `disparity.rs` stereo, `serve.rs` service).
+
+use clap::Args;
+use farsight_proto::Params;
+
+/// `--set KEY=VALUE` parameter overrides, shared by every subcommand.
+#[derive(Debug, Clone, Default, Args)]
+pub struct ParamArgs {
+    /// Override a pipeline parameter by its name (repeatable), e.g. `--set labeling=basic`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+}
+
+impl ParamArgs {
+    /// The defaults with every `--set` applied, or the first bad assignment.
+    pub fn params(&self) -> anyhow::Result<Params> {
+        let mut params = Params::default();
+        params.apply_assignments(self.set.iter().map(String::as_str))?;
+        Ok(params)
+    }
+}
