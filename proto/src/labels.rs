@@ -19,15 +19,44 @@ pub const GABOR_ORIENTATIONS: usize = 4;
 /// for each Gabor scale `s` and orientation `o` (0, 45, 90, 135 degrees) the mean and
 /// standard deviation of the filter-response magnitude.
 pub const FEATURE_NAMES: [&str; FEATURE_COUNT] = [
-    "l_mean", "l_std", "a_mean", "a_std", "b_mean", "b_std",
-    "gabor_s0_o0_mean", "gabor_s0_o0_std", "gabor_s0_o45_mean", "gabor_s0_o45_std",
-    "gabor_s0_o90_mean", "gabor_s0_o90_std", "gabor_s0_o135_mean", "gabor_s0_o135_std",
-    "gabor_s1_o0_mean", "gabor_s1_o0_std", "gabor_s1_o45_mean", "gabor_s1_o45_std",
-    "gabor_s1_o90_mean", "gabor_s1_o90_std", "gabor_s1_o135_mean", "gabor_s1_o135_std",
-    "gabor_s2_o0_mean", "gabor_s2_o0_std", "gabor_s2_o45_mean", "gabor_s2_o45_std",
-    "gabor_s2_o90_mean", "gabor_s2_o90_std", "gabor_s2_o135_mean", "gabor_s2_o135_std",
-    "gabor_s3_o0_mean", "gabor_s3_o0_std", "gabor_s3_o45_mean", "gabor_s3_o45_std",
-    "gabor_s3_o90_mean", "gabor_s3_o90_std", "gabor_s3_o135_mean", "gabor_s3_o135_std",
+    "l_mean",
+    "l_std",
+    "a_mean",
+    "a_std",
+    "b_mean",
+    "b_std",
+    "gabor_s0_o0_mean",
+    "gabor_s0_o0_std",
+    "gabor_s0_o45_mean",
+    "gabor_s0_o45_std",
+    "gabor_s0_o90_mean",
+    "gabor_s0_o90_std",
+    "gabor_s0_o135_mean",
+    "gabor_s0_o135_std",
+    "gabor_s1_o0_mean",
+    "gabor_s1_o0_std",
+    "gabor_s1_o45_mean",
+    "gabor_s1_o45_std",
+    "gabor_s1_o90_mean",
+    "gabor_s1_o90_std",
+    "gabor_s1_o135_mean",
+    "gabor_s1_o135_std",
+    "gabor_s2_o0_mean",
+    "gabor_s2_o0_std",
+    "gabor_s2_o45_mean",
+    "gabor_s2_o45_std",
+    "gabor_s2_o90_mean",
+    "gabor_s2_o90_std",
+    "gabor_s2_o135_mean",
+    "gabor_s2_o135_std",
+    "gabor_s3_o0_mean",
+    "gabor_s3_o0_std",
+    "gabor_s3_o45_mean",
+    "gabor_s3_o45_std",
+    "gabor_s3_o90_mean",
+    "gabor_s3_o90_std",
+    "gabor_s3_o135_mean",
+    "gabor_s3_o135_std",
 ];
 
 #[cfg(test)]
@@ -36,7 +65,10 @@ mod tests {
 
     #[test]
     fn feature_names_follow_the_design_order() {
-        assert_eq!(&FEATURE_NAMES[..6], &["l_mean", "l_std", "a_mean", "a_std", "b_mean", "b_std"]);
+        assert_eq!(
+            &FEATURE_NAMES[..6],
+            &["l_mean", "l_std", "a_mean", "a_std", "b_mean", "b_std"]
+        );
         for s in 0..GABOR_SCALES {
             for (o, deg) in [0, 45, 90, 135].into_iter().enumerate() {
                 let i = 6 + 2 * (s * GABOR_ORIENTATIONS + o);

@@ -131,7 +131,11 @@ fn decode_file(
     format: ImageFormat,
     max_pixels: u64,
 ) -> Result<image::DynamicImage, PixelError> {
-    let name = if format == ImageFormat::Png { "png" } else { "jpeg" };
+    let name = if format == ImageFormat::Png {
+        "png"
+    } else {
+        "jpeg"
+    };
     let undecodable = |e: image::ImageError| PixelError::Undecodable {
         format: name,
         reason: e.to_string(),
@@ -172,7 +176,11 @@ pub fn decode_rgb(image: &ImageData, max_pixels: u64) -> Result<Pixels, PixelErr
             data,
         } => {
             raw_len_ok("gray8", data.len(), *width, *height, 1, max_pixels)?;
-            (*width, *height, data.iter().flat_map(|&g| [g, g, g]).collect())
+            (
+                *width,
+                *height,
+                data.iter().flat_map(|&g| [g, g, g]).collect(),
+            )
         }
         ImageData::DisparityF32Le { .. } => {
             return Err(PixelError::Undecodable {
@@ -230,12 +238,23 @@ pub fn decode_disparity(image: &ImageData, max_pixels: u64) -> Result<DisparityM
             height,
             data,
         } => {
-            raw_len_ok("disparity_f32_le", data.len(), *width, *height, 4, max_pixels)?;
+            raw_len_ok(
+                "disparity_f32_le",
+                data.len(),
+                *width,
+                *height,
+                4,
+                max_pixels,
+            )?;
             let data = data
                 .chunks_exact(4)
                 .map(|b| {
                     let d = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
-                    if d.is_finite() && d > 0.0 { d } else { f32::NAN }
+                    if d.is_finite() && d > 0.0 {
+                        d
+                    } else {
+                        f32::NAN
+                    }
                 })
                 .collect();
             Ok(DisparityMap {
@@ -264,14 +283,17 @@ pub fn encode_disparity_png(width: usize, height: usize, disparity: &[f32]) -> V
         .iter()
         .map(|&d| {
             if d.is_finite() && d > 0.0 {
-                (d * DISPARITY_PNG_SCALE).round().clamp(1.0, u16::MAX as f32) as u16
+                (d * DISPARITY_PNG_SCALE)
+                    .round()
+                    .clamp(1.0, u16::MAX as f32) as u16
             } else {
                 0
             }
         })
         .collect();
-    let img = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(width as u32, height as u32, values)
-        .expect("buffer length matches width * height");
+    let img =
+        image::ImageBuffer::<image::Luma<u16>, _>::from_raw(width as u32, height as u32, values)
+            .expect("buffer length matches width * height");
     let mut out = Vec::new();
     img.write_to(&mut Cursor::new(&mut out), ImageFormat::Png)
         .expect("PNG encoding to memory cannot fail");
@@ -310,7 +332,13 @@ pub fn decode_labels(png: &[u8], max_pixels: u64) -> Result<Pixels, PixelError> 
     let data = grey
         .into_raw()
         .into_iter()
-        .map(|v| if v == GROUND || v == OBSTACLE { v } else { UNKNOWN })
+        .map(|v| {
+            if v == GROUND || v == OBSTACLE {
+                v
+            } else {
+                UNKNOWN
+            }
+        })
         .collect();
     Ok(Pixels {
         width: w as usize,
@@ -351,7 +379,10 @@ mod tests {
             height: 100,
             data: vec![0; 10_000],
         };
-        assert!(matches!(decode_rgb(&big, 99), Err(PixelError::TooLarge { .. })));
+        assert!(matches!(
+            decode_rgb(&big, 99),
+            Err(PixelError::TooLarge { .. })
+        ));
     }
 
     #[test]

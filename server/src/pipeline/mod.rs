@@ -1,16 +1,42 @@
 //! The paper's per-frame learning cycle, one module per stage.
 //!
-//! OWNED BY THE LEAD: `Pipeline::run` wires the stages.
+//! [`Pipeline::run`] takes a [`Frame`] and [`Params`] and returns a [`FrameResult`]:
+//!
+//! 1. decode the images ([`farsight_proto::pixels`]); a stereo pair goes through the
+//!    semi-global matcher ([`crate::stereo`]) first;
+//! 2. fit the ground plane in the near field ([`ground`]);
+//! 3. auto-label near-field pixels (eq. 1) and filter them by confidence (eq. 2-3) ([`labels`]);
+//! 4. pick the training patches ([`patches`]);
+//! 5. compute 38 features for every patch ([`features`]);
+//! 6. scale them positive and weight them by saliency (eq. 4-5) ([`saliency`]);
+//! 7. train the SVM (eq. 6) on the training patches and classify every patch ([`svm`]);
+//! 8. paint the mask ([`classify`]).
+//!
+//! The stages are pure functions over plain buffers; only this module reads the clock,
+//! to time them. A frame for which no model can be trained is not an error: it comes
+//! back with status `degenerate`, the reason, and an all-unknown mask.
 
 pub mod buffers;
+pub mod classify;
 pub mod features;
+pub mod ground;
+pub mod labels;
+pub mod patches;
 pub mod saliency;
 pub mod svm;
 
-use farsight_proto::pixels::PixelError;
-use farsight_proto::{Frame, FrameResult, ParamError, Params};
+use std::time::Instant;
+
+use farsight_proto::pixels::{self, PixelError};
+use farsight_proto::{
+    Camera, Degenerate, DegenerateReason, FEATURE_COUNT, FEATURE_NAMES, Frame, FrameImages,
+    FrameResult, GroundPlane, Kernel, LabelCounts, Labeling, ParamError, Params, Status, Timings,
+    UNKNOWN, Weighting,
+};
 
 pub use buffers::{PatchGrid, Rgb8};
+
+use crate::stereo::{self, SgmMatcher, SgmParams};
 
 /// Why a frame could not be processed at all (a degenerate frame is not an error: it is
 /// an `Ok` result with status `degenerate`).
@@ -38,7 +64,7 @@ pub enum FrameError {
         /// The part's height.
         got_height: usize,
     },
-    /// The frame's overrides or the camera are invalid.
+    /// The frame's overrides are invalid.
     #[error("invalid parameters: {0}")]
     Params(#[from] ParamError),
     /// The camera geometry is unusable (non-positive focal length or baseline).
@@ -46,20 +72,447 @@ pub enum FrameError {
     Camera(String),
 }
 
-/// One worker's pipeline: owns the scratch buffers reused across frames.
-#[derive(Debug, Default)]
-pub struct Pipeline {}
+/// Everything the learning stages need, decoded.
+#[derive(Debug, Clone, Copy)]
+pub struct DecodedFrame<'a> {
+    /// Reference colour image.
+    pub image: Rgb8<'a>,
+    /// Its disparity, `width * height`, NaN invalid.
+    pub disparity: &'a [f32],
+    /// Camera geometry.
+    pub camera: Camera,
+}
+
+/// One worker's pipeline: owns the buffers reused across frames, so a warm pipeline
+/// allocates only for decoding and for the result it returns.
+#[derive(Debug)]
+pub struct Pipeline {
+    max_pixels: u64,
+    matcher: SgmMatcher,
+    grey_left: Vec<u8>,
+    grey_right: Vec<u8>,
+    disparity: Vec<f32>,
+    ground: ground::GroundScratch,
+    labels: Vec<i8>,
+    scores: Vec<f32>,
+    training: Vec<patches::TrainingPatch>,
+    feature_scratch: features::FeatureScratch,
+    features: Vec<f32>,
+    train_rows: Vec<f32>,
+    train_labels: Vec<f64>,
+    decisions: Vec<f32>,
+}
+
+impl Default for Pipeline {
+    fn default() -> Self {
+        Pipeline::with_max_pixels(pixels::DEFAULT_MAX_PIXELS)
+    }
+}
+
+/// What the learning stages produced.
+struct Learned {
+    status: Result<u32, Degenerate>,
+    plane: Option<GroundPlane>,
+    counts: LabelCounts,
+    weights: Vec<f32>,
+}
+
+fn degenerate(reason: DegenerateReason, message: String) -> Result<u32, Degenerate> {
+    Err(Degenerate { reason, message })
+}
+
+fn ms_since(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
 
 impl Pipeline {
-    /// A pipeline with empty scratch buffers.
+    /// A pipeline with empty scratch buffers and the default pixel limit.
     pub fn new() -> Self {
         Pipeline::default()
+    }
+
+    /// A pipeline refusing images of more than `max_pixels` pixels.
+    pub fn with_max_pixels(max_pixels: u64) -> Self {
+        Pipeline {
+            max_pixels,
+            matcher: SgmMatcher::default(),
+            grey_left: Vec::new(),
+            grey_right: Vec::new(),
+            disparity: Vec::new(),
+            ground: ground::GroundScratch::default(),
+            labels: Vec::new(),
+            scores: Vec::new(),
+            training: Vec::new(),
+            feature_scratch: features::FeatureScratch::default(),
+            features: Vec::new(),
+            train_rows: Vec::new(),
+            train_labels: Vec::new(),
+            decisions: Vec::new(),
+        }
     }
 
     /// Runs one full learning cycle on `frame` with `params` (the frame's own overrides
     /// applied on top).
     pub fn run(&mut self, frame: &Frame, params: &Params) -> Result<FrameResult, FrameError> {
-        let _ = (frame, params);
-        todo!("lead")
+        let start = Instant::now();
+        let mut params = params.clone();
+        params.apply_overrides(&frame.overrides)?;
+        let camera = frame.camera;
+        if !(camera.focal_px > 0.0 && camera.focal_px.is_finite())
+            || !(camera.baseline_m > 0.0 && camera.baseline_m.is_finite())
+        {
+            return Err(FrameError::Camera(format!(
+                "focal_px {} and baseline_m {} must be positive",
+                camera.focal_px, camera.baseline_m
+            )));
+        }
+        let mut timings = Timings::default();
+        let max_pixels = self.max_pixels;
+        let decode_rgb = |part, data| {
+            pixels::decode_rgb(data, max_pixels)
+                .map_err(|source| FrameError::Image { part, source })
+        };
+        let image = match &frame.images {
+            FrameImages::Stereo { left, right } => {
+                let left = decode_rgb("left", left)?;
+                let right = decode_rgb("right", right)?;
+                same_size("right", &left, right.width, right.height)?;
+                timings.decode = ms_since(start);
+                let t = Instant::now();
+                stereo::rgb_to_grey(&left.data, &mut self.grey_left);
+                stereo::rgb_to_grey(&right.data, &mut self.grey_right);
+                self.matcher.compute(
+                    &sgm_params(&params),
+                    &self.grey_left,
+                    &self.grey_right,
+                    left.width,
+                    left.height,
+                    &mut self.disparity,
+                );
+                timings.stereo = ms_since(t);
+                left
+            }
+            FrameImages::Disparity { image, disparity } => {
+                let image = decode_rgb("image", image)?;
+                let disparity =
+                    pixels::decode_disparity(disparity, max_pixels).map_err(|source| {
+                        FrameError::Image {
+                            part: "disparity",
+                            source,
+                        }
+                    })?;
+                same_size("disparity", &image, disparity.width, disparity.height)?;
+                self.disparity = disparity.data;
+                timings.decode = ms_since(start);
+                image
+            }
+        };
+        let disparity = std::mem::take(&mut self.disparity);
+        let decoded = DecodedFrame {
+            image: Rgb8 {
+                width: image.width,
+                height: image.height,
+                data: &image.data,
+            },
+            disparity: &disparity,
+            camera,
+        };
+        let learned = self.learn(decoded, &params, &mut timings);
+        self.disparity = disparity;
+        let grid = PatchGrid::new(image.width, image.height, params.patch_size as usize);
+        let mut mask = Vec::new();
+        let (status, degenerate, support_vectors, decision_values) = match learned.status {
+            Ok(support_vectors) => {
+                let t = Instant::now();
+                classify::paint_mask(&self.decisions, grid, &mut mask);
+                timings.classify += ms_since(t);
+                (Status::Ok, None, support_vectors, self.decisions.clone())
+            }
+            Err(why) => {
+                mask.resize(image.width * image.height, UNKNOWN);
+                (Status::Degenerate, Some(why), 0, Vec::new())
+            }
+        };
+        timings.total = ms_since(start);
+        Ok(FrameResult {
+            vehicle: frame.vehicle.clone(),
+            seq: frame.seq,
+            status,
+            degenerate,
+            width: image.width as u32,
+            height: image.height as u32,
+            patch_size: params.patch_size,
+            patches_x: grid.patches_x as u32,
+            patches_y: grid.patches_y as u32,
+            mask,
+            decision_values,
+            support_vectors,
+            feature_names: FEATURE_NAMES.iter().map(|s| s.to_string()).collect(),
+            feature_weights: learned.weights,
+            ground_plane: learned.plane,
+            label_counts: learned.counts,
+            timings_ms: timings,
+            skipped_frames: 0,
+        })
+    }
+
+    /// Stages 2-7 on a decoded frame: leaves the per-patch decisions in `self.decisions`
+    /// and returns the support-vector count, or why the frame is degenerate.
+    fn learn(
+        &mut self,
+        frame: DecodedFrame<'_>,
+        params: &Params,
+        timings: &mut Timings,
+    ) -> Learned {
+        let (width, height) = (frame.image.width, frame.image.height);
+        let mut learned = Learned {
+            status: Ok(0),
+            plane: None,
+            counts: LabelCounts::default(),
+            weights: vec![1.0; FEATURE_COUNT],
+        };
+
+        // Ground plane over the near field.
+        let t = Instant::now();
+        let near_disparity = frame.camera.disparity_at(params.near_range_m) as f32;
+        self.ground
+            .points
+            .collect(frame.disparity, width, near_disparity);
+        learned.counts.near_field_pixels = self.ground.points.len() as u32;
+        if self.ground.points.len() < ground::MIN_PLANE_POINTS {
+            timings.ground = ms_since(t);
+            learned.status = degenerate(
+                DegenerateReason::NoNearField,
+                format!(
+                    "{} valid pixels with disparity >= {near_disparity:.2} px (range <= {} m); {} needed",
+                    self.ground.points.len(),
+                    params.near_range_m,
+                    ground::MIN_PLANE_POINTS
+                ),
+            );
+            return learned;
+        }
+        let config = ground::RansacConfig {
+            iterations: params.ransac_iterations,
+            inlier_px: params.ransac_inlier_px,
+            seed: params.ransac_seed,
+            max_tilt_deg: params.max_plane_tilt_deg,
+            min_height_m: params.camera_height_min_m,
+            max_height_m: params.camera_height_max_m,
+            focal_px: frame.camera.focal_px,
+            baseline_m: frame.camera.baseline_m,
+        };
+        let fit = ground::fit_ground_plane(&mut self.ground, width, height, &config);
+        timings.ground = ms_since(t);
+        let Some(fit) = fit else {
+            learned.status = degenerate(
+                DegenerateReason::NoGroundPlane,
+                format!(
+                    "no plane with camera height in {}..{} m and tilt <= {} deg among {} near-field pixels",
+                    params.camera_height_min_m,
+                    params.camera_height_max_m,
+                    params.max_plane_tilt_deg,
+                    self.ground.points.len()
+                ),
+            );
+            return learned;
+        };
+        learned.plane = Some(GroundPlane {
+            a: fit.plane.a,
+            b: fit.plane.b,
+            c: fit.plane.c,
+            inliers: fit.inliers as u32,
+            camera_height_m: fit.camera_height_m,
+            tilt_deg: fit.tilt_deg,
+        });
+
+        // Auto labels and training patches.
+        let t = Instant::now();
+        labels::basic_labels(
+            frame.disparity,
+            width,
+            &fit.plane,
+            near_disparity,
+            params.eps_px,
+            &mut self.labels,
+            &mut self.scores,
+        );
+        (learned.counts.basic_ground, learned.counts.basic_obstacle) = labels::count(&self.labels);
+        if params.labeling == Labeling::Confidence {
+            labels::confidence_filter(&mut self.labels, &self.scores);
+        }
+        (learned.counts.kept_ground, learned.counts.kept_obstacle) = labels::count(&self.labels);
+        let grid = PatchGrid::new(width, height, params.patch_size as usize);
+        patches::training_patches(
+            &self.labels,
+            grid,
+            params.min_label_fraction,
+            &mut self.training,
+        );
+        subsample_evenly(&mut self.training, params.max_training_patches as usize);
+        let obstacle = self.training.iter().filter(|p| p.label > 0.0).count() as u32;
+        learned.counts.training_obstacle = obstacle;
+        learned.counts.training_ground = self.training.len() as u32 - obstacle;
+        timings.labels = ms_since(t);
+        if self.training.len() < params.min_training_patches as usize {
+            learned.status = degenerate(
+                DegenerateReason::TooFewTrainingPatches,
+                format!(
+                    "{} training patches, {} needed",
+                    self.training.len(),
+                    params.min_training_patches
+                ),
+            );
+            return learned;
+        }
+        if obstacle == 0 || learned.counts.training_ground == 0 {
+            learned.status = degenerate(
+                DegenerateReason::OneClass,
+                format!(
+                    "training patches: {} ground, {} obstacle",
+                    learned.counts.training_ground, obstacle
+                ),
+            );
+            return learned;
+        }
+
+        // Features of every patch, scaled positive and weighted.
+        let t = Instant::now();
+        features::extract_features(
+            frame.image,
+            grid,
+            &mut self.feature_scratch,
+            &mut self.features,
+        );
+        timings.features = ms_since(t);
+        let t = Instant::now();
+        saliency::scale_positive(&mut self.features, FEATURE_COUNT);
+        self.gather_training_rows();
+        if params.weighting == Weighting::Saliency {
+            learned.weights =
+                saliency::saliency_weights(&self.train_rows, &self.train_labels, FEATURE_COUNT);
+            for rows in [&mut self.features, &mut self.train_rows] {
+                for row in rows.chunks_exact_mut(FEATURE_COUNT) {
+                    for (x, w) in row.iter_mut().zip(&learned.weights) {
+                        *x *= w;
+                    }
+                }
+            }
+        }
+        timings.saliency = ms_since(t);
+
+        // SVM on this frame alone, then every patch.
+        let t = Instant::now();
+        let kernel = match params.kernel {
+            Kernel::Linear => svm::SvmKernel::Linear,
+            Kernel::Rbf => svm::SvmKernel::Rbf {
+                gamma: if params.svm_gamma > 0.0 {
+                    params.svm_gamma
+                } else {
+                    svm::scale_gamma(&self.train_rows, FEATURE_COUNT)
+                },
+            },
+        };
+        let svm_params = svm::SvmParams {
+            kernel,
+            c: params.svm_c,
+            tolerance: params.svm_tolerance,
+        };
+        let model = svm::train(
+            &self.train_rows,
+            FEATURE_COUNT,
+            &self.train_labels,
+            &svm_params,
+        );
+        timings.svm_train = ms_since(t);
+        let model = match model {
+            Ok(model) => model,
+            Err(e) => {
+                learned.status = degenerate(
+                    DegenerateReason::OneClass,
+                    format!("SVM training failed: {e}"),
+                );
+                return learned;
+            }
+        };
+        let t = Instant::now();
+        self.decisions.clear();
+        self.decisions.resize(grid.len(), 0.0);
+        model.decision_values(&self.features, &mut self.decisions);
+        timings.classify = ms_since(t);
+        learned.status = Ok(model.support_vector_count() as u32);
+        learned
+    }
+
+    /// Copies the training patches' feature rows and labels into the training buffers.
+    fn gather_training_rows(&mut self) {
+        self.train_rows.clear();
+        self.train_labels.clear();
+        for p in &self.training {
+            self.train_rows.extend_from_slice(
+                &self.features[p.index * FEATURE_COUNT..(p.index + 1) * FEATURE_COUNT],
+            );
+            self.train_labels.push(p.label);
+        }
+    }
+}
+
+/// Keeps at most `max` evenly spaced elements, in order.
+fn subsample_evenly<T: Copy>(items: &mut Vec<T>, max: usize) {
+    let n = items.len();
+    if n <= max {
+        return;
+    }
+    for k in 0..max {
+        items[k] = items[k * n / max];
+    }
+    items.truncate(max);
+}
+
+fn same_size(
+    part: &'static str,
+    reference: &pixels::Pixels,
+    width: usize,
+    height: usize,
+) -> Result<(), FrameError> {
+    if (reference.width, reference.height) == (width, height) {
+        Ok(())
+    } else {
+        Err(FrameError::SizeMismatch {
+            part,
+            width: reference.width,
+            height: reference.height,
+            got_width: width,
+            got_height: height,
+        })
+    }
+}
+
+/// The matcher's settings from the cycle's parameters.
+pub fn sgm_params(params: &Params) -> SgmParams {
+    SgmParams {
+        max_disparity: params.max_disparity as usize,
+        p1: params.sgm_p1,
+        p2: params.sgm_p2,
+        directions: params.sgm_directions as usize,
+        uniqueness: params.sgm_uniqueness,
+        lr_max_diff: params.sgm_lr_max_diff,
+        speckle_size: params.sgm_speckle_size as usize,
+        speckle_range: params.sgm_speckle_range,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn subsampling_keeps_even_spacing() {
+        let mut v: Vec<u32> = (0..10).collect();
+        subsample_evenly(&mut v, 4);
+        assert_eq!(v, [0, 2, 5, 7]);
+        let mut short = vec![1, 2];
+        subsample_evenly(&mut short, 4);
+        assert_eq!(short, [1, 2]);
     }
 }

@@ -58,3 +58,9 @@ pub fn train(x: &[f32], dim: usize, y: &[f64], params: &SvmParams) -> Result<Svm
     let _ = (x, dim, y, params);
     todo!("svm helper")
 }
+
+/// scikit-learn's `gamma = "scale"`: `1 / (dim * variance of all entries of x)`.
+pub fn scale_gamma(x: &[f32], dim: usize) -> f64 {
+    let _ = (x, dim);
+    todo!("svm helper")
+}
