@@ -10,6 +10,7 @@
 //!   label counts and per-stage [`Timings`].
 //! - [`Params`]: every parameter of the learning cycle with its documented default.
 //! - Label codes [`GROUND`], [`OBSTACLE`], [`UNKNOWN`] and the [`FEATURE_NAMES`].
+//! - [`score`]: confusion counts and G-means of a mask against hand labels (eq. 7-8).
 //! - [`pixels`]: decoding [`ImageData`] to buffers, and PNG encodings of masks and
 //!   disparity maps.
 //!
@@ -41,6 +42,7 @@ mod labels;
 mod params;
 pub mod pixels;
 mod result;
+pub mod score;
 
 pub use frame::{Camera, Frame, FrameImages, ImageData};
 pub use labels::{

@@ -299,7 +299,7 @@ impl Params {
             "must be >= 0 and below camera_height_max_m",
         )?;
         check(
-            (16..=512).contains(&self.max_disparity) && self.max_disparity % 16 == 0,
+            (16..=512).contains(&self.max_disparity) && self.max_disparity.is_multiple_of(16),
             "max_disparity",
             "must be a multiple of 16 in 16..=512",
         )?;

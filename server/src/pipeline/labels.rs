@@ -29,8 +29,8 @@ pub fn basic_labels(
     labels.resize(disparity.len(), NONE);
     scores.resize(disparity.len(), 0.0);
     for (i, &d_m) in disparity.iter().enumerate() {
-        // NaN (invalid) fails this comparison and stays unlabelled.
-        if !(d_m >= min_disparity) {
+        // Invalid (NaN) and far pixels stay unlabelled.
+        if d_m.is_nan() || d_m < min_disparity {
             continue;
         }
         let d_e = plane.disparity((i % width) as f64, (i / width) as f64) as f32;

@@ -158,9 +158,8 @@ impl Pipeline {
         let mut params = params.clone();
         params.apply_overrides(&frame.overrides)?;
         let camera = frame.camera;
-        if !(camera.focal_px > 0.0 && camera.focal_px.is_finite())
-            || !(camera.baseline_m > 0.0 && camera.baseline_m.is_finite())
-        {
+        let positive = |x: f64| x > 0.0 && x.is_finite();
+        if !positive(camera.focal_px) || !positive(camera.baseline_m) {
             return Err(FrameError::Camera(format!(
                 "focal_px {} and baseline_m {} must be positive",
                 camera.focal_px, camera.baseline_m

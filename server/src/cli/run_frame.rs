@@ -1,0 +1,221 @@
+//! `farsight-server run-frame`: one learning cycle on files, for inspection and scripts.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use clap::Args;
+use farsight_proto::pixels::{self, DEFAULT_MAX_PIXELS};
+use farsight_proto::score::Confusion;
+use farsight_proto::{Camera, Frame, FrameImages, FrameResult, ImageData, Status};
+use farsight_server::pipeline::{FrameError, Pipeline};
+use serde_json::json;
+
+use super::ParamArgs;
+
+/// Arguments of `run-frame`.
+#[derive(Debug, Args)]
+pub struct RunFrameArgs {
+    /// Reference colour image (PNG or JPEG).
+    #[arg(long, value_name = "IMG")]
+    pub image: PathBuf,
+    /// Its disparity: 16-bit PNG, value = disparity x 256, 0 = invalid.
+    #[arg(long, value_name = "DISP.png")]
+    pub disparity: PathBuf,
+    /// Hand labels, 8-bit PNG with codes 0 ground, 1 obstacle, 2 unknown; enables scoring.
+    #[arg(long, value_name = "LABELS.png")]
+    pub labels: Option<PathBuf>,
+    /// Focal length in pixels.
+    #[arg(long, value_name = "PX")]
+    pub focal: f64,
+    /// Stereo baseline in metres.
+    #[arg(long, value_name = "M")]
+    pub baseline: f64,
+    /// Pipeline parameter overrides.
+    #[command(flatten)]
+    pub params: ParamArgs,
+    /// Write the mask (8-bit PNG of label codes) here.
+    #[arg(long, value_name = "MASK.png")]
+    pub mask_out: Option<PathBuf>,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn read(path: &Path) -> anyhow::Result<Vec<u8>> {
+    std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))
+}
+
+/// PNG or JPEG by the file's magic bytes.
+fn image_data(path: &Path, bytes: Vec<u8>) -> anyhow::Result<ImageData> {
+    if bytes.starts_with(b"\x89PNG") {
+        Ok(ImageData::Png { data: bytes })
+    } else if bytes.starts_with(&[0xFF, 0xD8]) {
+        Ok(ImageData::Jpeg { data: bytes })
+    } else {
+        bail!("{}: not a PNG or JPEG file", path.display())
+    }
+}
+
+/// Runs the subcommand.
+pub fn run(args: &RunFrameArgs) -> anyhow::Result<()> {
+    let params = args.params.params()?;
+    let frame = Frame {
+        vehicle: "run-frame".into(),
+        seq: 0,
+        timestamp_ns: 0,
+        camera: Camera {
+            focal_px: args.focal,
+            baseline_m: args.baseline,
+        },
+        images: FrameImages::Disparity {
+            image: image_data(&args.image, read(&args.image)?)?,
+            disparity: ImageData::Png {
+                data: read(&args.disparity)?,
+            },
+        },
+        overrides: Default::default(),
+    };
+    let result = Pipeline::new().run(&frame, &params).map_err(|e| match &e {
+        FrameError::Image { part, source } => {
+            let path = if *part == "image" {
+                &args.image
+            } else {
+                &args.disparity
+            };
+            anyhow::anyhow!("{}: {source}", path.display())
+        }
+        FrameError::SizeMismatch { .. } => {
+            anyhow::anyhow!(
+                "{} and {}: {e}",
+                args.image.display(),
+                args.disparity.display()
+            )
+        }
+        _ => anyhow::Error::new(e.clone()),
+    })?;
+    let confusion = match &args.labels {
+        Some(path) => {
+            let labels = pixels::decode_labels(&read(path)?, DEFAULT_MAX_PIXELS)
+                .with_context(|| format!("{}: not a label PNG", path.display()))?;
+            if (labels.width as u32, labels.height as u32) != (result.width, result.height) {
+                bail!(
+                    "{}: labels are {}x{}, the image is {}x{}",
+                    path.display(),
+                    labels.width,
+                    labels.height,
+                    result.width,
+                    result.height
+                );
+            }
+            Some(Confusion::of(&result.mask, &labels.data))
+        }
+        None => None,
+    };
+    if let Some(path) = &args.mask_out {
+        let png =
+            pixels::encode_mask_png(result.width as usize, result.height as usize, &result.mask);
+        std::fs::write(path, png).with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&json_report(&result, confusion.as_ref()))?
+        );
+    } else {
+        print!("{}", text_report(&result, confusion.as_ref()));
+    }
+    Ok(())
+}
+
+fn json_report(result: &FrameResult, confusion: Option<&Confusion>) -> serde_json::Value {
+    let timings: serde_json::Map<_, _> = result
+        .timings_ms
+        .stages()
+        .iter()
+        .map(|(stage, ms)| (stage.to_string(), json!(ms)))
+        .collect();
+    let weights: serde_json::Map<_, _> = result
+        .feature_names
+        .iter()
+        .zip(&result.feature_weights)
+        .map(|(name, w)| (name.clone(), json!(w)))
+        .collect();
+    json!({
+        "status": result.status,
+        "degenerate": result.degenerate,
+        "width": result.width,
+        "height": result.height,
+        "support_vectors": result.support_vectors,
+        "feature_weights": weights,
+        "ground_plane": result.ground_plane,
+        "label_counts": result.label_counts,
+        "timings_ms": timings,
+        "confusion": confusion,
+        "sensitivity": confusion.and_then(Confusion::sensitivity),
+        "specificity": confusion.and_then(Confusion::specificity),
+        "gmeans": confusion.and_then(Confusion::gmeans),
+    })
+}
+
+fn text_report(result: &FrameResult, confusion: Option<&Confusion>) -> String {
+    let mut out = String::new();
+    let w = &mut out;
+    match (&result.status, &result.degenerate) {
+        (Status::Degenerate, Some(d)) => {
+            let _ = writeln!(w, "status: degenerate ({:?}: {})", d.reason, d.message);
+        }
+        _ => {
+            let _ = writeln!(w, "status: ok");
+        }
+    }
+    let _ = writeln!(
+        w,
+        "image: {}x{}, {} patches",
+        result.width,
+        result.height,
+        result.decision_values.len()
+    );
+    if let Some(p) = &result.ground_plane {
+        let _ = writeln!(
+            w,
+            "ground plane: d = {:.5} u + {:.5} v + {:.3} ({} inliers, camera height {:.2} m, tilt {:.1} deg)",
+            p.a, p.b, p.c, p.inliers, p.camera_height_m, p.tilt_deg
+        );
+    }
+    let c = &result.label_counts;
+    let _ = writeln!(
+        w,
+        "labels: basic {} ground / {} obstacle, kept {} / {}, training patches {} / {}",
+        c.basic_ground,
+        c.basic_obstacle,
+        c.kept_ground,
+        c.kept_obstacle,
+        c.training_ground,
+        c.training_obstacle
+    );
+    let _ = writeln!(w, "support vectors: {}", result.support_vectors);
+    let _ = writeln!(w, "feature weights:");
+    for (name, weight) in result.feature_names.iter().zip(&result.feature_weights) {
+        let _ = writeln!(w, "  {name:<20} {weight:.4}");
+    }
+    let _ = writeln!(w, "timings (ms):");
+    for (stage, ms) in result.timings_ms.stages() {
+        let _ = writeln!(w, "  {stage:<10} {ms:8.2}");
+    }
+    if let Some(c) = confusion {
+        let pct = |x: Option<f64>| x.map_or("n/a".to_string(), |x| format!("{:.1}%", 100.0 * x));
+        let _ = writeln!(
+            w,
+            "sensitivity {}  specificity {}  G-means {}  (TP {} FP {} TN {} FN {})",
+            pct(c.sensitivity()),
+            pct(c.specificity()),
+            pct(c.gmeans()),
+            c.tp,
+            c.fp,
+            c.tn,
+            c.fn_
+        );
+    }
+    out
+}
