@@ -1,0 +1,294 @@
+//! Whole learning cycles through `Pipeline::run` on scenes built here: an ordinary
+//! frame, each kind of degenerate frame, and each kind of bad input.
+
+use farsight_proto::pixels::{self, PixelError};
+use farsight_proto::{
+    Camera, DegenerateReason, Frame, FrameImages, GROUND, ImageData, Labeling, OBSTACLE,
+    ParamValue, Params, Status, UNKNOWN, Weighting,
+};
+use farsight_server::pipeline::{FrameError, Pipeline};
+
+const W: usize = 320;
+const H: usize = 240;
+const CAMERA: Camera = Camera {
+    focal_px: 300.0,
+    baseline_m: 0.2,
+};
+const CAMERA_HEIGHT: f64 = 1.2;
+
+/// A box standing on the ground: `depth` metres ahead, columns `x0..x1`, `height_m` tall.
+struct Block {
+    depth: f64,
+    x0: usize,
+    x1: usize,
+    height_m: f64,
+}
+
+struct Scene {
+    rgb: Vec<u8>,
+    disparity: Vec<f32>,
+    /// Ground-truth codes per pixel.
+    truth: Vec<u8>,
+}
+
+fn noise(state: &mut u32) -> i32 {
+    *state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+    (*state >> 24) as i32 - 128
+}
+
+/// Level camera over flat green textured ground, blue sky, and brown textured blocks.
+fn scene(blocks: &[Block]) -> Scene {
+    let cy = (H as f64 - 1.0) / 2.0;
+    let (f, b) = (CAMERA.focal_px, CAMERA.baseline_m);
+    let mut s = Scene {
+        rgb: vec![0; W * H * 3],
+        disparity: vec![f32::NAN; W * H],
+        truth: vec![UNKNOWN; W * H],
+    };
+    let mut state = 12345u32;
+    for v in 0..H {
+        for u in 0..W {
+            let i = v * W + u;
+            let ground_d = b / CAMERA_HEIGHT * (v as f64 - cy);
+            let mut colour = if ground_d > 0.0 {
+                s.disparity[i] = ground_d as f32;
+                s.truth[i] = GROUND;
+                [70, 140, 60]
+            } else {
+                [120, 170, 235]
+            };
+            for block in blocks {
+                let d = f * b / block.depth;
+                let foot = cy + f * CAMERA_HEIGHT / block.depth;
+                let top = foot - f * block.height_m / block.depth;
+                let inside =
+                    (block.x0..block.x1).contains(&u) && (top..=foot).contains(&(v as f64));
+                if inside && d as f32 >= s.disparity[i].max(0.0) {
+                    s.disparity[i] = d as f32;
+                    s.truth[i] = OBSTACLE;
+                    colour = [150, 90, 40];
+                }
+            }
+            let amplitude = if s.truth[i] == UNKNOWN { 0 } else { 25 };
+            for (c, value) in colour.iter().enumerate() {
+                let n = noise(&mut state) * amplitude / 128;
+                s.rgb[i * 3 + c] = (*value + n).clamp(0, 255) as u8;
+            }
+        }
+    }
+    s
+}
+
+fn frame(rgb: Vec<u8>, disparity: &[f32]) -> Frame {
+    Frame {
+        vehicle: "test".into(),
+        seq: 1,
+        timestamp_ns: 0,
+        camera: CAMERA,
+        images: FrameImages::Disparity {
+            image: ImageData::Rgb8 {
+                width: W as u32,
+                height: H as u32,
+                data: rgb,
+            },
+            disparity: pixels::disparity_f32_le(W, H, disparity),
+        },
+        overrides: Default::default(),
+    }
+}
+
+fn two_blocks() -> Vec<Block> {
+    vec![
+        // Near: inside the 7 m near field (d = 12 px > 8.6 px).
+        Block {
+            depth: 5.0,
+            x0: 40,
+            x1: 120,
+            height_m: 1.0,
+        },
+        // Far: beyond stereo's near field, to be found by the learned model.
+        Block {
+            depth: 14.0,
+            x0: 200,
+            x1: 260,
+            height_m: 1.5,
+        },
+    ]
+}
+
+#[test]
+fn an_ordinary_frame_is_classified_near_and_far() {
+    let s = scene(&two_blocks());
+    for (labeling, weighting) in [
+        (Labeling::Basic, Weighting::None),
+        (Labeling::Confidence, Weighting::None),
+        (Labeling::Confidence, Weighting::Saliency),
+    ] {
+        let params = Params {
+            labeling,
+            weighting,
+            ..Params::default()
+        };
+        let r = Pipeline::new()
+            .run(&frame(s.rgb.clone(), &s.disparity), &params)
+            .unwrap();
+        assert_eq!(r.status, Status::Ok, "{:?}", r.degenerate);
+        assert_eq!(
+            (r.width, r.height, r.patches_x, r.patches_y),
+            (320, 240, 32, 24)
+        );
+        assert_eq!(r.mask.len(), W * H);
+        assert_eq!(r.decision_values.len(), 32 * 24);
+        assert_eq!(r.feature_weights.len(), 38);
+        assert!(r.support_vectors > 0);
+        let plane = r.ground_plane.unwrap();
+        assert!(
+            (plane.camera_height_m - CAMERA_HEIGHT).abs() < 0.05,
+            "{plane:?}"
+        );
+        let c = r.label_counts;
+        assert!(c.training_ground > 0 && c.training_obstacle > 0, "{c:?}");
+        if labeling == Labeling::Confidence {
+            assert!(
+                c.kept_ground < c.basic_ground && c.kept_obstacle <= c.basic_obstacle,
+                "{c:?}"
+            );
+        } else {
+            assert_eq!(
+                (c.kept_ground, c.kept_obstacle),
+                (c.basic_ground, c.basic_obstacle)
+            );
+        }
+        let mean_weight = r.feature_weights.iter().sum::<f32>() / 38.0;
+        assert!((mean_weight - 1.0).abs() < 1e-4, "{mean_weight}");
+        // The far block (rows ~120..170) is classified from appearance alone.
+        let far_block = |x: usize, y: usize| (205..255).contains(&x) && (130..165).contains(&y);
+        let far_ground = |x: usize, y: usize| (130..170).contains(&y) && !(190..=270).contains(&x);
+        let mut hits = [0usize; 4];
+        for y in 0..H {
+            for x in 0..W {
+                let m = r.mask[y * W + x];
+                if far_block(x, y) {
+                    hits[0] += (m == OBSTACLE) as usize;
+                    hits[1] += 1;
+                }
+                if far_ground(x, y) && s.truth[y * W + x] == GROUND {
+                    hits[2] += (m == GROUND) as usize;
+                    hits[3] += 1;
+                }
+            }
+        }
+        assert!(
+            hits[0] * 10 >= hits[1] * 9,
+            "far obstacle {hits:?} ({labeling}, {weighting})"
+        );
+        assert!(
+            hits[2] * 10 >= hits[3] * 9,
+            "far ground {hits:?} ({labeling}, {weighting})"
+        );
+    }
+}
+
+#[test]
+fn degenerate_frames_have_a_reason_and_an_unknown_mask() {
+    let s = scene(&two_blocks());
+    let nothing = vec![f32::NAN; W * H];
+    let wall = vec![20.0f32; W * H];
+    let flat = scene(&[]);
+    let mut sliver = vec![f32::NAN; W * H];
+    // Three rows of 25 ground pixels: enough for a plane, too few for patches.
+    for row in H - 3..H {
+        let i = row * W;
+        sliver[i..i + 25].copy_from_slice(&s.disparity[i..i + 25]);
+    }
+    for (name, disparity, want) in [
+        ("no disparity", &nothing, DegenerateReason::NoNearField),
+        ("only a wall", &wall, DegenerateReason::NoGroundPlane),
+        ("flat ground", &flat.disparity, DegenerateReason::OneClass),
+        ("a sliver", &sliver, DegenerateReason::TooFewTrainingPatches),
+    ] {
+        let r = Pipeline::new()
+            .run(&frame(s.rgb.clone(), disparity), &Params::default())
+            .unwrap();
+        assert_eq!(r.status, Status::Degenerate, "{name}");
+        let reason = r.degenerate.as_ref().map(|d| d.reason);
+        assert_eq!(reason, Some(want), "{name}: {:?}", r.degenerate);
+        assert!(r.mask.iter().all(|&m| m == UNKNOWN), "{name}");
+        assert_eq!(r.mask.len(), W * H);
+        assert!(r.decision_values.is_empty());
+        assert_eq!(r.support_vectors, 0);
+    }
+}
+
+#[test]
+fn bad_inputs_are_typed_errors() {
+    let s = scene(&two_blocks());
+    let mut p = Pipeline::new();
+    let params = Params::default();
+
+    let mut f = frame(s.rgb.clone(), &s.disparity);
+    f.images = FrameImages::Disparity {
+        image: ImageData::Png {
+            data: b"junk".to_vec(),
+        },
+        disparity: pixels::disparity_f32_le(W, H, &s.disparity),
+    };
+    assert!(matches!(
+        p.run(&f, &params),
+        Err(FrameError::Image {
+            part: "image",
+            source: PixelError::Undecodable { .. }
+        })
+    ));
+
+    let mut f = frame(s.rgb.clone(), &s.disparity);
+    f.images = FrameImages::Disparity {
+        image: ImageData::Rgb8 {
+            width: W as u32,
+            height: H as u32,
+            data: s.rgb.clone(),
+        },
+        disparity: pixels::disparity_f32_le(W, H - 1, &s.disparity[..W * (H - 1)]),
+    };
+    assert!(matches!(
+        p.run(&f, &params),
+        Err(FrameError::SizeMismatch {
+            part: "disparity",
+            ..
+        })
+    ));
+
+    let mut f = frame(s.rgb.clone(), &s.disparity);
+    f.camera.baseline_m = 0.0;
+    assert!(matches!(p.run(&f, &params), Err(FrameError::Camera(_))));
+
+    let mut f = frame(s.rgb.clone(), &s.disparity);
+    f.overrides.insert("svm_c".into(), ParamValue::Float(-1.0));
+    assert!(matches!(p.run(&f, &params), Err(FrameError::Params(_))));
+
+    let mut small = Pipeline::with_max_pixels(1000);
+    let f = frame(s.rgb.clone(), &s.disparity);
+    assert!(matches!(
+        small.run(&f, &params),
+        Err(FrameError::Image {
+            source: PixelError::TooLarge { .. },
+            ..
+        })
+    ));
+}
+
+#[test]
+fn overrides_apply_per_frame_and_runs_are_deterministic() {
+    let s = scene(&two_blocks());
+    let mut f = frame(s.rgb.clone(), &s.disparity);
+    let mut p = Pipeline::new();
+    let a = p.run(&f, &Params::default()).unwrap();
+    let b = p.run(&f, &Params::default()).unwrap();
+    assert_eq!(a.mask, b.mask);
+    assert_eq!(a.decision_values, b.decision_values);
+    f.overrides
+        .insert("weighting".into(), ParamValue::Text("none".into()));
+    let c = p.run(&f, &Params::default()).unwrap();
+    assert!(c.feature_weights.iter().all(|&w| w == 1.0));
+    assert!(a.feature_weights.iter().any(|&w| w != 1.0));
+}
