@@ -1,17 +1,217 @@
 //! Top-down feature weights (paper eq. 4-5, DESIGN.md step 8).
 //!
-//! OWNED BY THE FEATURES HELPER: interface fixed, body to be written.
+//! 1. [`scale_positive`] maps every feature column, over all patches of the frame, to
+//!    `[1, 2]`, so that the class-mean ratios of eq. 4 are defined and bounded (at most 2).
+//! 2. [`saliency_weights`] computes, per feature, the class means `mu+` (obstacle, label
+//!    `+1`) and `mu-` (ground, label `-1`) over the training rows, the ratio
+//!    `wbar = max(mu+, mu-) / min(mu+, mu-)` (eq. 4) and the weights
+//!    `w = wbar / mean(wbar)` (eq. 5), which average 1.
+//!
+//! Every patch's scaled features are then multiplied by `w` (by the caller).
+//!
+//! ```
+//! use farsight_server::pipeline::saliency::{saliency_weights, scale_positive};
+//!
+//! // Two features; the first separates the classes, the second does not.
+//! let mut rows = vec![0.0, 5.0, 0.1, 9.0, 1.0, 5.0, 0.9, 9.0];
+//! scale_positive(&mut rows, 2);
+//! let w = saliency_weights(&rows, &[-1.0, -1.0, 1.0, 1.0], 2);
+//! assert!(w[0] > w[1]);
+//! assert!((w[0] + w[1] - 2.0).abs() < 1e-6);
+//! ```
 
-/// Rescales every feature column of `features` (rows of `dim` values) in place to a
-/// positive range, so that the ratios of eq. 4 are defined.
+/// Rescales every feature column of `features` (rows of `dim` values) in place to
+/// `[1, 2]`: `v -> 1 + (v - min) / (max - min)`, with the column's minimum and maximum
+/// over all rows (in practice all patches of the frame, so training and classified
+/// patches share one scale). A constant column becomes all 1. Non-finite values (NaN,
+/// infinities) are left out of the minimum and maximum and become 1.
+///
+/// # Panics
+///
+/// If `dim == 0` or `features.len()` is not a multiple of `dim`.
 pub fn scale_positive(features: &mut [f32], dim: usize) {
-    let _ = (features, dim);
-    todo!("features helper")
+    assert!(
+        dim > 0 && features.len() % dim == 0,
+        "features must be whole rows of dim values"
+    );
+    let mut min = vec![f32::INFINITY; dim];
+    let mut max = vec![f32::NEG_INFINITY; dim];
+    for row in features.chunks_exact(dim) {
+        for ((v, lo), hi) in row.iter().zip(&mut min).zip(&mut max) {
+            if v.is_finite() {
+                *lo = lo.min(*v);
+                *hi = hi.max(*v);
+            }
+        }
+    }
+    // Per column: v -> offset + v * scale, or a constant 1 when the range is empty.
+    let affine: Vec<Option<(f32, f32)>> = min
+        .iter()
+        .zip(&max)
+        .map(|(&lo, &hi)| {
+            let range = hi - lo;
+            (range > 0.0 && range.is_finite()).then(|| (lo, 1.0 / range))
+        })
+        .collect();
+    for row in features.chunks_exact_mut(dim) {
+        for (v, a) in row.iter_mut().zip(&affine) {
+            *v = match a {
+                Some((lo, inv_range)) if v.is_finite() => {
+                    1.0 + ((*v - lo) * inv_range).clamp(0.0, 1.0)
+                }
+                _ => 1.0,
+            };
+        }
+    }
 }
 
 /// Eq. 4-5 weights from the (already positive) training rows and their labels
 /// (`+1` obstacle, `-1` ground); the weights average 1.
+///
+/// Rows are `dim` values each, one label per row; a label `> 0` counts as obstacle,
+/// `< 0` as ground, anything else (0, NaN) is ignored. Class means are accumulated in
+/// `f64`. Degenerate cases give weight 1 instead of NaN: every weight when either class
+/// has no rows (no contrast to measure), and a single feature whose class means are not
+/// both positive and finite (its ratio is undefined; it cannot happen after
+/// [`scale_positive`]).
+///
+/// # Panics
+///
+/// If `dim == 0` or `train.len() != labels.len() * dim`.
 pub fn saliency_weights(train: &[f32], labels: &[f64], dim: usize) -> Vec<f32> {
-    let _ = (train, labels, dim);
-    todo!("features helper")
+    assert!(
+        dim > 0 && train.len() == labels.len() * dim,
+        "need one label per row of dim values"
+    );
+    let mut sum_pos = vec![0.0f64; dim];
+    let mut sum_neg = vec![0.0f64; dim];
+    let (mut n_pos, mut n_neg) = (0usize, 0usize);
+    for (row, &label) in train.chunks_exact(dim).zip(labels) {
+        let (sum, n) = if label > 0.0 {
+            (&mut sum_pos, &mut n_pos)
+        } else if label < 0.0 {
+            (&mut sum_neg, &mut n_neg)
+        } else {
+            continue;
+        };
+        *n += 1;
+        for (s, &v) in sum.iter_mut().zip(row) {
+            *s += f64::from(v);
+        }
+    }
+    if n_pos == 0 || n_neg == 0 {
+        return vec![1.0; dim];
+    }
+    let ratios: Vec<f64> = sum_pos
+        .iter()
+        .zip(&sum_neg)
+        .map(|(&sp, &sn)| {
+            let (mu_pos, mu_neg) = (sp / n_pos as f64, sn / n_neg as f64);
+            let ratio = mu_pos.max(mu_neg) / mu_pos.min(mu_neg);
+            if mu_pos.min(mu_neg) > 0.0 && ratio.is_finite() {
+                ratio
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    // Every ratio is >= 1, so the mean is >= 1.
+    let mean = ratios.iter().sum::<f64>() / dim as f64;
+    ratios.iter().map(|r| (r / mean) as f32).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn assert_close(got: &[f32], want: &[f32]) {
+        assert_eq!(got.len(), want.len());
+        for (g, w) in got.iter().zip(want) {
+            assert!((g - w).abs() < 1e-6, "got {got:?}, want {want:?}");
+        }
+    }
+
+    #[test]
+    fn scale_positive_maps_columns_to_one_two() {
+        // Columns: a ramp, a constant, negative values, a NaN and an infinity.
+        let mut f = vec![
+            0.0,
+            7.0,
+            -4.0,
+            f32::NAN, //
+            5.0,
+            7.0,
+            -2.0,
+            3.0, //
+            10.0,
+            7.0,
+            -3.0,
+            f32::INFINITY,
+        ];
+        scale_positive(&mut f, 4);
+        assert_close(
+            &f,
+            &[1.0, 1.0, 1.0, 1.0, 1.5, 1.0, 2.0, 1.0, 2.0, 1.0, 1.5, 1.0],
+        );
+    }
+
+    #[test]
+    fn weights_follow_eq_4_and_5_by_hand() {
+        // Feature 0: mu+ = 3, mu- = 1 -> 3. Feature 1: mu+ = 1, mu- = 1 -> 1.
+        // Feature 2: mu+ = 1, mu- = 2 -> 2. Mean 2 -> w = (1.5, 0.5, 1.0).
+        let train = [2.0, 1.0, 1.0, 4.0, 1.0, 1.0, 1.0, 1.0, 2.0, 1.0, 1.0, 2.0];
+        let w = saliency_weights(&train, &[1.0, 1.0, -1.0, -1.0], 3);
+        assert_close(&w, &[1.5, 0.5, 1.0]);
+    }
+
+    #[test]
+    fn the_separating_feature_gets_the_largest_weight_and_weights_average_one() {
+        // 40 rows of 5 features: feature 3 tracks the label, the others are label-free.
+        let dim = 5;
+        let mut train = Vec::new();
+        let mut labels = Vec::new();
+        for i in 0..40 {
+            let label = if i % 2 == 0 { 1.0 } else { -1.0 };
+            for f in 0..dim {
+                let noise = ((i * 31 + f * 17) % 13) as f32 / 13.0;
+                train.push(if f == 3 {
+                    5.0 * (label as f32 + 1.0) + noise
+                } else {
+                    noise * 3.0
+                });
+            }
+            labels.push(label);
+        }
+        scale_positive(&mut train, dim);
+        let w = saliency_weights(&train, &labels, dim);
+        let best = w
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .map(|(i, _)| i);
+        assert_eq!(best, Some(3), "{w:?}");
+        assert!(
+            (w.iter().sum::<f32>() / dim as f32 - 1.0).abs() < 1e-6,
+            "{w:?}"
+        );
+    }
+
+    #[test]
+    fn a_missing_class_gives_unit_weights() {
+        let train = [1.0, 2.0, 1.5, 1.2];
+        for labels in [[1.0, 1.0], [-1.0, -1.0], [0.0, f64::NAN]] {
+            assert_eq!(
+                saliency_weights(&train, &labels, 2),
+                [1.0, 1.0],
+                "{labels:?}"
+            );
+        }
+        assert!(saliency_weights(&[], &[], 3).iter().all(|&w| w == 1.0));
+    }
+
+    #[test]
+    fn a_non_positive_class_mean_gets_weight_one_not_nan() {
+        let w = saliency_weights(&[0.0, 2.0, 1.0, 1.0], &[1.0, -1.0], 2);
+        assert_close(&w, &[2.0 / 3.0, 4.0 / 3.0]);
+    }
 }
