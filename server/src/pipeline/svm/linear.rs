@@ -1,0 +1,327 @@
+//! Exact solver for the linear-kernel dual, exploiting that `Q = Z Z^T` has rank at most
+//! `dim` (`Z = diag(y) X`).
+//!
+//! SMO needs a huge number of pair updates on this ill-conditioned dual (libsvm: 329 000 on
+//! the 768-sample fixture); here the optimum is found in two stages, both working in the
+//! `dim + 1` primal unknowns `(w, b)`:
+//!
+//! 1. Newton's method on the primal with the hinge smoothed into a Huber loss of width `h`
+//!    (quadratic on `1 - h < y f < 1`), for `h = 1, 0.1, 0.01, 0.001`, each warm-started from
+//!    the previous one. Its dual variables `C clamp((1 - y f) / h, 0, 1)` give a guess of
+//!    which samples sit at 0, at C, or on the margin.
+//! 2. Primal-dual active-set iterations on the exact dual: with the free set `F` fixed,
+//!    the KKT conditions are the linear system `Q_FF a_F + b y_F = e_F - Q_FU C`,
+//!    `y_F^T a_F = -C y_U^T e` (`|F| + 1` unknowns, `|F|` at most about `dim + 1`); free
+//!    variables leaving `[0, C]` go to that bound, bound variables violating their sign
+//!    condition become free, until nothing changes.
+//!
+//! The caller checks the result with libsvm's stopping rule and falls back to SMO if it fails
+//! (or if a stage does not converge), so this is an accelerator, never a different answer.
+
+use nalgebra::{DMatrix, DVector};
+
+/// Huber widths of the continuation.
+const WIDTHS: [f64; 4] = [1.0, 0.1, 0.01, 0.001];
+/// Newton iterations per width.
+const MAX_NEWTON: usize = 60;
+/// Active-set iterations.
+const MAX_ACTIVE_SET: usize = 40;
+
+/// Where a dual variable sits.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Bound {
+    Zero,
+    Free,
+    Upper,
+}
+
+/// Solves the linear-kernel dual exactly. Returns the dual variables and the number of
+/// Newton plus active-set iterations, or `None` when a stage fails to converge.
+pub(super) fn solve(x: &[f32], dim: usize, y: &[f64], c: f64) -> Option<(Vec<f64>, usize)> {
+    let n = y.len();
+    let xt = super::kernel::transpose(x, n, dim);
+    let mut wb = vec![0.0f64; dim + 1];
+    let mut z = vec![0.0f64; n];
+    let mut iterations = 0;
+    for h in WIDTHS {
+        iterations += huber_newton(x, &xt, dim, y, c, h, &mut wb, &mut z)?;
+    }
+    let h = WIDTHS[WIDTHS.len() - 1];
+    let mut state: Vec<Bound> = z
+        .iter()
+        .map(|&zi| {
+            if zi >= 1.0 {
+                Bound::Zero
+            } else if zi <= 1.0 - h {
+                Bound::Upper
+            } else {
+                Bound::Free
+            }
+        })
+        .collect();
+    let mut alpha = vec![0.0f64; n];
+    for round in 0..MAX_ACTIVE_SET {
+        let margin = active_set_solve(x, dim, y, c, &state, &mut alpha)?;
+        let mut changed = false;
+        for i in 0..n {
+            let next = match state[i] {
+                Bound::Free if alpha[i] <= 0.0 => Bound::Zero,
+                Bound::Free if alpha[i] >= c => Bound::Upper,
+                Bound::Zero if margin[i] < 0.0 => Bound::Free,
+                Bound::Upper if margin[i] > 0.0 => Bound::Free,
+                s => s,
+            };
+            changed |= next != state[i];
+            state[i] = next;
+        }
+        if !changed {
+            for (a, s) in alpha.iter_mut().zip(&state) {
+                match s {
+                    Bound::Zero => *a = 0.0,
+                    Bound::Upper => *a = c,
+                    Bound::Free => {}
+                }
+            }
+            return Some((alpha, iterations + round + 1));
+        }
+    }
+    None
+}
+
+/// One Huber width: Newton with Armijo backtracking on
+/// `1/2 |w|^2 + C sum_i l_h(y_i (w . x_i + b))`. `wb` is `(w, b)`, `z` the margins
+/// `y_i f(x_i)`, both updated in place. Returns the iteration count.
+#[allow(clippy::too_many_arguments)]
+fn huber_newton(
+    x: &[f32],
+    xt: &[f32],
+    dim: usize,
+    y: &[f64],
+    c: f64,
+    h: f64,
+    wb: &mut [f64],
+    z: &mut [f64],
+) -> Option<usize> {
+    let n = y.len();
+    let m = dim + 1;
+    let mut v = vec![0.0f32; n];
+    let mut dz = vec![0.0f64; n];
+    for it in 0..MAX_NEWTON {
+        margins(xt, dim, y, &wb[..dim], wb[dim], z);
+        // Gradient: w + C sum l'(z_i) y_i x_i, and C sum l'(z_i) y_i for b.
+        let mut quad = Vec::with_capacity(n);
+        for i in 0..n {
+            let d = huber_slope(z[i], h);
+            v[i] = (c * d * y[i]) as f32;
+            quad.push(piece(z[i], h));
+        }
+        let mut g = DVector::<f64>::zeros(m);
+        for k in 0..dim {
+            g[k] = wb[k] + f64::from(super::kernel::dot(&xt[k * n..(k + 1) * n], &v));
+        }
+        g[dim] = v.iter().map(|&t| f64::from(t)).sum();
+        // Hessian: I (w block) + C/h sum over the quadratic zone of (x, 1)(x, 1)^T.
+        let mut hess = DMatrix::<f64>::zeros(m, m);
+        for k in 0..dim {
+            hess[(k, k)] = 1.0;
+        }
+        let s = c / h;
+        // b is not regularised: a small curvature keeps the system definite while no sample
+        // is in the quadratic zone (the line search then shortens the step).
+        hess[(dim, dim)] = 1e-9 * s * n as f64;
+        for (_, row) in x
+            .chunks_exact(dim)
+            .enumerate()
+            .filter(|(i, _)| quad[*i] == Piece::Quadratic)
+        {
+            for a in 0..m {
+                let xa = if a < dim { f64::from(row[a]) } else { 1.0 };
+                for b in 0..=a {
+                    let xb = if b < dim { f64::from(row[b]) } else { 1.0 };
+                    hess[(a, b)] += s * xa * xb;
+                }
+            }
+        }
+        for a in 0..m {
+            for b in 0..a {
+                hess[(b, a)] = hess[(a, b)];
+            }
+        }
+        let step = hess.cholesky()?.solve(&-&g);
+        let slope = g.dot(&step);
+        if !slope.is_finite() {
+            return None;
+        }
+        if slope > -1e-13 * (1.0 + primal(wb, z, c, h).abs()) {
+            return Some(it);
+        }
+        // Margin change along the step: dz_i = y_i (x_i . dw + db).
+        margins(xt, dim, y, &step.as_slice()[..dim], step[dim], &mut dz);
+        let p0 = primal(wb, z, c, h);
+        let mut t = 1.0f64;
+        let mut trial: Vec<f64> = wb.iter().zip(step.iter()).map(|(a, d)| a + t * d).collect();
+        let mut zt: Vec<f64> = z.iter().zip(&dz).map(|(a, d)| a + t * d).collect();
+        while primal(&trial, &zt, c, h) > p0 + 1e-4 * t * slope {
+            t *= 0.5;
+            if t < 1e-20 {
+                return Some(it);
+            }
+            for ((o, a), d) in trial.iter_mut().zip(wb.iter()).zip(step.iter()) {
+                *o = a + t * d;
+            }
+            for ((o, a), d) in zt.iter_mut().zip(z.iter()).zip(&dz) {
+                *o = a + t * d;
+            }
+        }
+        wb.copy_from_slice(&trial);
+        z.copy_from_slice(&zt);
+        // A full step that stays in the same piece of the piecewise-quadratic objective
+        // lands on that piece's exact minimiser: the optimum.
+        if t == 1.0 && z.iter().zip(&quad).all(|(&zi, &p)| piece(zi, h) == p) {
+            return Some(it + 1);
+        }
+    }
+    None
+}
+
+/// `out_i = y_i (x_i . w + b)` in f64, over the feature-major samples `xt`.
+fn margins(xt: &[f32], dim: usize, y: &[f64], w: &[f64], b: f64, out: &mut [f64]) {
+    let n = y.len();
+    out.fill(b);
+    for (k, &wk) in w.iter().enumerate().take(dim) {
+        for (o, &v) in out.iter_mut().zip(&xt[k * n..(k + 1) * n]) {
+            *o += wk * f64::from(v);
+        }
+    }
+    for (o, &yi) in out.iter_mut().zip(y) {
+        *o *= yi;
+    }
+}
+
+/// The three pieces of the Huber-smoothed hinge.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Piece {
+    /// `z >= 1`: no loss.
+    Zero,
+    /// `1 - h < z < 1`: quadratic.
+    Quadratic,
+    /// `z <= 1 - h`: linear.
+    Linear,
+}
+
+fn piece(z: f64, h: f64) -> Piece {
+    if z >= 1.0 {
+        Piece::Zero
+    } else if z > 1.0 - h {
+        Piece::Quadratic
+    } else {
+        Piece::Linear
+    }
+}
+
+/// Derivative of the Huber-smoothed hinge at margin `z`.
+fn huber_slope(z: f64, h: f64) -> f64 {
+    if z >= 1.0 {
+        0.0
+    } else if z > 1.0 - h {
+        -(1.0 - z) / h
+    } else {
+        -1.0
+    }
+}
+
+/// Smoothed primal objective from `(w, b)` and the margins.
+fn primal(wb: &[f64], z: &[f64], c: f64, h: f64) -> f64 {
+    let w = &wb[..wb.len() - 1];
+    let loss: f64 = z
+        .iter()
+        .map(|&zi| {
+            if zi >= 1.0 {
+                0.0
+            } else if zi > 1.0 - h {
+                (1.0 - zi) * (1.0 - zi) / (2.0 * h)
+            } else {
+                1.0 - zi - h / 2.0
+            }
+        })
+        .sum();
+    0.5 * w.iter().map(|a| a * a).sum::<f64>() + c * loss
+}
+
+/// Solves the KKT system for the free set of `state` (bound variables at their bound),
+/// writes the free `alpha`s, and returns the margins minus one, `y_i (w . x_i + b) - 1`.
+fn active_set_solve(
+    x: &[f32],
+    dim: usize,
+    y: &[f64],
+    c: f64,
+    state: &[Bound],
+    alpha: &mut [f64],
+) -> Option<Vec<f64>> {
+    let free: Vec<usize> = (0..y.len()).filter(|&i| state[i] == Bound::Free).collect();
+    let m = free.len();
+    if m == 0 || m > 4 * (dim + 1) {
+        return None;
+    }
+    let row = |i: usize| &x[i * dim..(i + 1) * dim];
+    let mut w_upper = vec![0.0f64; dim];
+    let mut y_upper = 0.0;
+    for i in (0..y.len()).filter(|&i| state[i] == Bound::Upper) {
+        y_upper += y[i];
+        for (w, &v) in w_upper.iter_mut().zip(row(i)) {
+            *w += c * y[i] * f64::from(v);
+        }
+    }
+    let mut k = DMatrix::<f64>::zeros(m, m);
+    let mut trace = 0.0;
+    for (a, &i) in free.iter().enumerate() {
+        for (b, &j) in free.iter().enumerate().take(a + 1) {
+            let v = y[i] * y[j] * dot64(row(i), row(j));
+            k[(a, b)] = v;
+            k[(b, a)] = v;
+        }
+        trace += k[(a, a)];
+    }
+    let ridge = 1e-10 * (trace / m as f64).max(1e-300);
+    for a in 0..m {
+        k[(a, a)] += ridge;
+    }
+    let r1 = DVector::from_iterator(
+        m,
+        free.iter()
+            .map(|&i| 1.0 - y[i] * dot_mixed(row(i), &w_upper)),
+    );
+    let yf = DVector::from_iterator(m, free.iter().map(|&i| y[i]));
+    let chol = k.cholesky()?;
+    let (kr, ky) = (chol.solve(&r1), chol.solve(&yf));
+    let b = (yf.dot(&kr) + c * y_upper) / yf.dot(&ky);
+    let af = kr - &ky * b;
+    let mut w = w_upper;
+    for (&i, &a) in free.iter().zip(af.iter()) {
+        alpha[i] = a;
+        for (wk, &v) in w.iter_mut().zip(row(i)) {
+            *wk += y[i] * a * f64::from(v);
+        }
+    }
+    if !b.is_finite() || w.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    Some(
+        (0..y.len())
+            .map(|i| y[i] * (dot_mixed(row(i), &w) + b) - 1.0)
+            .collect(),
+    )
+}
+
+/// `a . b` in f64.
+fn dot64(a: &[f32], b: &[f32]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(&p, &q)| f64::from(p) * f64::from(q))
+        .sum()
+}
+
+/// `a . w` in f64.
+pub(super) fn dot_mixed(a: &[f32], w: &[f64]) -> f64 {
+    a.iter().zip(w).map(|(&p, &q)| f64::from(p) * q).sum()
+}

@@ -1,0 +1,410 @@
+//! Soft-margin SVM (paper eq. 6): training and decision function.
+//!
+//! Primal: `min 1/2 |w|^2 + C sum_p zeta_p` subject to `y_p (w . phi(x_p) + b) >= 1 - zeta_p`,
+//! `zeta_p >= 0`; it is solved in the dual `min 1/2 a^T Q a - e^T a`, `y^T a = 0`,
+//! `0 <= a <= C`, `Q_ij = y_i y_j K(x_i, x_j)`, and the decision function is
+//! `f(x) = sum_i y_i a_i K(x_i, x) + b` (positive = class +1), libsvm's convention.
+//!
+//! Written by hand rather than taken from a crate: `linfa-svm` stores an `n^2` kernel matrix
+//! in f64 and is 10-100x slower than libsvm, `smartcore` does not expose the support vectors,
+//! and the pipeline needs libsvm's results (the fixture's support-vector counts, dual
+//! objective and decision values) at interactive speed. The solvers:
+//!
+//! * [`smo`]: libsvm's SMO with WSS3 second-order working-set selection, tolerance `eps`
+//!   on the maximal KKT violation, libsvm's bias rule. Used for the RBF kernel, and for the
+//!   linear kernel when the exact solver below does not converge.
+//! * [`linear`]: for the linear kernel an exact solver (Huber-smoothed primal Newton, then
+//!   active-set iterations on the dual); its result must pass the same KKT test as SMO.
+//! * [`kernel`]: kernel rows over flat feature-major slices, a row cache bounded by
+//!   [`kernel::CACHE_BYTES`] (128 MiB: the whole f32 `n x n` matrix up to about 5 800
+//!   samples, least-recently-used rows above), and a vectorisable `exp`.
+//!
+//! Prediction collapses the linear model to `w . x + b`; the RBF model evaluates
+//! `exp(-gamma (|x|^2 + |s|^2 - 2 x . s))` with precomputed norms, eight rows at a time.
+
+mod kernel;
+mod linear;
+mod smo;
+
+/// Kernel and its parameter.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SvmKernel {
+    /// `x . z`
+    Linear,
+    /// `exp(-gamma |x - z|^2)`
+    Rbf {
+        /// Width.
+        gamma: f64,
+    },
+}
+
+/// Training parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SvmParams {
+    /// Kernel.
+    pub kernel: SvmKernel,
+    /// Soft-margin cost C.
+    pub c: f64,
+    /// KKT stopping tolerance (libsvm's eps).
+    pub tolerance: f64,
+}
+
+/// Why training failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SvmError {
+    /// Inputs inconsistent (lengths, labels not +-1, empty).
+    #[error("invalid SVM training input: {0}")]
+    InvalidInput(String),
+    /// Both classes are needed.
+    #[error("training set holds only one class")]
+    OneClass,
+}
+
+/// A trained model: `f(x) = sum_i coef_i K(sv_i, x) + bias`, positive = class +1.
+#[derive(Debug, Clone)]
+pub struct SvmModel {
+    kernel: SvmKernel,
+    dim: usize,
+    /// Training-row indices of the support vectors (increasing).
+    support: Vec<usize>,
+    /// Support vectors, row-major.
+    vectors: Vec<f32>,
+    /// `y_i a_i` per support vector.
+    coef: Vec<f64>,
+    bias: f64,
+    bounded: usize,
+    objective: f64,
+    iterations: usize,
+    eval: Evaluator,
+}
+
+/// The decision function prepared for many rows.
+#[derive(Debug, Clone)]
+enum Evaluator {
+    /// `w = sum_i coef_i sv_i`.
+    Linear { w: Vec<f64> },
+    /// Feature-major support vectors (`svt[k * n_sv + j]`), their squared norms, `coef`.
+    Rbf {
+        gamma: f32,
+        svt: Vec<f32>,
+        norms: Vec<f32>,
+        coef: Vec<f32>,
+    },
+}
+
+/// Rows evaluated together by the RBF decision function (they share each support-vector load).
+const RBF_BLOCK: usize = 8;
+
+impl SvmModel {
+    /// Number of support vectors (`a_i > 0`).
+    pub fn support_vector_count(&self) -> usize {
+        self.support.len()
+    }
+
+    /// Number of bounded support vectors (`a_i = C`).
+    pub fn bounded_support_vectors(&self) -> usize {
+        self.bounded
+    }
+
+    /// Training-row indices of the support vectors, increasing.
+    pub fn support_indices(&self) -> &[usize] {
+        &self.support
+    }
+
+    /// `y_i a_i` of each support vector, in the order of [`Self::support_indices`].
+    pub fn dual_coefficients(&self) -> &[f64] {
+        &self.coef
+    }
+
+    /// Support vectors, row-major (`support_vector_count() x dim`).
+    pub fn support_vectors(&self) -> &[f32] {
+        &self.vectors
+    }
+
+    /// The bias `b` of `f(x)` (libsvm's `-rho`, scikit-learn's `intercept_`).
+    pub fn bias(&self) -> f64 {
+        self.bias
+    }
+
+    /// Dual objective `1/2 a^T Q a - e^T a` at the solution (libsvm's `obj`).
+    pub fn dual_objective(&self) -> f64 {
+        self.objective
+    }
+
+    /// Solver iterations (SMO pair updates, or Newton plus active-set steps of the exact
+    /// linear solver).
+    pub fn iterations(&self) -> usize {
+        self.iterations
+    }
+
+    /// Feature count of a row.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// The kernel.
+    pub fn kernel(&self) -> SvmKernel {
+        self.kernel
+    }
+
+    /// `f(row)` evaluated plainly in f64, support vector by support vector: the reference
+    /// for [`Self::decision_values`]. A row of the wrong length gives NaN.
+    pub fn decision_value(&self, row: &[f32]) -> f64 {
+        if row.len() != self.dim {
+            return f64::NAN;
+        }
+        let sum: f64 = self
+            .vectors
+            .chunks_exact(self.dim.max(1))
+            .zip(&self.coef)
+            .map(|(sv, &c)| c * kernel_f64(self.kernel, sv, row))
+            .sum();
+        sum + self.bias
+    }
+
+    /// Decision values of `rows` (each `dim` long) into `out`, one per row: the first
+    /// `min(out.len(), rows.len() / dim)` rows are evaluated, further `out` entries are left
+    /// as they are. f32 arithmetic; agrees with [`Self::decision_value`] to about 1e-5.
+    pub fn decision_values(&self, rows: &[f32], out: &mut [f32]) {
+        let dim = self.dim.max(1);
+        let count = out.len().min(rows.len() / dim);
+        let (rows, out) = (&rows[..count * dim], &mut out[..count]);
+        match &self.eval {
+            Evaluator::Linear { w } => {
+                for (o, row) in out.iter_mut().zip(rows.chunks_exact(dim)) {
+                    *o = (linear::dot_mixed(row, w) + self.bias) as f32;
+                }
+            }
+            Evaluator::Rbf {
+                gamma,
+                svt,
+                norms,
+                coef,
+            } => {
+                rbf_decision_values(*gamma, svt, norms, coef, self.bias as f32, dim, rows, out);
+            }
+        }
+    }
+}
+
+/// RBF decision values, [`RBF_BLOCK`] rows at a time: `acc[r][j] = x_r . s_j` accumulated
+/// over features from contiguous support-vector columns, then `exp` and the dot with `coef`.
+#[allow(clippy::too_many_arguments)]
+fn rbf_decision_values(
+    gamma: f32,
+    svt: &[f32],
+    norms: &[f32],
+    coef: &[f32],
+    bias: f32,
+    dim: usize,
+    rows: &[f32],
+    out: &mut [f32],
+) {
+    let nsv = norms.len();
+    let mut acc = vec![0.0f32; RBF_BLOCK * nsv];
+    for (block, outs) in rows.chunks(RBF_BLOCK * dim).zip(out.chunks_mut(RBF_BLOCK)) {
+        let r_count = outs.len();
+        acc.fill(0.0);
+        for k in 0..dim {
+            let col = &svt[k * nsv..(k + 1) * nsv];
+            for (r, a) in acc.chunks_exact_mut(nsv).take(r_count).enumerate() {
+                let xk = block[r * dim + k];
+                for (ai, &s) in a.iter_mut().zip(col) {
+                    *ai += xk * s;
+                }
+            }
+        }
+        for ((o, row), a) in outs
+            .iter_mut()
+            .zip(block.chunks_exact(dim))
+            .zip(acc.chunks_exact_mut(nsv))
+        {
+            let xn = kernel::dot(row, row);
+            for (ai, &sn) in a.iter_mut().zip(norms) {
+                *ai = kernel::fast_exp_neg(-gamma * (xn + sn - 2.0 * *ai).max(0.0));
+            }
+            *o = kernel::dot(a, coef) + bias;
+        }
+    }
+}
+
+/// `K(a, b)` in f64, plainly: the reference kernel.
+pub fn kernel_f64(kernel: SvmKernel, a: &[f32], b: &[f32]) -> f64 {
+    match kernel {
+        SvmKernel::Linear => a
+            .iter()
+            .zip(b)
+            .map(|(&p, &q)| f64::from(p) * f64::from(q))
+            .sum(),
+        SvmKernel::Rbf { gamma } => {
+            let d2: f64 = a
+                .iter()
+                .zip(b)
+                .map(|(&p, &q)| (f64::from(p) - f64::from(q)).powi(2))
+                .sum();
+            (-gamma * d2).exp()
+        }
+    }
+}
+
+/// scikit-learn's `gamma = "scale"`: `1 / (dim * var(x))` with the variance over all entries
+/// of `x`; 1 when that variance is 0 or not finite, or `x` is empty.
+pub fn scale_gamma(x: &[f32], dim: usize) -> f64 {
+    if x.is_empty() || dim == 0 {
+        return 1.0;
+    }
+    let n = x.len() as f64;
+    let mean = x.iter().map(|&v| f64::from(v)).sum::<f64>() / n;
+    let var = x
+        .iter()
+        .map(|&v| (f64::from(v) - mean).powi(2))
+        .sum::<f64>()
+        / n;
+    if var > 0.0 && var.is_finite() {
+        1.0 / (dim as f64 * var)
+    } else {
+        1.0
+    }
+}
+
+/// Trains on `x` (rows of `dim` values) with labels `y` in {-1, +1}.
+///
+/// Stops, as libsvm, when the maximal KKT violation `m(a) - M(a)` is below
+/// `params.tolerance`. Errors: `InvalidInput` for `dim = 0`, an empty set, `x.len() !=
+/// y.len() * dim`, labels other than +-1, non-finite features, `C` or tolerance not positive
+/// and finite, an RBF `gamma` not positive and finite; `OneClass` when only one label occurs.
+pub fn train(x: &[f32], dim: usize, y: &[f64], params: &SvmParams) -> Result<SvmModel, SvmError> {
+    validate(x, dim, y, params)?;
+    let c = params.c;
+    let (alpha, grad, iterations) = match params.kernel {
+        SvmKernel::Linear => match linear::solve(x, dim, y, c) {
+            Some((alpha, iterations)) => {
+                let grad = linear_gradient(x, dim, y, &alpha);
+                if smo::max_violation(&alpha, &grad, y, c) < params.tolerance {
+                    (alpha, grad, iterations)
+                } else {
+                    smo_solve(x, dim, y, params)
+                }
+            }
+            None => smo_solve(x, dim, y, params),
+        },
+        SvmKernel::Rbf { .. } => smo_solve(x, dim, y, params),
+    };
+    Ok(build_model(x, dim, y, params, &alpha, &grad, iterations))
+}
+
+fn smo_solve(x: &[f32], dim: usize, y: &[f64], params: &SvmParams) -> (Vec<f64>, Vec<f64>, usize) {
+    let gram = kernel::Gram::new(x, dim, y, params.kernel);
+    let s = smo::solve(&gram, y, params.c, params.tolerance);
+    (s.alpha, s.grad, s.iterations)
+}
+
+/// `G_i = y_i w . x_i - 1` with `w = sum_j y_j a_j x_j`, in f64.
+fn linear_gradient(x: &[f32], dim: usize, y: &[f64], alpha: &[f64]) -> Vec<f64> {
+    let w = weight_vector(x, dim, y, alpha);
+    x.chunks_exact(dim)
+        .zip(y)
+        .map(|(row, &yi)| yi * linear::dot_mixed(row, &w) - 1.0)
+        .collect()
+}
+
+fn weight_vector(x: &[f32], dim: usize, y: &[f64], alpha: &[f64]) -> Vec<f64> {
+    let mut w = vec![0.0f64; dim];
+    for ((row, &yi), &a) in x.chunks_exact(dim).zip(y).zip(alpha) {
+        if a != 0.0 {
+            for (wk, &v) in w.iter_mut().zip(row) {
+                *wk += yi * a * f64::from(v);
+            }
+        }
+    }
+    w
+}
+
+fn build_model(
+    x: &[f32],
+    dim: usize,
+    y: &[f64],
+    params: &SvmParams,
+    alpha: &[f64],
+    grad: &[f64],
+    iterations: usize,
+) -> SvmModel {
+    let c = params.c;
+    let support: Vec<usize> = (0..y.len()).filter(|&i| alpha[i] > 0.0).collect();
+    let mut vectors = Vec::with_capacity(support.len() * dim);
+    for &i in &support {
+        vectors.extend_from_slice(&x[i * dim..(i + 1) * dim]);
+    }
+    let coef: Vec<f64> = support.iter().map(|&i| y[i] * alpha[i]).collect();
+    let eval = match params.kernel {
+        SvmKernel::Linear => Evaluator::Linear {
+            w: weight_vector(x, dim, y, alpha),
+        },
+        SvmKernel::Rbf { gamma } => Evaluator::Rbf {
+            gamma: gamma as f32,
+            svt: kernel::transpose(&vectors, support.len(), dim),
+            norms: vectors
+                .chunks_exact(dim)
+                .map(|r| kernel::dot(r, r))
+                .collect(),
+            coef: coef.iter().map(|&v| v as f32).collect(),
+        },
+    };
+    SvmModel {
+        kernel: params.kernel,
+        dim,
+        bounded: support.iter().filter(|&&i| alpha[i] >= c).count(),
+        support,
+        vectors,
+        coef,
+        bias: -smo::rho(alpha, grad, y, c),
+        objective: smo::objective(alpha, grad),
+        iterations,
+        eval,
+    }
+}
+
+fn validate(x: &[f32], dim: usize, y: &[f64], params: &SvmParams) -> Result<(), SvmError> {
+    let bad = |m: String| Err(SvmError::InvalidInput(m));
+    if dim == 0 {
+        return bad("dim is 0".into());
+    }
+    if y.is_empty() {
+        return bad("no training samples".into());
+    }
+    if y.len().checked_mul(dim) != Some(x.len()) {
+        return bad(format!(
+            "{} feature values for {} labels of dim {dim}",
+            x.len(),
+            y.len()
+        ));
+    }
+    if let Some(i) = y.iter().position(|&v| v != 1.0 && v != -1.0) {
+        return bad(format!("label {} at row {i} is not +1 or -1", y[i]));
+    }
+    if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+        return bad(format!(
+            "feature {} of row {} is not finite",
+            i % dim,
+            i / dim
+        ));
+    }
+    if !(params.c > 0.0 && params.c.is_finite()) {
+        return bad(format!("C = {} is not positive and finite", params.c));
+    }
+    if !(params.tolerance > 0.0 && params.tolerance.is_finite()) {
+        return bad(format!(
+            "tolerance = {} is not positive and finite",
+            params.tolerance
+        ));
+    }
+    if let SvmKernel::Rbf { gamma } = params.kernel
+        && !(gamma > 0.0 && gamma.is_finite())
+    {
+        return bad(format!("gamma = {gamma} is not positive and finite"));
+    }
+    if y.iter().all(|&v| v == y[0]) {
+        return Err(SvmError::OneClass);
+    }
+    Ok(())
+}

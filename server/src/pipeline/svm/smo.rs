@@ -1,0 +1,257 @@
+//! libsvm's SMO solver for the C-SVC dual (Fan, Chen, Lin 2005, "Working set selection
+//! using second order information"), without shrinking:
+//!
+//! `min 1/2 a^T Q a - e^T a`  subject to  `y^T a = 0`, `0 <= a_i <= C`,
+//!
+//! with `Q_ij = y_i y_j K(x_i, x_j)`. The working set `(i, j)` is chosen by WSS3: `i` the
+//! maximal violator, `j` the candidate of the largest second-order decrease. The two-variable
+//! update, its clipping, the stopping rule `m(a) - M(a) < eps` and the bias rule follow
+//! libsvm's `Solver` line by line (`Q` rows in f32 like libsvm's `Qfloat`, gradient in f64).
+
+use super::kernel::{Gram, RowCache};
+
+/// libsvm's `TAU`: curvature used when `Q_ii + Q_jj - 2 Q_ij` is not positive.
+const TAU: f64 = 1e-12;
+
+/// Result of a dual solve.
+pub(super) struct DualSolution {
+    /// Dual variables.
+    pub alpha: Vec<f64>,
+    /// Gradient `Q a - e` at `alpha`.
+    pub grad: Vec<f64>,
+    /// Iterations (SMO pair updates; the exact linear solver counts its solves).
+    pub iterations: usize,
+}
+
+/// Runs SMO from `a = 0` until the maximal KKT violation is below `eps`, or libsvm's
+/// iteration cap `max(10^7, 100 n)` is reached (then, as libsvm, the current point is kept).
+pub(super) fn solve(gram: &Gram, y: &[f64], c: f64, eps: f64) -> DualSolution {
+    let n = gram.len();
+    let qd = gram.diagonal();
+    let mut cache = RowCache::new(n);
+    let mut alpha = vec![0.0f64; n];
+    let mut grad = vec![-1.0f64; n];
+    let max_iter = 10_000_000usize.max(n.saturating_mul(100));
+    let mut iterations = 0;
+    while iterations < max_iter {
+        let Some((i, j)) = select_working_set(&mut cache, gram, &qd, y, &alpha, &grad, c, eps)
+        else {
+            break;
+        };
+        iterations += 1;
+        let si = cache.fetch(gram, i);
+        let sj = cache.fetch(gram, j);
+        let (qi, qj) = (cache.row(si), cache.row(sj));
+        let (old_i, old_j) = (alpha[i], alpha[j]);
+        let (ai, aj) = pair_update(
+            y[i] != y[j],
+            qd[i],
+            qd[j],
+            f64::from(qi[j]),
+            grad[i],
+            grad[j],
+            old_i,
+            old_j,
+            c,
+        );
+        alpha[i] = ai;
+        alpha[j] = aj;
+        let (di, dj) = (ai - old_i, aj - old_j);
+        for ((g, &a), &b) in grad.iter_mut().zip(qi).zip(qj) {
+            *g += f64::from(a) * di + f64::from(b) * dj;
+        }
+    }
+    DualSolution {
+        alpha,
+        grad,
+        iterations,
+    }
+}
+
+/// WSS3. Returns `None` when the violation `m(a) - M(a)` is below `eps`.
+#[allow(clippy::too_many_arguments)]
+fn select_working_set(
+    cache: &mut RowCache,
+    gram: &Gram,
+    qd: &[f64],
+    y: &[f64],
+    alpha: &[f64],
+    grad: &[f64],
+    c: f64,
+    eps: f64,
+) -> Option<(usize, usize)> {
+    let mut gmax = f64::NEG_INFINITY;
+    let mut i = None;
+    for t in 0..y.len() {
+        if y[t] > 0.0 {
+            if alpha[t] < c && -grad[t] >= gmax {
+                gmax = -grad[t];
+                i = Some(t);
+            }
+        } else if alpha[t] > 0.0 && grad[t] >= gmax {
+            gmax = grad[t];
+            i = Some(t);
+        }
+    }
+    let i = i?;
+    let slot = cache.fetch(gram, i);
+    let qi = cache.row(slot);
+    let mut gmax2 = f64::NEG_INFINITY;
+    let mut best = f64::INFINITY;
+    let mut j = None;
+    for t in 0..y.len() {
+        let (grad_diff, quad) = if y[t] > 0.0 {
+            if alpha[t] <= 0.0 {
+                continue;
+            }
+            gmax2 = gmax2.max(grad[t]);
+            (
+                gmax + grad[t],
+                qd[i] + qd[t] - 2.0 * y[i] * f64::from(qi[t]),
+            )
+        } else {
+            if alpha[t] >= c {
+                continue;
+            }
+            gmax2 = gmax2.max(-grad[t]);
+            (
+                gmax - grad[t],
+                qd[i] + qd[t] + 2.0 * y[i] * f64::from(qi[t]),
+            )
+        };
+        if grad_diff > 0.0 {
+            let obj = -(grad_diff * grad_diff) / if quad > 0.0 { quad } else { TAU };
+            if obj <= best {
+                best = obj;
+                j = Some(t);
+            }
+        }
+    }
+    if gmax + gmax2 < eps {
+        None
+    } else {
+        j.map(|j| (i, j))
+    }
+}
+
+/// libsvm's analytic update of the pair `(i, j)` with equal bounds `[0, c]`.
+#[allow(clippy::too_many_arguments)]
+fn pair_update(
+    opposite: bool,
+    qd_i: f64,
+    qd_j: f64,
+    q_ij: f64,
+    g_i: f64,
+    g_j: f64,
+    mut ai: f64,
+    mut aj: f64,
+    c: f64,
+) -> (f64, f64) {
+    if opposite {
+        let quad = qd_i + qd_j + 2.0 * q_ij;
+        let delta = (-g_i - g_j) / if quad > 0.0 { quad } else { TAU };
+        let diff = ai - aj;
+        ai += delta;
+        aj += delta;
+        if diff > 0.0 {
+            if aj < 0.0 {
+                aj = 0.0;
+                ai = diff;
+            }
+        } else if ai < 0.0 {
+            ai = 0.0;
+            aj = -diff;
+        }
+        if diff > 0.0 {
+            if ai > c {
+                ai = c;
+                aj = c - diff;
+            }
+        } else if aj > c {
+            aj = c;
+            ai = c + diff;
+        }
+    } else {
+        let quad = qd_i + qd_j - 2.0 * q_ij;
+        let delta = (g_i - g_j) / if quad > 0.0 { quad } else { TAU };
+        let sum = ai + aj;
+        ai -= delta;
+        aj += delta;
+        if sum > c {
+            if ai > c {
+                ai = c;
+                aj = sum - c;
+            }
+        } else if aj < 0.0 {
+            aj = 0.0;
+            ai = sum;
+        }
+        if sum > c {
+            if aj > c {
+                aj = c;
+                ai = sum - c;
+            }
+        } else if ai < 0.0 {
+            ai = 0.0;
+            aj = sum;
+        }
+    }
+    (ai, aj)
+}
+
+/// `m(a) - M(a)`: libsvm's maximal KKT violation (0 or less at an exact optimum).
+pub(super) fn max_violation(alpha: &[f64], grad: &[f64], y: &[f64], c: f64) -> f64 {
+    let (mut up, mut low) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
+    for ((&a, &g), &yi) in alpha.iter().zip(grad).zip(y) {
+        let yg = -yi * g;
+        // I_up: a can move so that y_i a_i grows; I_low: so that it shrinks.
+        if (yi > 0.0 && a < c) || (yi < 0.0 && a > 0.0) {
+            up = up.max(yg);
+        }
+        if (yi > 0.0 && a > 0.0) || (yi < 0.0 && a < c) {
+            low = low.max(-yg);
+        }
+    }
+    up + low
+}
+
+/// libsvm's `calculate_rho`: the mean of `y_i G_i` over free variables, or the midpoint of
+/// the feasible interval when none is free. The decision function's bias is `-rho`.
+pub(super) fn rho(alpha: &[f64], grad: &[f64], y: &[f64], c: f64) -> f64 {
+    let (mut ub, mut lb) = (f64::INFINITY, f64::NEG_INFINITY);
+    let (mut free, mut sum) = (0usize, 0.0f64);
+    for ((&a, &g), &yi) in alpha.iter().zip(grad).zip(y) {
+        let yg = yi * g;
+        if a >= c {
+            if yi < 0.0 {
+                ub = ub.min(yg)
+            } else {
+                lb = lb.max(yg)
+            }
+        } else if a <= 0.0 {
+            if yi > 0.0 {
+                ub = ub.min(yg)
+            } else {
+                lb = lb.max(yg)
+            }
+        } else {
+            free += 1;
+            sum += yg;
+        }
+    }
+    if free > 0 {
+        sum / free as f64
+    } else {
+        (ub + lb) / 2.0
+    }
+}
+
+/// Dual objective `1/2 a^T Q a - e^T a` from the gradient: `sum a_i (G_i - 1) / 2`.
+pub(super) fn objective(alpha: &[f64], grad: &[f64]) -> f64 {
+    alpha
+        .iter()
+        .zip(grad)
+        .map(|(a, g)| a * (g - 1.0))
+        .sum::<f64>()
+        / 2.0
+}
