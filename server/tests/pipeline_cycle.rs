@@ -161,8 +161,9 @@ fn an_ordinary_frame_is_classified_near_and_far() {
         }
         let mean_weight = r.feature_weights.iter().sum::<f32>() / 38.0;
         assert!((mean_weight - 1.0).abs() < 1e-4, "{mean_weight}");
-        // The far block (rows ~120..170) is classified from appearance alone.
-        let far_block = |x: usize, y: usize| (205..255).contains(&x) && (130..165).contains(&y);
+        // The far block (rows 113..145) is classified from appearance alone; scored on the
+        // patches wholly inside it.
+        let far_block = |x: usize, y: usize| (210..250).contains(&x) && (120..140).contains(&y);
         let far_ground = |x: usize, y: usize| (130..170).contains(&y) && !(190..=270).contains(&x);
         let mut hits = [0usize; 4];
         for y in 0..H {
