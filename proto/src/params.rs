@@ -210,8 +210,9 @@ params! {
     /// RANSAC random seed; a given seed and frame give the same plane (default 1).
     ransac_seed: u64 = 1,
     /// Largest accepted angle between the plane normal and the camera's down axis, in
-    /// degrees (default 25): walls and car sides are rejected.
-    max_plane_tilt_deg: f64 = 25.0,
+    /// degrees (default 20): walls and car sides are rejected, and so is the slanted face
+    /// of a hedge, which wins on KITTI frame 000001 with a 25 degree bound.
+    max_plane_tilt_deg: f64 = 20.0,
     /// Smallest plausible camera height above the plane in metres (default 0.3).
     camera_height_min_m: f64 = 0.3,
     /// Largest plausible camera height above the plane in metres (default 4.0).

@@ -28,6 +28,9 @@ use rand_chacha::ChaCha8Rng;
 /// Largest number of near-field pixels used to score hypotheses.
 pub const SCORING_SAMPLE: usize = 4096;
 
+/// Hypotheses drawn per scored (plausible) hypothesis, at most.
+pub const DRAWS_PER_ITERATION: u64 = 50;
+
 /// Fewest near-field pixels needed to fit a plane.
 pub const MIN_PLANE_POINTS: usize = 50;
 
@@ -255,7 +258,13 @@ pub fn fit_ground_plane(
         };
     let sample = &scratch.sample;
     let mut best: Option<(Plane, usize)> = None;
-    for _ in 0..config.iterations {
+    // `iterations` counts scored hypotheses. Implausible ones cost a few flops to reject,
+    // so many more are drawn: on a street frame where the road is a tenth of the near
+    // field, one triple in a thousand lies on it.
+    let max_draws = config.iterations as u64 * DRAWS_PER_ITERATION;
+    let (mut scored, mut draws) = (0u32, 0u64);
+    while scored < config.iterations && draws < max_draws {
+        draws += 1;
         let pick = |rng: &mut ChaCha8Rng| {
             let i = sample[rng.random_range(0..sample.len())] as usize;
             (points.u[i] as f64, points.v[i] as f64, points.d[i] as f64)
@@ -267,20 +276,24 @@ pub fn fit_ground_plane(
         if !plausible(&plane) {
             continue;
         }
+        scored += 1;
         let score = count_inliers_sampled(points, sample, &plane, config.inlier_px);
         if best.is_none_or(|(_, s)| score > s) {
             best = Some((plane, score));
         }
     }
     let (mut plane, _) = best?;
-    let mut inliers = 0;
+    let mut inliers = count_inliers_brute_force(points, &plane, config.inlier_px);
+    // Least-squares refits, each kept only while it stays plausible and gains inliers:
+    // near a bush or a kerb a refit can slide off the ground.
     for _ in 0..2 {
-        let (p, k) = refit(points, &plane, config.inlier_px)?;
-        plane = p;
-        inliers = k;
-    }
-    if !plausible(&plane) {
-        return None;
+        match refit(points, &plane, config.inlier_px) {
+            Some((p, k)) if plausible(&p) && k >= inliers => {
+                plane = p;
+                inliers = k;
+            }
+            _ => break,
+        }
     }
     let (camera_height_m, tilt_deg) =
         plane.geometry(width, height, config.focal_px, config.baseline_m)?;
