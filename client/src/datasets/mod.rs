@@ -1,8 +1,18 @@
 //! Datasets: sources of frames with optional hand labels, behind one interface.
 //!
-//! OWNED BY THE DATA HELPER (this file, `mat.rs`, `lagr.rs`, `dir.rs`); `synth/` is the
-//! synth helper's. The trait below is the contract between them.
+//! Three kinds of dataset implement [`Dataset`]:
+//!
+//! - [`lagr::LagrDataset`]: the hand-labeled DARPA LAGR sets (MATLAB v5 files, read by
+//!   [`mat`]);
+//! - [`dir::DirDataset`]: the directory format of DESIGN.md (PNG files and a
+//!   `dataset.toml`), written by [`dir::DirWriter`];
+//! - [`synth::SynthDataset`]: generated scenes mirroring the paper's DS1..DS4.
+//!
+//! `synth/` is the synth helper's; the trait below is the contract between them.
 
+pub mod dir;
+pub mod lagr;
+pub mod mat;
 pub mod synth;
 
 use farsight_proto::{Camera, Frame};
@@ -61,4 +71,29 @@ pub trait Dataset: Send {
     fn camera(&self) -> Camera;
     /// Frame `index` (0-based).
     fn frame(&mut self, index: usize) -> Result<LabeledFrame, DatasetError>;
+    /// Ground-truth disparity of frame `index` (row-major, `width * height`, NaN where
+    /// invalid) when the dataset knows one beyond what the frame itself carries: a dir
+    /// dataset's `disp.png` beside a stereo pair, a synthetic scene's exact disparity.
+    /// Scoring uses it to split the far field from the near field; without it, the
+    /// frame's own disparity (image + disparity frames) is used. Default: `None`.
+    fn reference_disparity(&mut self, index: usize) -> Result<Option<Vec<f32>>, DatasetError> {
+        let _ = index;
+        Ok(None)
+    }
+}
+
+/// A vehicle id for a dataset's frames: its name in lower case, every character other
+/// than ASCII letters, digits, `-` and `_` replaced by `-` (Zenoh key expressions carry it).
+pub fn vehicle_id(dataset_name: &str) -> String {
+    let id: String = dataset_name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c.to_ascii_lowercase()
+            } else {
+                '-'
+            }
+        })
+        .collect();
+    if id.is_empty() { "replay".into() } else { id }
 }

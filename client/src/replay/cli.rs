@@ -1,0 +1,88 @@
+//! What `farsight-replay` does with its parsed arguments.
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use super::args::{ReplayArgs, SynthArgs};
+use super::{FrameProcessor, run_dataset};
+use crate::datasets::Dataset;
+use crate::datasets::dir::write_dataset;
+use crate::datasets::synth::SynthDataset;
+use crate::report::summary::{Summary, summarize};
+use crate::report::{table, write_reports};
+
+fn progress_bar(total: u64, hidden: bool) -> ProgressBar {
+    if hidden {
+        return ProgressBar::hidden();
+    }
+    // Draws on stderr, and only when it is a terminal.
+    let bar = ProgressBar::new(total);
+    if let Ok(style) =
+        ProgressStyle::with_template("{msg:>12} [{bar:32}] {pos}/{len} {elapsed_precise} eta {eta}")
+    {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar
+}
+
+/// Replays every dataset of `args` through `processor`: prints the tables (or, with
+/// `--json`, the JSON summary) on stdout and writes the reports with `--out`.
+pub fn run_replay(
+    args: &ReplayArgs,
+    processor: &mut dyn FrameProcessor,
+) -> anyhow::Result<Summary> {
+    let config = args.config().context("bad parameters")?;
+    let mut datasets: Vec<Box<dyn Dataset>> = Vec::new();
+    for spec in &args.datasets {
+        datasets.push(
+            args.open_dataset(spec)
+                .with_context(|| format!("dataset `{spec}`"))?,
+        );
+    }
+    let frames_of = |d: &dyn Dataset| config.max_frames.map_or(d.len(), |n| n.min(d.len()));
+    let total: usize = datasets
+        .iter()
+        .map(|d| frames_of(d.as_ref()) * config.rows.len())
+        .sum();
+    let bar = progress_bar(total as u64, args.no_progress);
+    let mut runs = Vec::new();
+    for dataset in &mut datasets {
+        bar.set_message(dataset.name().to_owned());
+        let run = run_dataset(dataset.as_mut(), processor, &config, &mut |_| bar.inc(1))
+            .with_context(|| format!("replaying {}", dataset.name()))?;
+        runs.push(run);
+    }
+    bar.finish_and_clear();
+    let summary = summarize(&processor.describe(), &config.params, &config.rows, &runs);
+    if let Some(out) = &args.out {
+        write_reports(out, &summary, &runs)
+            .map_err(|(path, e)| anyhow::anyhow!("{}: {e}", path.display()))?;
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        print!("{}", table::render_text(&summary));
+        if let Some(out) = &args.out {
+            println!("Reports in {}", out.display());
+        }
+    }
+    Ok(summary)
+}
+
+/// Writes the synthetic dataset of `args` as a dir dataset; returns the frames written.
+pub fn run_synth(args: &SynthArgs) -> anyhow::Result<usize> {
+    let mut dataset = SynthDataset::new(args.scenario, args.options());
+    let bar = progress_bar(args.frames as u64, false);
+    bar.set_message(dataset.name().to_owned());
+    let written = write_dataset(&mut dataset, &args.out, None, &mut |n| {
+        bar.set_position(n as u64)
+    })
+    .with_context(|| format!("writing {}", args.out.display()))?;
+    bar.finish_and_clear();
+    println!(
+        "Wrote {written} frames of {} to {}",
+        dataset.name(),
+        args.out.display()
+    );
+    Ok(written)
+}

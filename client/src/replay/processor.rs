@@ -1,0 +1,62 @@
+//! What turns a frame into a result: the service, in-process or over the network.
+
+use std::error::Error;
+
+use farsight_proto::{Frame, FrameResult, Params};
+
+/// Why a frame produced no result.
+#[derive(Debug, thiserror::Error)]
+#[error("{processor}: {source}")]
+pub struct ProcessError {
+    /// The processor that failed, as [`FrameProcessor::describe`] names it.
+    pub processor: String,
+    /// The cause.
+    #[source]
+    pub source: Box<dyn Error + Send + Sync + 'static>,
+}
+
+/// Runs one learning cycle per frame: the embedded pipeline, or a client of a running
+/// service (HTTP or Zenoh) implementing the same trait.
+pub trait FrameProcessor {
+    /// A short description for reports, e.g. `embedded pipeline` or a server address.
+    fn describe(&self) -> String;
+    /// Processes `frame` with `params` (the frame's own overrides apply on top).
+    fn process(&mut self, frame: &Frame, params: &Params) -> Result<FrameResult, ProcessError>;
+}
+
+/// The farsight pipeline run in-process, with its scratch buffers kept across frames.
+#[cfg(feature = "embedded")]
+pub struct EmbeddedProcessor {
+    pipeline: farsight_server::pipeline::Pipeline,
+}
+
+#[cfg(feature = "embedded")]
+impl EmbeddedProcessor {
+    /// A processor with a fresh pipeline.
+    pub fn new() -> Self {
+        EmbeddedProcessor {
+            pipeline: farsight_server::pipeline::Pipeline::new(),
+        }
+    }
+}
+
+#[cfg(feature = "embedded")]
+impl Default for EmbeddedProcessor {
+    fn default() -> Self {
+        EmbeddedProcessor::new()
+    }
+}
+
+#[cfg(feature = "embedded")]
+impl FrameProcessor for EmbeddedProcessor {
+    fn describe(&self) -> String {
+        "embedded pipeline".into()
+    }
+
+    fn process(&mut self, frame: &Frame, params: &Params) -> Result<FrameResult, ProcessError> {
+        self.pipeline.run(frame, params).map_err(|e| ProcessError {
+            processor: self.describe(),
+            source: Box::new(e),
+        })
+    }
+}

@@ -1,0 +1,84 @@
+//! The HTML report: the tables and the overlay figures, one self-contained page that
+//! refers to the overlay PNGs by relative path.
+
+use std::fmt::Write;
+
+use super::summary::Summary;
+use super::table::{block_lines, column_headers, table_specs};
+
+/// Escapes text for HTML.
+pub fn escape(text: &str) -> String {
+    text.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+/// Renders the report page.
+pub fn render(summary: &Summary) -> String {
+    let mut out = String::new();
+    out.push_str(
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">\
+         <title>farsight replay</title><style>\
+         body{font-family:sans-serif;margin:2em}table{border-collapse:collapse;margin-bottom:2em}\
+         td,th{border:1px solid #ccc;padding:4px 8px;text-align:right}\
+         td.l,th.l{text-align:left}tr.c td{background:#eee;text-align:left;font-weight:bold}\
+         figure{margin:0 0 2em 0}img{max-width:100%}\
+         </style></head><body>\n<h1>farsight replay</h1>\n",
+    );
+    let _ = writeln!(
+        out,
+        "<p>Processor: {}. Our numbers, the paper's in brackets. G-means from confusion counts \
+         pooled over each dataset's frames (positive = obstacle); far field = pixels beyond the \
+         near-field range ({} m) or without valid disparity.</p>",
+        escape(&summary.processor),
+        summary.params.near_range_m
+    );
+    let headers = column_headers(summary);
+    for spec in table_specs(summary) {
+        let _ = writeln!(
+            out,
+            "<h2>{}</h2>\n<table>\n<tr><th class=\"l\"></th>",
+            escape(&spec.title)
+        );
+        for h in &headers {
+            let _ = write!(out, "<th>{}</th>", escape(h));
+        }
+        out.push_str("</tr>\n");
+        for row in &spec.rows {
+            let _ = writeln!(
+                out,
+                "<tr class=\"c\"><td colspan=\"{}\">{}</td></tr>",
+                headers.len() + 1,
+                escape(row.caption)
+            );
+            for (label, cells) in block_lines(summary, row.row) {
+                let _ = write!(out, "<tr><td class=\"l\">{}</td>", escape(label));
+                for cell in cells {
+                    let _ = write!(out, "<td>{}</td>", escape(&cell));
+                }
+                out.push_str("</tr>\n");
+            }
+        }
+        out.push_str("</table>\n");
+    }
+    out.push_str(
+        "<h2>Overlays</h2>\n<p>Ground green, obstacle red, unknown dimmed; far field blue.</p>\n",
+    );
+    for dataset in &summary.datasets {
+        for figure in &dataset.overlays {
+            let _ = writeln!(
+                out,
+                "<figure><img src=\"{}\" alt=\"{} {}\"><figcaption>{} {}: {}</figcaption></figure>",
+                escape(&figure.path),
+                escape(&figure.dataset),
+                escape(&figure.frame),
+                escape(&figure.dataset),
+                escape(&figure.frame),
+                escape(&figure.tiles.join(" | "))
+            );
+        }
+    }
+    out.push_str("</body></html>\n");
+    out
+}
