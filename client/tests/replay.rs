@@ -1,0 +1,372 @@
+//! The replay end to end: scoring through a processor with a known answer, the reports it
+//! writes, and the embedded pipeline on the LAGR fixture and a tiny dir dataset.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use common::{TINY_CAMERA, TINY_H, TINY_W, scratch_dir, tiny_frame};
+use farsight_client::datasets::Dataset;
+use farsight_client::datasets::dir::{DirDataset, DirManifest, DirWriter};
+use farsight_client::datasets::lagr::{LAGR_DEFAULT_CAMERA, LagrDataset};
+use farsight_client::replay::{
+    DatasetRun, EmbeddedProcessor, FarFieldSource, FrameProcessor, Outcome, ProcessError,
+    ReplayConfig, Row, run_dataset,
+};
+use farsight_client::report::summary::summarize;
+use farsight_client::report::{table, write_reports};
+use farsight_proto::{
+    FEATURE_NAMES, Frame, FrameImages, FrameResult, GROUND, LabelCounts, Labeling, OBSTACLE,
+    Params, Status, Timings, UNKNOWN, pixels,
+};
+
+/// Classifies the tiny scene by its known ground plane `d = 0.1 * (v - 40)`: obstacle
+/// where the disparity exceeds it by 0.75 px or more, ground elsewhere, unknown without
+/// disparity. Reports 10 support vectors for basic labels and 5 for confidence labels.
+/// Fails on the frame whose `seq` is `fail_seq`.
+struct PlaneProcessor {
+    fail_seq: Option<u64>,
+}
+
+impl FrameProcessor for PlaneProcessor {
+    fn describe(&self) -> String {
+        "plane".into()
+    }
+
+    fn process(&mut self, frame: &Frame, params: &Params) -> Result<FrameResult, ProcessError> {
+        if Some(frame.seq) == self.fail_seq {
+            return Err(ProcessError {
+                processor: self.describe(),
+                source: "refused".into(),
+            });
+        }
+        let FrameImages::Disparity { disparity, .. } = &frame.images else {
+            unreachable!("the tiny dataset has image + disparity frames");
+        };
+        let map = pixels::decode_disparity(disparity, pixels::DEFAULT_MAX_PIXELS).unwrap();
+        let mask = map
+            .data
+            .iter()
+            .enumerate()
+            .map(|(i, &d)| {
+                let plane = 0.1 * ((i / map.width) as f32 - 40.0);
+                if d.is_nan() {
+                    UNKNOWN
+                } else if d >= plane + 0.75 {
+                    OBSTACLE
+                } else {
+                    GROUND
+                }
+            })
+            .collect();
+        Ok(FrameResult {
+            vehicle: frame.vehicle.clone(),
+            seq: frame.seq,
+            status: Status::Ok,
+            degenerate: None,
+            width: map.width as u32,
+            height: map.height as u32,
+            patch_size: 10,
+            patches_x: 16,
+            patches_y: 12,
+            mask,
+            decision_values: vec![0.0; 16 * 12],
+            support_vectors: if params.labeling == Labeling::Basic {
+                10
+            } else {
+                5
+            },
+            feature_names: FEATURE_NAMES.iter().map(|s| s.to_string()).collect(),
+            feature_weights: vec![1.0; FEATURE_NAMES.len()],
+            ground_plane: None,
+            label_counts: LabelCounts::default(),
+            timings_ms: Timings {
+                total: 2.0,
+                ..Timings::default()
+            },
+            skipped_frames: 0,
+        })
+    }
+}
+
+fn write_tiny_dataset(dir: &Path, frames: u32) {
+    let manifest = DirManifest {
+        name: "tiny".into(),
+        camera: TINY_CAMERA,
+        pipeline: BTreeMap::new(),
+    };
+    let mut writer = DirWriter::create(dir, &manifest).unwrap();
+    for seed in 0..frames {
+        writer
+            .write_frame(seed as usize, &tiny_frame(seed + 1), None)
+            .unwrap();
+    }
+}
+
+fn config(rows: Vec<Row>, max_frames: Option<usize>, overlay_dir: Option<&Path>) -> ReplayConfig {
+    ReplayConfig {
+        params: Params::default(),
+        explicit_keys: vec!["labeling".into(), "weighting".into()],
+        rows,
+        max_frames,
+        overlays: 1,
+        overlay_dir: overlay_dir.map(Path::to_owned),
+    }
+}
+
+#[test]
+fn scores_and_reports_match_hand_counts() {
+    let data = scratch_dir("replay-data");
+    let out = scratch_dir("replay-out");
+    write_tiny_dataset(&data, 2);
+    let mut dataset = DirDataset::open(&data).unwrap();
+    let rows = Row::ablation();
+    let mut seen = 0;
+    let run = run_dataset(
+        &mut dataset,
+        &mut PlaneProcessor { fail_seq: None },
+        &config(rows.clone(), None, Some(&out)),
+        &mut |_| seen += 1,
+    )
+    .unwrap();
+    assert_eq!((run.frames, run.records.len(), seen), (2, 6, 6));
+    assert!(
+        run.records
+            .iter()
+            .all(|r| r.far_field_source == FarFieldSource::Frame)
+    );
+
+    let summary = summarize(
+        "plane",
+        &Params::default(),
+        &rows,
+        std::slice::from_ref(&run),
+    );
+    let basic = &summary.datasets[0].rows[0];
+    // Per frame: the box (columns 60..90, rows 50..100) is found down to row 92 (6 px
+    // >= plane + 0.75): 30 x 43 = 1290 TP, 30 x 7 = 210 FN; ground rows 41..120 minus the
+    // box: 79 x 160 - 1500 = 11140 TN. Far field (d < 200 * 0.1 / 7 = 2.857): ground rows
+    // 41..=68 minus the box rows 50..=68: 28 x 160 - 19 x 30 = 3910 pixels, all TN.
+    let all = basic.score.all;
+    assert_eq!(
+        (
+            all.confusion.tp,
+            all.confusion.fn_,
+            all.confusion.tn,
+            all.confusion.fp
+        ),
+        (2 * 1290, 2 * 210, 2 * 11140, 0)
+    );
+    assert_eq!((all.labelled, all.decided), (2 * 12640, 2 * 12640));
+    assert!((basic.g_mean_all.unwrap() - (1290.0f64 / 1500.0).sqrt()).abs() < 1e-12);
+    let far = basic.score.far;
+    assert_eq!(
+        (
+            far.confusion.tn,
+            far.labelled,
+            far.confusion.tp + far.confusion.fn_
+        ),
+        (2 * 3910, 2 * 3910, 0)
+    );
+    assert_eq!(basic.g_mean_far, None);
+    assert_eq!(basic.mean_support_vectors, Some(10.0));
+    assert_eq!(summary.datasets[0].rows[1].mean_support_vectors, Some(5.0));
+    assert_eq!(basic.mean_server_ms, Some(2.0));
+    assert_eq!(summary.datasets[0].far_field_sources.frame, 2);
+
+    // The overlay of the sampled frame: input, labels, far field and three rows.
+    assert_eq!(run.overlays.len(), 1);
+    let figure = &run.overlays[0];
+    assert_eq!(figure.tiles.len(), 6);
+    let png = std::fs::read(out.join(&figure.path)).unwrap();
+    let img = pixels::decode_rgb(
+        &farsight_proto::ImageData::Png { data: png },
+        pixels::DEFAULT_MAX_PIXELS,
+    )
+    .unwrap();
+    assert_eq!((img.width, img.height), (3 * TINY_W + 8, 2 * TINY_H + 4));
+
+    write_reports(&out, &summary, std::slice::from_ref(&run)).unwrap();
+    let csv = std::fs::read_to_string(out.join("frames.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 7);
+    assert!(
+        csv.lines()
+            .nth(1)
+            .unwrap()
+            .starts_with("tiny,000000,0,basic,ok,,10,")
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(json["datasets"][0]["rows"][2]["row"], "confidence+saliency");
+    assert_eq!(
+        json["datasets"][0]["rows"][0]["score"]["all"]["confusion"]["fn"],
+        420
+    );
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(html.contains("Table I.") && html.contains("Table II.") && html.contains(&figure.path));
+    let text = table::render_text(&summary);
+    assert!(
+        text.contains("SSL with confidence-based auto labeling"),
+        "{text}"
+    );
+    assert!(text.contains("92.7%"), "{text}");
+    std::fs::remove_dir_all(&data).unwrap();
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
+fn processor_failures_are_recorded_and_frames_limited() {
+    let data = scratch_dir("replay-fail");
+    write_tiny_dataset(&data, 3);
+    let mut dataset = DirDataset::open(&data).unwrap();
+    let rows = vec![Row::new(Labeling::Basic, farsight_proto::Weighting::None)];
+    let run = run_dataset(
+        &mut dataset,
+        &mut PlaneProcessor { fail_seq: Some(1) },
+        &config(rows.clone(), Some(2), None),
+        &mut |_| {},
+    )
+    .unwrap();
+    assert_eq!(run.records.len(), 2);
+    assert!(matches!(&run.records[1].outcome, Outcome::Error(m) if m.contains("refused")));
+    assert!(run.records[1].score.is_none());
+    let summary = summarize("plane", &Params::default(), &rows, &[run]);
+    let row = &summary.datasets[0].rows[0];
+    assert_eq!((row.ok, row.errors, row.scored), (1, 1, 1));
+    assert!(summary.datasets[0].overlays.is_empty());
+    std::fs::remove_dir_all(&data).unwrap();
+}
+
+/// Every row of every frame came back `ok` with a model, and scores sensibly.
+fn check_embedded_run(run: &DatasetRun, frames: usize, min_g_mean: f64) {
+    assert_eq!(run.records.len(), frames * 3);
+    for record in &run.records {
+        assert_eq!(
+            record.outcome,
+            Outcome::Ok,
+            "{} {}",
+            record.frame,
+            record.row
+        );
+        assert!(
+            record.support_vectors > 0,
+            "{} {}",
+            record.frame,
+            record.row
+        );
+        let score = record.score.unwrap();
+        assert!(
+            score.all.coverage().unwrap() > 0.9,
+            "{} {}: {score:?}",
+            record.frame,
+            record.row
+        );
+        let g = score.all.confusion.g_mean().unwrap();
+        assert!(
+            g > min_g_mean,
+            "{} {}: G-means {g}",
+            record.frame,
+            record.row
+        );
+    }
+}
+
+#[test]
+fn embedded_ablation_on_the_lagr_fixture() {
+    let mut dataset = LagrDataset::open(&common::lagr_fixture(), LAGR_DEFAULT_CAMERA).unwrap();
+    let frames = dataset.len();
+    let run = run_dataset(
+        &mut dataset,
+        &mut EmbeddedProcessor::new(),
+        &config(Row::ablation(), None, None),
+        &mut |_| {},
+    )
+    .unwrap();
+    check_embedded_run(&run, frames, 0.8);
+}
+
+#[test]
+fn embedded_ablation_on_a_tiny_dir_dataset() {
+    let data = scratch_dir("replay-embedded");
+    write_tiny_dataset(&data, 2);
+    let mut dataset = DirDataset::open(&data).unwrap();
+    let run = run_dataset(
+        &mut dataset,
+        &mut EmbeddedProcessor::new(),
+        &config(Row::ablation(), None, None),
+        &mut |_| {},
+    )
+    .unwrap();
+    check_embedded_run(&run, 2, 0.8);
+    std::fs::remove_dir_all(&data).unwrap();
+}
+
+#[test]
+fn the_binary_replays_and_writes_reports() {
+    let data = scratch_dir("replay-bin-data");
+    let out = scratch_dir("replay-bin-out");
+    write_tiny_dataset(&data, 2);
+    let output = std::process::Command::new(env!("CARGO_BIN_EXE_farsight-replay"))
+        .arg(&data)
+        .args([
+            "--ablation",
+            "--frames",
+            "1",
+            "--json",
+            "--no-progress",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let json: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    assert_eq!(json["processor"], "embedded pipeline");
+    assert_eq!(json["datasets"][0]["frames"], 1);
+    assert_eq!(json["datasets"][0]["rows"].as_array().unwrap().len(), 3);
+    for file in ["frames.csv", "summary.json", "report.html"] {
+        assert!(out.join(file).is_file(), "{file}");
+    }
+    assert_eq!(std::fs::read_dir(out.join("overlays")).unwrap().count(), 1);
+    std::fs::remove_dir_all(&data).unwrap();
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
+fn the_binary_rejects_what_is_not_a_dataset() {
+    let empty = scratch_dir("replay-bin-empty");
+    let output = std::process::Command::new(env!("CARGO_BIN_EXE_farsight-replay"))
+        .arg(&empty)
+        .output()
+        .unwrap();
+    assert!(!output.status.success());
+    assert!(String::from_utf8_lossy(&output.stderr).contains("not a dataset"));
+    std::fs::remove_dir_all(&empty).unwrap();
+}
+
+#[test]
+fn the_synth_subcommand_writes_a_dir_dataset() {
+    let out = scratch_dir("replay-synth");
+    let output = std::process::Command::new(env!("CARGO_BIN_EXE_farsight-replay"))
+        .args([
+            "synth", "ds1", "--frames", "2", "--width", "160", "--height", "120", "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let mut dataset = DirDataset::open(&out).unwrap();
+    assert_eq!(dataset.len(), 2);
+    let frame = dataset.frame(1).unwrap();
+    assert_eq!(frame.labels.map(|l| l.len()), Some(160 * 120));
+    std::fs::remove_dir_all(&out).unwrap();
+}
