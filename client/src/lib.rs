@@ -17,8 +17,8 @@
 //! use farsight_client::metrics::{Confusion, score_pixels};
 //!
 //! let score = score_pixels(&[1, 0, 0], &[1, 0, 1], &[false, false, true]);
-//! assert_eq!(score.all.confusion, Confusion { tp: 1, fn_: 0, tn: 1, fp: 1 });
-//! assert_eq!(score.all.confusion.specificity(), Some(0.5));
+//! assert_eq!(score.all, Confusion { tp: 1, fn_: 0, tn: 1, fp: 1, unscored: 0 });
+//! assert_eq!(score.all.specificity(), Some(0.5));
 //! ```
 #![deny(missing_docs)]
 

@@ -10,6 +10,7 @@ use common::{TINY_CAMERA, TINY_H, TINY_W, scratch_dir, tiny_frame};
 use farsight_client::datasets::Dataset;
 use farsight_client::datasets::dir::{DirDataset, DirManifest, DirWriter};
 use farsight_client::datasets::lagr::{LAGR_DEFAULT_CAMERA, LagrDataset};
+use farsight_client::metrics;
 use farsight_client::replay::{
     DatasetRun, EmbeddedProcessor, FarFieldSource, FrameProcessor, Outcome, ProcessError,
     ReplayConfig, Row, run_dataset,
@@ -150,23 +151,14 @@ fn scores_and_reports_match_hand_counts() {
     // 41..=68 minus the box rows 50..=68: 28 x 160 - 19 x 30 = 3910 pixels, all TN.
     let all = basic.score.all;
     assert_eq!(
-        (
-            all.confusion.tp,
-            all.confusion.fn_,
-            all.confusion.tn,
-            all.confusion.fp
-        ),
-        (2 * 1290, 2 * 210, 2 * 11140, 0)
+        (all.tp, all.fn_, all.tn, all.fp, all.unscored),
+        (2 * 1290, 2 * 210, 2 * 11140, 0, 0)
     );
-    assert_eq!((all.labelled, all.decided), (2 * 12640, 2 * 12640));
+    assert_eq!(metrics::labelled(&all), 2 * 12640);
     assert!((basic.g_mean_all.unwrap() - (1290.0f64 / 1500.0).sqrt()).abs() < 1e-12);
     let far = basic.score.far;
     assert_eq!(
-        (
-            far.confusion.tn,
-            far.labelled,
-            far.confusion.tp + far.confusion.fn_
-        ),
+        (far.tn, metrics::labelled(&far), far.tp + far.fn_),
         (2 * 3910, 2 * 3910, 0)
     );
     assert_eq!(basic.g_mean_far, None);
@@ -199,10 +191,7 @@ fn scores_and_reports_match_hand_counts() {
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(json["datasets"][0]["rows"][2]["row"], "confidence+saliency");
-    assert_eq!(
-        json["datasets"][0]["rows"][0]["score"]["all"]["confusion"]["fn"],
-        420
-    );
+    assert_eq!(json["datasets"][0]["rows"][0]["score"]["all"]["fn_"], 420);
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
     assert!(html.contains("Table I.") && html.contains("Table II.") && html.contains(&figure.path));
     let text = table::render_text(&summary);
@@ -262,7 +251,7 @@ fn check_embedded_run(run: &DatasetRun, frames: usize, min_g_mean: f64) {
             record.frame,
             record.row
         );
-        let g = score.all.confusion.g_mean().unwrap();
+        let g = score.all.gmeans().unwrap();
         assert!(
             g > min_g_mean,
             "{} {}: G-means {g}",

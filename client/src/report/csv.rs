@@ -7,7 +7,7 @@
 
 use std::fmt::Write;
 
-use crate::metrics::RegionScore;
+use crate::metrics::{Confusion, labelled};
 use crate::replay::FrameRecord;
 
 /// The header line (without newline).
@@ -24,15 +24,19 @@ pub fn field(text: &str) -> String {
     }
 }
 
-fn region(out: &mut String, r: Option<&RegionScore>) {
-    match r {
-        Some(r) => {
-            let c = r.confusion;
-            let g = c.g_mean().map_or(String::new(), |g| format!("{g:.6}"));
+fn region(out: &mut String, c: Option<&Confusion>) {
+    match c {
+        Some(c) => {
+            let g = c.gmeans().map_or(String::new(), |g| format!("{g:.6}"));
             let _ = write!(
                 out,
                 ",{},{},{},{},{},{},{g}",
-                c.tp, c.fn_, c.tn, c.fp, r.labelled, r.decided
+                c.tp,
+                c.fn_,
+                c.tn,
+                c.fp,
+                labelled(c),
+                labelled(c) - c.unscored
             );
         }
         None => out.push_str(",,,,,,,"),

@@ -138,7 +138,7 @@ pub fn summarize(processor: &str, params: &Params, rows: &[Row], runs: &[Dataset
                     let scores: Vec<FrameScore> = records.iter().filter_map(|r| r.score).collect();
                     let mut score = FrameScore::default();
                     for s in &scores {
-                        score.add(s);
+                        score.merge(s);
                     }
                     let paper = column.and_then(|c| paper_row(&row.name).map(|p| p[c]));
                     RowSummary {
@@ -149,18 +149,14 @@ pub fn summarize(processor: &str, params: &Params, rows: &[Row], runs: &[Dataset
                         degenerate: count(|o| matches!(o, Outcome::Degenerate(_))),
                         errors: count(|o| matches!(o, Outcome::Error(_))),
                         scored: scores.len(),
-                        g_mean_all: score.all.confusion.g_mean(),
-                        g_mean_far: score.far.confusion.g_mean(),
-                        sensitivity_all: score.all.confusion.sensitivity(),
-                        specificity_all: score.all.confusion.specificity(),
+                        g_mean_all: score.all.gmeans(),
+                        g_mean_far: score.far.gmeans(),
+                        sensitivity_all: score.all.sensitivity(),
+                        specificity_all: score.all.specificity(),
                         coverage_all: score.all.coverage(),
                         coverage_far: score.far.coverage(),
-                        mean_frame_g_mean_all: mean(
-                            scores.iter().filter_map(|s| s.all.confusion.g_mean()),
-                        ),
-                        mean_frame_g_mean_far: mean(
-                            scores.iter().filter_map(|s| s.far.confusion.g_mean()),
-                        ),
+                        mean_frame_g_mean_all: mean(scores.iter().filter_map(|s| s.all.gmeans())),
+                        mean_frame_g_mean_far: mean(scores.iter().filter_map(|s| s.far.gmeans())),
                         mean_support_vectors: mean(
                             answered.iter().map(|r| r.support_vectors as f64),
                         ),
