@@ -60,6 +60,15 @@ fn image_and_disparity_frames_round_trip() {
         }
     }
     assert!(dataset.reference_disparity(0).unwrap().is_none());
+    // A copy keeps the overrides in its manifest.
+    let copy_dir = scratch_dir("dir-roundtrip-copy");
+    assert_eq!(
+        write_dataset(&mut dataset, &copy_dir, None, &mut |_| {}).unwrap(),
+        2
+    );
+    let copy = DirDataset::open(&copy_dir).unwrap();
+    assert_eq!(copy.manifest().pipeline, overrides);
+    std::fs::remove_dir_all(&copy_dir).unwrap();
     assert!(matches!(
         dataset.frame(2),
         Err(DatasetError::OutOfRange { index: 2, len: 2 })

@@ -390,6 +390,7 @@ fn write_colour(path: &Path, image: &ImageData) -> Result<(usize, usize), Datase
 
 /// Copies the first `frames` frames of `dataset` (all when `None`) into a new `dir`
 /// dataset at `dir`, with its reference disparities; calls `progress` after each frame.
+/// The first frame's parameter overrides become the manifest's `[pipeline]` table.
 /// Returns the number of frames written.
 pub fn write_dataset(
     dataset: &mut dyn Dataset,
@@ -397,15 +398,26 @@ pub fn write_dataset(
     frames: Option<usize>,
     progress: &mut dyn FnMut(usize),
 ) -> Result<usize, DatasetError> {
+    let count = frames.map_or(dataset.len(), |n| n.min(dataset.len()));
+    let mut first = if count > 0 {
+        Some(dataset.frame(0)?)
+    } else {
+        None
+    };
     let manifest = DirManifest {
         name: dataset.name().to_owned(),
         camera: dataset.camera(),
-        pipeline: BTreeMap::new(),
+        pipeline: first
+            .as_ref()
+            .map(|f| f.frame.overrides.clone())
+            .unwrap_or_default(),
     };
     let mut writer = DirWriter::create(dir, &manifest)?;
-    let count = frames.map_or(dataset.len(), |n| n.min(dataset.len()));
     for index in 0..count {
-        let frame = dataset.frame(index)?;
+        let frame = match first.take() {
+            Some(frame) => frame,
+            None => dataset.frame(index)?,
+        };
         let reference = dataset.reference_disparity(index)?;
         writer.write_frame(index, &frame, reference.as_deref())?;
         progress(index + 1);
