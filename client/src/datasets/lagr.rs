@@ -113,36 +113,32 @@ pub fn parse_lagr(bytes: &[u8]) -> Result<LagrFrame, String> {
         plane(l)?;
     }
 
+    // Column-major (x fastest, then y, then channel) to row-major interleaved RGB.
     let n = width * height;
-    let to_u8 = image_to_u8(image);
+    let bytes = image_to_u8(image);
     let mut rgb = vec![0u8; n * 3];
-    for c in 0..3 {
-        for y in 0..height {
-            for x in 0..width {
-                rgb[(y * width + x) * 3 + c] = to_u8(x + width * (y + height * c));
-            }
+    for (c, plane) in bytes.chunks_exact(n).enumerate() {
+        for (dst, &v) in rgb[c..].iter_mut().step_by(3).zip(plane) {
+            *dst = v;
         }
     }
-    let mut disp = vec![f32::NAN; n];
-    for y in 0..height {
-        for x in 0..width {
-            let i = x + width * y;
-            let d = disparity.values.get_f64(i) as f32;
-            let flagged = valid.is_none_or(|v| v.values.get_f64(i) != 0.0);
+    // `W x H` arrays stored x-fastest are already row-major.
+    let values = disparity.values.to_f64();
+    let flags = valid.map(|v| v.values.to_f64());
+    let disp = values
+        .iter()
+        .enumerate()
+        .map(|(i, &d)| {
+            let flagged = flags.as_ref().is_none_or(|f| f[i] != 0.0);
+            let d = d as f32;
             if flagged && d.is_finite() && d > 0.0 {
-                disp[y * width + x] = d;
+                d
+            } else {
+                f32::NAN
             }
-        }
-    }
-    let labels = labels.map(|l| {
-        let mut out = vec![UNKNOWN; n];
-        for y in 0..height {
-            for x in 0..width {
-                out[y * width + x] = label_code(l.values.get_f64(x + width * y));
-            }
-        }
-        out
-    });
+        })
+        .collect();
+    let labels = labels.map(|l| l.values.to_f64().into_iter().map(label_code).collect());
     Ok(LagrFrame {
         width,
         height,
@@ -163,28 +159,24 @@ fn label_code(value: f64) -> u8 {
     }
 }
 
-/// How an image array's values become bytes, by class, following MATLAB's image
-/// conventions: `uint8` as is; `uint16` scaled by 255/65535 (`im2uint8`); other integer
-/// classes clamped to 0..=255; `single`/`double` scaled by 255 when every value lies in
-/// [0, 1] (MATLAB's range for floating-point images), else rounded and clamped.
-pub fn image_to_u8(array: &MatArray) -> Box<dyn Fn(usize) -> u8 + '_> {
-    let values = &array.values;
-    if let (MatClass::Uint8, MatValues::U8(v)) = (array.class, values) {
-        return Box::new(move |i| v[i]);
+/// An image array's values as bytes, in its own (column-major) order, following MATLAB's
+/// image conventions: `uint8` as is; `uint16` scaled by 255/65535 (`im2uint8`); other
+/// integer classes clamped to 0..=255; `single`/`double` scaled by 255 when every value
+/// lies in [0, 1] (MATLAB's range for floating-point images), else rounded and clamped.
+pub fn image_to_u8(array: &MatArray) -> Vec<u8> {
+    if let (MatClass::Uint8, MatValues::U8(v)) = (array.class, &array.values) {
+        return v.clone();
     }
-    let clamp = |x: f64| x.round().clamp(0.0, 255.0) as u8;
-    match array.class {
-        MatClass::Uint16 => Box::new(move |i| clamp(values.get_f64(i) * 255.0 / 65535.0)),
-        c if c.is_float() => {
-            let unit = (0..values.len()).all(|i| {
-                let x = values.get_f64(i);
-                (0.0..=1.0).contains(&x)
-            });
-            let scale = if unit { 255.0 } else { 1.0 };
-            Box::new(move |i| clamp(values.get_f64(i) * scale))
-        }
-        _ => Box::new(move |i| clamp(values.get_f64(i))),
-    }
+    let values = array.values.to_f64();
+    let scale = match array.class {
+        MatClass::Uint16 => 255.0 / 65535.0,
+        c if c.is_float() && values.iter().all(|x| (0.0..=1.0).contains(x)) => 255.0,
+        _ => 1.0,
+    };
+    values
+        .iter()
+        .map(|&x| (x * scale).round().clamp(0.0, 255.0) as u8)
+        .collect()
 }
 
 /// A LAGR folder of `frame*.mat` files, read one file per frame.
@@ -295,5 +287,88 @@ impl Dataset for LagrDataset {
             },
             labels: lagr.labels,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `(class code, name, dims, miTYPE, data)` of one array.
+    type Spec<'a> = (u32, &'a str, &'a [i32], u32, Vec<u8>);
+
+    /// A little-endian MAT-file of the given arrays.
+    fn mat_file(arrays: &[Spec<'_>]) -> Vec<u8> {
+        let element = |kind: u32, data: &[u8]| {
+            let mut e = kind.to_le_bytes().to_vec();
+            e.extend_from_slice(&(data.len() as u32).to_le_bytes());
+            e.extend_from_slice(data);
+            e.resize(e.len().div_ceil(8) * 8, 0);
+            e
+        };
+        let mut out = vec![b' '; 116];
+        out.extend_from_slice(&[0; 8]);
+        out.extend_from_slice(&[0, 1]);
+        out.extend_from_slice(b"IM");
+        for (class, name, dims, kind, data) in arrays {
+            let mut m = element(6, &[*class as u8, 0, 0, 0, 0, 0, 0, 0]);
+            let dims: Vec<u8> = dims.iter().flat_map(|d| d.to_le_bytes()).collect();
+            m.extend(element(5, &dims));
+            m.extend(element(1, name.as_bytes()));
+            m.extend(element(*kind, data));
+            out.extend(element(14, &m));
+        }
+        out
+    }
+
+    #[test]
+    fn other_classes_and_no_validity_array() {
+        // A 2x1 image: double in [0, 1] (class 6, miDOUBLE 9), column-major R R G G B B.
+        let rgb: Vec<u8> = [1.0f64, 0.0, 0.5, 0.0, 0.0, 1.0]
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
+        // int16 disparity (class 10, miINT16 3): 5 and -1; labels int8 (class 8, miINT8 1).
+        let disparity: Vec<u8> = [5i16, -1].iter().flat_map(|v| v.to_le_bytes()).collect();
+        let file = mat_file(&[
+            (6, IMAGE, &[2, 1, 3], 9, rgb),
+            (10, DISPARITY, &[2, 1], 3, disparity),
+            (8, LABELS, &[2, 1], 1, vec![1, 7]),
+        ]);
+        let frame = parse_lagr(&file).unwrap();
+        assert_eq!((frame.width, frame.height), (2, 1));
+        assert_eq!(frame.rgb, vec![255, 128, 0, 0, 0, 255]);
+        assert_eq!(frame.disparity[0], 5.0);
+        assert!(
+            frame.disparity[1].is_nan(),
+            "<= 0 is invalid without a validity array"
+        );
+        assert_eq!(frame.labels, Some(vec![OBSTACLE, UNKNOWN]));
+    }
+
+    #[test]
+    fn integer_images_follow_matlab_conventions() {
+        let array = |class, values| MatArray {
+            name: IMAGE.into(),
+            class,
+            logical: false,
+            dims: vec![3, 1, 1],
+            values,
+        };
+        let u16s = array(MatClass::Uint16, MatValues::U16(vec![0, 65535, 32896]));
+        assert_eq!(image_to_u8(&u16s), vec![0, 255, 128]);
+        let doubles = array(MatClass::Double, MatValues::F64(vec![0.0, 254.6, 300.0]));
+        assert_eq!(image_to_u8(&doubles), vec![0, 255, 255]);
+        let ints = array(MatClass::Int32, MatValues::I32(vec![-5, 17, 999]));
+        assert_eq!(image_to_u8(&ints), vec![0, 17, 255]);
+    }
+
+    #[test]
+    fn mismatched_or_missing_arrays_are_errors() {
+        let image = (9, IMAGE, &[2, 1, 3][..], 2, vec![0u8; 6]);
+        let missing = mat_file(std::slice::from_ref(&image));
+        assert!(parse_lagr(&missing).unwrap_err().contains(DISPARITY));
+        let wrong = mat_file(&[image, (9, DISPARITY, &[1, 2], 2, vec![1, 1])]);
+        assert!(parse_lagr(&wrong).unwrap_err().contains("expected 2 x 1"));
     }
 }
