@@ -23,7 +23,7 @@ use farsight_proto::{
 };
 
 /// Classifies the tiny scene by its known ground plane `d = 0.1 * (v - 40)`: obstacle
-/// where the disparity exceeds it by 0.75 px or more, ground elsewhere, unknown without
+/// where the disparity exceeds it by 2.45 px or more, ground elsewhere, unknown without
 /// disparity. Reports 10 support vectors for basic labels and 5 for confidence labels.
 /// Fails on the frame whose `seq` is `fail_seq`.
 struct PlaneProcessor {
@@ -54,7 +54,7 @@ impl FrameProcessor for PlaneProcessor {
                 let plane = 0.1 * ((i / map.width) as f32 - 40.0);
                 if d.is_nan() {
                     UNKNOWN
-                } else if d >= plane + 0.75 {
+                } else if d >= plane + 2.45 {
                     OBSTACLE
                 } else {
                     GROUND
@@ -145,17 +145,17 @@ fn scores_and_reports_match_hand_counts() {
         std::slice::from_ref(&run),
     );
     let basic = &summary.datasets[0].rows[0];
-    // Per frame: the box (columns 60..90, rows 50..100) is found down to row 92 (6 px
-    // >= plane + 0.75): 30 x 43 = 1290 TP, 30 x 7 = 210 FN; ground rows 41..120 minus the
+    // Per frame: the box (columns 60..90, rows 50..100) is found down to row 95 (8 px
+    // >= plane + 2.45, whatever the 0.04 px noise): 30 x 46 = 1380 TP, 30 x 4 = 120 FN; ground rows 41..120 minus the
     // box: 79 x 160 - 1500 = 11140 TN. Far field (d < 200 * 0.1 / 7 = 2.857): ground rows
     // 41..=68 minus the box rows 50..=68: 28 x 160 - 19 x 30 = 3910 pixels, all TN.
     let all = basic.score.all;
     assert_eq!(
         (all.tp, all.fn_, all.tn, all.fp, all.unscored),
-        (2 * 1290, 2 * 210, 2 * 11140, 0, 0)
+        (2 * 1380, 2 * 120, 2 * 11140, 0, 0)
     );
     assert_eq!(metrics::labelled(&all), 2 * 12640);
-    assert!((basic.g_mean_all.unwrap() - (1290.0f64 / 1500.0).sqrt()).abs() < 1e-12);
+    assert!((basic.g_mean_all.unwrap() - (1380.0f64 / 1500.0).sqrt()).abs() < 1e-12);
     let far = basic.score.far;
     assert_eq!(
         (far.tn, metrics::labelled(&far), far.tp + far.fn_),
@@ -191,7 +191,7 @@ fn scores_and_reports_match_hand_counts() {
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(json["datasets"][0]["rows"][2]["row"], "confidence+saliency");
-    assert_eq!(json["datasets"][0]["rows"][0]["score"]["all"]["fn_"], 420);
+    assert_eq!(json["datasets"][0]["rows"][0]["score"]["all"]["fn_"], 240);
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
     assert!(html.contains("Table I.") && html.contains("Table II.") && html.contains(&figure.path));
     let text = table::render_text(&summary);
@@ -199,7 +199,7 @@ fn scores_and_reports_match_hand_counts() {
         text.contains("SSL with confidence-based auto labeling"),
         "{text}"
     );
-    assert!(text.contains("92.7%"), "{text}");
+    assert!(text.contains("95.9%"), "{text}");
     std::fs::remove_dir_all(&data).unwrap();
     std::fs::remove_dir_all(&out).unwrap();
 }

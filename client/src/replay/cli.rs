@@ -1,5 +1,7 @@
 //! What `farsight-replay` does with its parsed arguments.
 
+use std::io::Write;
+
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -10,6 +12,15 @@ use crate::datasets::dir::write_dataset;
 use crate::datasets::synth::SynthDataset;
 use crate::report::summary::{Summary, summarize};
 use crate::report::{table, write_reports};
+
+/// Writes `text` to stdout; a closed pipe (`| head`) is not an error.
+fn print_stdout(text: &str) -> std::io::Result<()> {
+    let mut out = std::io::stdout().lock();
+    match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        other => other,
+    }
+}
 
 fn progress_bar(total: u64, hidden: bool) -> ProgressBar {
     if hidden {
@@ -58,14 +69,16 @@ pub fn run_replay(
         write_reports(out, &summary, &runs)
             .map_err(|(path, e)| anyhow::anyhow!("{}: {e}", path.display()))?;
     }
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+    let text = if args.json {
+        serde_json::to_string_pretty(&summary)? + "\n"
     } else {
-        print!("{}", table::render_text(&summary));
+        let mut text = table::render_text(&summary);
         if let Some(out) = &args.out {
-            println!("Reports in {}", out.display());
+            text += &format!("Reports in {}\n", out.display());
         }
-    }
+        text
+    };
+    print_stdout(&text)?;
     Ok(summary)
 }
 
@@ -79,10 +92,10 @@ pub fn run_synth(args: &SynthArgs) -> anyhow::Result<usize> {
     })
     .with_context(|| format!("writing {}", args.out.display()))?;
     bar.finish_and_clear();
-    println!(
-        "Wrote {written} frames of {} to {}",
+    print_stdout(&format!(
+        "Wrote {written} frames of {} to {}\n",
         dataset.name(),
         args.out.display()
-    );
+    ))?;
     Ok(written)
 }

@@ -36,8 +36,8 @@ pub const TINY_W: usize = 160;
 pub const TINY_H: usize = 120;
 
 /// A small outdoor-like scene: sky above row 40 (no disparity, unknown label), a textured
-/// green ground plane `d = 0.1 * (v - 40)` below it, and a red box (an obstacle standing
-/// on the ground at disparity 6) in columns 60..90, rows 50..100. `seed` varies the
+/// green ground plane `d = 0.1 * (v - 40)` below it (disparities carry up to 0.04 px of noise), and a red box (an obstacle at
+/// disparity 8, 2 px or more above the ground's) in columns 60..90, rows 50..100. `seed` varies the
 /// texture. Returns `(rgb, disparity, labels)`.
 pub fn tiny_scene(seed: u32) -> (Vec<u8>, Vec<f32>, Vec<u8>) {
     let n = TINY_W * TINY_H;
@@ -53,14 +53,16 @@ pub fn tiny_scene(seed: u32) -> (Vec<u8>, Vec<f32>, Vec<u8>) {
         for u in 0..TINY_W {
             let i = v * TINY_W + u;
             let jitter = noise();
+            // Stereo-like disparity noise in [-0.04, 0.04] px.
+            let d_noise = noise() as f32 * 0.004;
             let shade = |c: i32| (c + jitter).clamp(0, 255) as u8;
             let in_box = (60..90).contains(&u) && (50..100).contains(&v);
             let (colour, d, label) = if in_box {
-                ([shade(190), shade(40), shade(30)], 6.0, 1)
+                ([shade(190), shade(40), shade(30)], 8.0 + d_noise, 1)
             } else if v > 40 {
                 (
                     [shade(70), shade(130), shade(50)],
-                    0.1 * (v as f32 - 40.0),
+                    0.1 * (v as f32 - 40.0) + d_noise,
                     0,
                 )
             } else {
