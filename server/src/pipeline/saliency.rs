@@ -31,7 +31,7 @@
 /// If `dim == 0` or `features.len()` is not a multiple of `dim`.
 pub fn scale_positive(features: &mut [f32], dim: usize) {
     assert!(
-        dim > 0 && features.len() % dim == 0,
+        dim > 0 && features.len().is_multiple_of(dim),
         "features must be whole rows of dim values"
     );
     let mut min = vec![f32::INFINITY; dim];

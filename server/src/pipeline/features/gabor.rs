@@ -226,7 +226,7 @@ impl GaborPyramid {
 /// 2x2 box decimation with clamped coordinates (see the module doc).
 #[inline(always)]
 fn decimate(src: &[f32], sw: usize, sh: usize, dst: &mut Vec<f32>, dw: usize, dh: usize) {
-    dst.clear();
+    // Every element is overwritten: resizing without clearing skips a fill.
     dst.resize(dw * dh, 0.0);
     if dw == 0 || dh == 0 {
         return;
@@ -253,100 +253,112 @@ fn filter_level(
     ring: &mut Vec<f32>,
     magnitude: &mut Vec<f32>,
 ) {
-    magnitude.clear();
+    // Every element is overwritten below: resizing without clearing skips a fill.
     magnitude.resize(GABOR_ORIENTATIONS * w * h, 0.0);
     if w == 0 || h == 0 {
         return;
     }
-    pad.clear();
-    pad.resize(w + 2 * RADIUS, 0.0);
-    ring.clear();
-    ring.resize(RING * ROW_PLANES * w, 0.0);
+    // Ring rows are padded to whole blocks so every block loop has a constant trip
+    // count; the padding columns hold clamped values and are never output.
+    let stride = w.next_multiple_of(BLOCK);
+    pad.resize(stride + 2 * RADIUS, 0.0);
+    ring.resize(RING * ROW_PLANES * stride, 0.0);
     let mut next_row = 0;
     for y in 0..h {
         while next_row <= (y + RADIUS).min(h - 1) {
-            row_pass(&src[next_row * w..][..w], taps, pad, ring, next_row % RING);
+            let slot = &mut ring[(next_row % RING) * ROW_PLANES * stride..][..ROW_PLANES * stride];
+            row_pass(&src[next_row * w..][..w], taps, pad, slot);
             next_row += 1;
         }
         column_pass(y, w, h, taps, ring, magnitude);
     }
 }
 
-/// The five row responses of one source row into ring slot `slot`
-/// (`ring[(slot * 5 + p) * w..][..w]`, planes `p`: `G`, `G cos`, `G sin` axis, `G cos`,
-/// `G sin` diagonal).
+/// The five row responses of one source row into one ring slot (`slot[p * stride..]`,
+/// planes `p`: `G`, `G cos`, `G sin` axis, `G cos`, `G sin` diagonal).
 #[inline(always)]
-fn row_pass(row: &[f32], taps: &Taps, pad: &mut [f32], ring: &mut [f32], slot: usize) {
+fn row_pass(row: &[f32], taps: &Taps, pad: &mut [f32], slot: &mut [f32]) {
     let w = row.len();
+    let stride = slot.len() / ROW_PLANES;
     pad[..RADIUS].fill(row[0]);
     pad[RADIUS..RADIUS + w].copy_from_slice(row);
     pad[RADIUS + w..].fill(row[w - 1]);
-    for x0 in (0..w).step_by(BLOCK) {
-        let n = BLOCK.min(w - x0);
-        let mut acc = [[0.0f32; BLOCK]; ROW_PLANES];
-        let centre = &pad[RADIUS + x0..][..n];
-        for i in 0..n {
-            acc[0][i] = taps.g[0] * centre[i];
-            acc[1][i] = taps.cos_axis[0] * centre[i];
-            acc[3][i] = taps.cos_diag[0] * centre[i];
-        }
+    for x0 in (0..stride).step_by(BLOCK) {
+        let centre: &[f32; BLOCK] = block(pad, RADIUS + x0);
+        let mut g_acc: [f32; BLOCK] = std::array::from_fn(|i| taps.g[0] * centre[i]);
+        let mut ca_acc: [f32; BLOCK] = std::array::from_fn(|i| taps.cos_axis[0] * centre[i]);
+        let mut cd_acc: [f32; BLOCK] = std::array::from_fn(|i| taps.cos_diag[0] * centre[i]);
+        // Odd kernels vanish at the centre.
+        let mut sa_acc = [0.0f32; BLOCK];
+        let mut sd_acc = [0.0f32; BLOCK];
         for t in 1..=RADIUS {
-            let hi = &pad[RADIUS + x0 + t..][..n];
-            let lo = &pad[RADIUS + x0 - t..][..n];
+            let hi = block(pad, RADIUS + x0 + t);
+            let lo = block(pad, RADIUS + x0 - t);
             let (g, ca, sa) = (taps.g[t], taps.cos_axis[t], taps.sin_axis[t]);
             let (cd, sd) = (taps.cos_diag[t], taps.sin_diag[t]);
-            for i in 0..n {
+            for i in 0..BLOCK {
                 let even = hi[i] + lo[i];
                 let odd = hi[i] - lo[i];
-                acc[0][i] += g * even;
-                acc[1][i] += ca * even;
-                acc[2][i] += sa * odd;
-                acc[3][i] += cd * even;
-                acc[4][i] += sd * odd;
+                g_acc[i] += g * even;
+                ca_acc[i] += ca * even;
+                sa_acc[i] += sa * odd;
+                cd_acc[i] += cd * even;
+                sd_acc[i] += sd * odd;
             }
         }
-        for (p, a) in acc.iter().enumerate() {
-            ring[(slot * ROW_PLANES + p) * w + x0..][..n].copy_from_slice(&a[..n]);
+        for (p, acc) in [g_acc, ca_acc, sa_acc, cd_acc, sd_acc].iter().enumerate() {
+            slot[p * stride + x0..][..BLOCK].copy_from_slice(acc);
         }
     }
+}
+
+/// The [`BLOCK`] values of `s` from `start`.
+#[inline(always)]
+fn block(s: &[f32], start: usize) -> &[f32; BLOCK] {
+    s[start..start + BLOCK]
+        .try_into()
+        .expect("slice of BLOCK elements")
 }
 
 /// Column correlations of the ring around row `y`, then the four magnitudes of row `y`.
 #[inline(always)]
 fn column_pass(y: usize, w: usize, h: usize, taps: &Taps, ring: &[f32], magnitude: &mut [f32]) {
-    let row = |src_row: usize, p: usize, x0: usize, n: usize| -> &[f32] {
-        &ring[((src_row % RING) * ROW_PLANES + p) * w + x0..][..n]
-    };
-    for x0 in (0..w).step_by(BLOCK) {
-        let n = BLOCK.min(w - x0);
-        // Accumulators: blur, G-row x (cos, sin) axis column (90 degrees),
+    let stride = w.next_multiple_of(BLOCK);
+    // Ring offsets of the source rows `y + t` and `y - t` (clamped), `t = 0..=R`.
+    let base = |r: usize| (r % RING) * ROW_PLANES * stride;
+    let up: [usize; TAPS] = std::array::from_fn(|t| base((y + t).min(h - 1)));
+    let down: [usize; TAPS] = std::array::from_fn(|t| base(y.saturating_sub(t)));
+    let row = |base: usize, p: usize, x0: usize| block(ring, base + p * stride + x0);
+    for x0 in (0..stride).step_by(BLOCK) {
+        // Accumulators: blur, G row x (cos, sin) axis column (90 degrees),
         // (cos, sin) axis row x G column (0 degrees), and the four diagonal products
         // cos-row x cos-col, sin x sin, cos x sin, sin x cos.
-        let mut blur = [0.0f32; BLOCK];
-        let [mut v_re, mut v_im, mut h_re, mut h_im] = [[0.0f32; BLOCK]; 4];
-        let [mut cc, mut ss, mut cs, mut sc] = [[0.0f32; BLOCK]; 4];
-        {
-            let (rg, rca, rsa) = (row(y, 0, x0, n), row(y, 1, x0, n), row(y, 2, x0, n));
-            let (rcd, rsd) = (row(y, 3, x0, n), row(y, 4, x0, n));
-            for i in 0..n {
-                blur[i] = taps.g[0] * rg[i];
-                v_re[i] = taps.cos_axis[0] * rg[i];
-                h_re[i] = taps.g[0] * rca[i];
-                h_im[i] = taps.g[0] * rsa[i];
-                cc[i] = taps.cos_diag[0] * rcd[i];
-                sc[i] = taps.cos_diag[0] * rsd[i];
-            }
-        }
+        let (rg, rca, rsa, rcd, rsd) = (
+            row(up[0], 0, x0),
+            row(up[0], 1, x0),
+            row(up[0], 2, x0),
+            row(up[0], 3, x0),
+            row(up[0], 4, x0),
+        );
+        let (g0, c0) = (taps.g[0], taps.cos_axis[0]);
+        let mut blur: [f32; BLOCK] = std::array::from_fn(|i| g0 * rg[i]);
+        let mut v_re: [f32; BLOCK] = std::array::from_fn(|i| c0 * rg[i]);
+        let mut h_re: [f32; BLOCK] = std::array::from_fn(|i| g0 * rca[i]);
+        let mut h_im: [f32; BLOCK] = std::array::from_fn(|i| g0 * rsa[i]);
+        let mut cc: [f32; BLOCK] = std::array::from_fn(|i| taps.cos_diag[0] * rcd[i]);
+        let mut sc: [f32; BLOCK] = std::array::from_fn(|i| taps.cos_diag[0] * rsd[i]);
+        // Products with an odd column kernel vanish at the centre.
+        let (mut v_im, mut cs, mut ss) = ([0.0f32; BLOCK], [0.0f32; BLOCK], [0.0f32; BLOCK]);
         for t in 1..=RADIUS {
-            let (up, down) = ((y + t).min(h - 1), y.saturating_sub(t));
-            let (g_u, g_d) = (row(up, 0, x0, n), row(down, 0, x0, n));
-            let (ca_u, ca_d) = (row(up, 1, x0, n), row(down, 1, x0, n));
-            let (sa_u, sa_d) = (row(up, 2, x0, n), row(down, 2, x0, n));
-            let (cd_u, cd_d) = (row(up, 3, x0, n), row(down, 3, x0, n));
-            let (sd_u, sd_d) = (row(up, 4, x0, n), row(down, 4, x0, n));
+            let (up, down) = (up[t], down[t]);
+            let (g_u, g_d) = (row(up, 0, x0), row(down, 0, x0));
+            let (ca_u, ca_d) = (row(up, 1, x0), row(down, 1, x0));
+            let (sa_u, sa_d) = (row(up, 2, x0), row(down, 2, x0));
+            let (cd_u, cd_d) = (row(up, 3, x0), row(down, 3, x0));
+            let (sd_u, sd_d) = (row(up, 4, x0), row(down, 4, x0));
             let (g, ca, sa) = (taps.g[t], taps.cos_axis[t], taps.sin_axis[t]);
             let (cd, sd) = (taps.cos_diag[t], taps.sin_diag[t]);
-            for i in 0..n {
+            for i in 0..BLOCK {
                 let (g_even, g_odd) = (g_u[i] + g_d[i], g_u[i] - g_d[i]);
                 blur[i] += g * g_even;
                 v_re[i] += ca * g_even;
@@ -361,28 +373,24 @@ fn column_pass(y: usize, w: usize, h: usize, taps: &Taps, ring: &[f32], magnitud
                 ss[i] += sd * s_odd;
             }
         }
-        let plane = w * h;
-        let out = |o: usize| y * w + x0 + o * plane;
+        // `stride - BLOCK < w`, so every block has output pixels.
+        let n = BLOCK.min(w - x0);
         let (ka, kd) = (taps.dc_axis, taps.dc_diag);
-        // 0 degrees: (cos + i sin) row x G column.
-        let m = &mut magnitude[out(0)..][..n];
+        let at = y * w + x0;
+        let (m0, rest) = magnitude.split_at_mut(w * h);
+        let (m45, rest) = rest.split_at_mut(w * h);
+        let (m90, m135) = rest.split_at_mut(w * h);
+        let (m0, m45) = (&mut m0[at..at + n], &mut m45[at..at + n]);
+        let (m90, m135) = (&mut m90[at..at + n], &mut m135[at..at + n]);
         for i in 0..n {
-            m[i] = (h_re[i] - ka * blur[i]).hypot_fast(h_im[i]);
-        }
-        // 45 degrees: (C + iS)_row (C + iS)_col = CC - SS + i (CS + SC).
-        let m = &mut magnitude[out(1)..][..n];
-        for i in 0..n {
-            m[i] = (cc[i] - ss[i] - kd * blur[i]).hypot_fast(cs[i] + sc[i]);
-        }
-        // 90 degrees: G row x (cos + i sin) column.
-        let m = &mut magnitude[out(2)..][..n];
-        for i in 0..n {
-            m[i] = (v_re[i] - ka * blur[i]).hypot_fast(v_im[i]);
-        }
-        // 135 degrees: (C - iS)_row (C + iS)_col = CC + SS + i (CS - SC).
-        let m = &mut magnitude[out(3)..][..n];
-        for i in 0..n {
-            m[i] = (cc[i] + ss[i] - kd * blur[i]).hypot_fast(cs[i] - sc[i]);
+            // 0 degrees: (cos + i sin) row x G column.
+            m0[i] = (h_re[i] - ka * blur[i]).hypot_fast(h_im[i]);
+            // 45 degrees: (C + iS)_row (C + iS)_col = CC - SS + i (CS + SC).
+            m45[i] = (cc[i] - ss[i] - kd * blur[i]).hypot_fast(cs[i] + sc[i]);
+            // 90 degrees: G row x (cos + i sin) column.
+            m90[i] = (v_re[i] - ka * blur[i]).hypot_fast(v_im[i]);
+            // 135 degrees: (C - iS)_row (C + iS)_col = CC + SS + i (CS - SC).
+            m135[i] = (cc[i] + ss[i] - kd * blur[i]).hypot_fast(cs[i] - sc[i]);
         }
     }
 }

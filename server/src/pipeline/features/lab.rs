@@ -88,8 +88,8 @@ pub(super) fn srgb_to_lab_with(isa: Isa, image: Rgb8<'_>, lab: &mut LabPlanes) {
     );
     lab.width = image.width;
     lab.height = image.height;
+    // Every element is overwritten: resizing without clearing skips a fill.
     for plane in [&mut lab.l, &mut lab.a, &mut lab.b] {
-        plane.clear();
         plane.resize(n, 0.0);
     }
     match isa {

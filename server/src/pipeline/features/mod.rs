@@ -204,13 +204,13 @@ impl StatsScratch {
         out: &mut [f32],
     ) {
         let w = grid.width;
+        // `sum` and `sum_sq` are zeroed per patch row; the others are overwritten.
         for buf in [
             &mut self.shift,
             &mut self.sum,
             &mut self.sum_sq,
             &mut self.expanded,
         ] {
-            buf.clear();
             buf.resize(w, 0.0);
         }
         let level_row = |j: usize| &plane[j * level_width..][..level_width];
@@ -229,9 +229,9 @@ impl StatsScratch {
                 let row: &[f32] = if shift == 0 {
                     &level_row(j)[..w]
                 } else {
-                    let src = level_row(j);
-                    for (x, e) in self.expanded.iter_mut().enumerate() {
-                        *e = src[x >> shift];
+                    let run = 1 << shift;
+                    for (e, &v) in self.expanded.chunks_mut(run).zip(level_row(j)) {
+                        e.fill(v);
                     }
                     &self.expanded
                 };
