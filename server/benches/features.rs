@@ -7,6 +7,9 @@
 //! runs do not allocate). The 640x480 image is a nearest-neighbour stretch,
 //! `src(x * 1242 / 640, y * 375 / 480)`, which `tests/compare/features_opencv.py`
 //! reproduces exactly.
+//!
+//! `-- --dump-features PATH` also writes the 640x480 features (3072 x 38, patch-major,
+//! little-endian `f32`) to `PATH`, for that script's value comparison.
 
 use std::hint::black_box;
 use std::time::Instant;
@@ -69,7 +72,12 @@ fn stretch(src: &image::RgbImage, w: u32, h: u32) -> Vec<u8> {
     out
 }
 
-fn main() -> Result<(), image::ImageError> {
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().collect();
+    let dump = args
+        .iter()
+        .position(|a| a == "--dump-features")
+        .and_then(|i| args.get(i + 1));
     let kitti = image::open(KITTI)?.to_rgb8();
     let (kw, kh) = kitti.dimensions();
     let images = [
@@ -97,7 +105,10 @@ fn main() -> Result<(), image::ImageError> {
         let mut out = Vec::new();
         let total_ms =
             median_ms(|| extract_features(black_box(image), grid, &mut scratch, &mut out));
-        black_box(&out);
+        if let Some(path) = dump.filter(|_| (w, h) == (640, 480)) {
+            let bytes: Vec<u8> = out.iter().flat_map(|v| v.to_le_bytes()).collect();
+            std::fs::write(path, bytes)?;
+        }
         let cell = |(wall, cpu): (f64, f64)| format!("{wall:.2} / {cpu:.2}");
         println!(
             "{:<10} {:>8} {:>15} {:>15} {:>15}",
