@@ -218,10 +218,10 @@ fn fast_features_match_reference_on_seeded_noise() {
 }
 
 #[test]
-fn fast_features_match_reference_on_images_smaller_than_the_kernel() {
-    for (w, h) in [(1, 1), (3, 2), (12, 5)] {
+fn fast_features_match_reference_on_tiny_images_and_patches() {
+    for (w, h, patch) in [(1, 1, 10), (3, 2, 10), (12, 5, 10), (12, 5, 3), (12, 5, 1)] {
         let rgb: Vec<u8> = (0..w * h * 3).map(|i| (i * 97 % 256) as u8).collect();
-        check(&format!("tiny {w}x{h}"), &rgb, w, h, 10);
+        check(&format!("tiny {w}x{h} patch {patch}"), &rgb, w, h, patch);
     }
 }
 

@@ -47,7 +47,7 @@
 //! real column correlations from which all four complex responses and the shared blur
 //! follow. Every 1D kernel is even or odd, so each tap pair costs one add or subtract and
 //! one multiply. Row responses live in a ring of `2R + 1` rows, so the pass streams
-//! through the image once per level. Loops run over blocks of [`BLOCK`] pixels and
+//! through the image once per level. Loops run over blocks of 64 pixels and
 //! auto-vectorise; on x86-64 with AVX2 the same code is compiled a second time with
 //! AVX2 enabled and picked at run time.
 
@@ -187,7 +187,8 @@ impl GaborPyramid {
         }
     }
 
-    /// [`GaborPyramid::compute_impl`] compiled with AVX2 (8 lanes instead of 4).
+    /// [`GaborPyramid::compute_impl`] compiled with AVX2 (8 lanes instead of 4). Benefit,
+    /// from the features bench at 640x480 (thread CPU): about 5.0 ms (SSE2) -> 4.2 ms.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     fn compute_avx2(&mut self, l: &[f32], width: usize, height: usize) {

@@ -100,7 +100,8 @@ pub(super) fn srgb_to_lab_with(isa: Isa, image: Rgb8<'_>, lab: &mut LabPlanes) {
     }
 }
 
-/// [`convert`] compiled with AVX2 (8 lanes instead of SSE2's 4): about 2x faster here.
+/// [`convert`] compiled with AVX2 (8 lanes instead of SSE2's 4). Benefit, from the
+/// features bench at 640x480: 1.47 ms (SSE2) -> 0.82 ms.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn convert_avx2(rgb: &[u8], l: &mut [f32], a: &mut [f32], b: &mut [f32]) {
