@@ -17,8 +17,11 @@
 //! **Allocation.** All working memory lives in [`FeatureScratch`] and `out`; once they
 //! have seen an image at least as large, a call allocates nothing.
 //!
-//! **Speed.** `cargo bench -p farsight-server --bench features` times the stages; the
-//! fast paths are checked against a direct 2D-convolution reference in
+//! **Speed.** `cargo bench -p farsight-server --bench features` times the stages: on the
+//! (shared, 2-core) development machine a 640x480 frame takes about 7.5 ms of thread CPU
+//! time (LAB 0.8, Gabor 4.4, patch statistics the rest), single-threaded with AVX2.
+//! `tests/compare/features_opencv.py` puts OpenCV's filter2D beside it. The fast paths
+//! are checked against a direct 2D-convolution reference in
 //! `server/tests/features_reference.rs`.
 
 pub mod gabor;
