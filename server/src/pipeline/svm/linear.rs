@@ -282,20 +282,39 @@ fn active_set_solve(
         }
         trace += k[(a, a)];
     }
-    let ridge = 1e-10 * (trace / m as f64).max(1e-300);
-    for a in 0..m {
-        k[(a, a)] += ridge;
-    }
     let r1 = DVector::from_iterator(
         m,
         free.iter()
             .map(|&i| 1.0 - y[i] * dot_mixed(row(i), &w_upper)),
     );
     let yf = DVector::from_iterator(m, free.iter().map(|&i| y[i]));
-    let chol = k.cholesky()?;
-    let (kr, ky) = (chol.solve(&r1), chol.solve(&yf));
-    let b = (yf.dot(&kr) + c * y_upper) / yf.dot(&ky);
-    let af = kr - &ky * b;
+    // The saddle-point system [Q_FF y_F; y_F^T 0] (a_F, b) = (r1, -C y_U^T e) is regular
+    // when the free samples are in general position (at most dim + 1 of them); `Q_FF` alone
+    // is singular at dim + 1, so it is solved as a whole by LU.
+    let mut kkt = DMatrix::<f64>::zeros(m + 1, m + 1);
+    kkt.view_mut((0, 0), (m, m)).copy_from(&k);
+    for a in 0..m {
+        kkt[(a, m)] = yf[a];
+        kkt[(m, a)] = yf[a];
+    }
+    let mut rhs = DVector::<f64>::zeros(m + 1);
+    rhs.rows_mut(0, m).copy_from(&r1);
+    rhs[m] = -c * y_upper;
+    let (af, b) = match kkt.lu().solve(&rhs) {
+        Some(sol) if sol.iter().all(|v| v.is_finite()) => (sol.rows(0, m).into_owned(), sol[m]),
+        _ => {
+            // More free samples than the rank allows: a ridge keeps the Schur complement
+            // solvable; the resulting large coefficients send samples to their bounds.
+            let ridge = 1e-10 * (trace / m as f64).max(1e-300);
+            for a in 0..m {
+                k[(a, a)] += ridge;
+            }
+            let chol = k.cholesky()?;
+            let (kr, ky) = (chol.solve(&r1), chol.solve(&yf));
+            let b = (yf.dot(&kr) + c * y_upper) / yf.dot(&ky);
+            (kr - &ky * b, b)
+        }
+    };
     let mut w = w_upper;
     for (&i, &a) in free.iter().zip(af.iter()) {
         alpha[i] = a;

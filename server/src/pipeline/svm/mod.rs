@@ -408,3 +408,284 @@ fn validate(x: &[f32], dim: usize, y: &[f64], params: &SvmParams) -> Result<(), 
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two overlapping Gaussian-ish clouds (sum of uniforms), deterministic.
+    fn clouds(n: usize, dim: usize, seed: u64) -> (Vec<f32>, Vec<f64>) {
+        let mut state = seed;
+        let mut uniform = move || {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            (state >> 40) as f32 / (1u64 << 24) as f32 - 0.5
+        };
+        let mut x = Vec::with_capacity(n * dim);
+        let mut y = Vec::with_capacity(n);
+        for i in 0..n {
+            let label = if i % 3 == 0 { 1.0 } else { -1.0 };
+            for k in 0..dim {
+                let noise: f32 = (0..4).map(|_| uniform()).sum::<f32>() * 1.7;
+                let centre = if k < 3 { 0.6 * label as f32 } else { 0.0 };
+                x.push(centre + noise);
+            }
+            y.push(label);
+        }
+        (x, y)
+    }
+
+    fn params(kernel: SvmKernel) -> SvmParams {
+        SvmParams {
+            kernel,
+            c: 1.0,
+            tolerance: 1e-3,
+        }
+    }
+
+    const KERNELS: [SvmKernel; 2] = [SvmKernel::Linear, SvmKernel::Rbf { gamma: 0.15 }];
+
+    /// Plain O(n^2) evaluation of the model against the training set: dual objective, the
+    /// gradient `G_i = y_i f(x_i) - y_i b - 1`, from the kernel in f64.
+    fn dense_reference(m: &SvmModel, x: &[f32], dim: usize, y: &[f64]) -> (f64, Vec<f64>) {
+        let sv = m.support_vectors();
+        let coef = m.dual_coefficients();
+        let mut quad = 0.0;
+        for (a, ca) in sv.chunks_exact(dim).zip(coef) {
+            for (b, cb) in sv.chunks_exact(dim).zip(coef) {
+                quad += ca * cb * kernel_f64(m.kernel(), a, b);
+            }
+        }
+        let objective = 0.5 * quad - coef.iter().map(|c| c.abs()).sum::<f64>();
+        let margins = x
+            .chunks_exact(dim)
+            .zip(y)
+            .map(|(row, &yi)| {
+                let f: f64 = sv
+                    .chunks_exact(dim)
+                    .zip(coef)
+                    .map(|(s, c)| c * kernel_f64(m.kernel(), s, row))
+                    .sum();
+                yi * (f + m.bias())
+            })
+            .collect();
+        (objective, margins)
+    }
+
+    #[test]
+    fn objective_and_decision_values_match_dense_reference() {
+        let (dim, n) = (6, 150);
+        let (x, y) = clouds(n, dim, 7);
+        for kernel in KERNELS {
+            let m = train(&x, dim, &y, &params(kernel)).expect("train");
+            let (objective, margins) = dense_reference(&m, &x, dim, &y);
+            let rel = ((objective - m.dual_objective()) / objective).abs();
+            assert!(
+                rel < 1e-5,
+                "{kernel:?}: objective {} vs dense {objective}",
+                m.dual_objective()
+            );
+            let mut fast = vec![0.0f32; n];
+            m.decision_values(&x, &mut fast);
+            for (i, row) in x.chunks_exact(dim).enumerate() {
+                let reference = m.decision_value(row);
+                assert!(
+                    (reference - y[i] * margins[i]).abs() < 1e-9,
+                    "{kernel:?} row {i}"
+                );
+                assert!(
+                    (f64::from(fast[i]) - reference).abs() < 1e-4,
+                    "{kernel:?} row {i}: {} vs {reference}",
+                    fast[i]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn kkt_conditions_hold_at_the_solution() {
+        let (dim, n) = (5, 200);
+        let (x, y) = clouds(n, dim, 11);
+        for kernel in KERNELS {
+            let p = params(kernel);
+            let m = train(&x, dim, &y, &p).expect("train");
+            let (_, margins) = dense_reference(&m, &x, dim, &y);
+            let mut alpha = vec![0.0; n];
+            for (&i, &c) in m.support_indices().iter().zip(m.dual_coefficients()) {
+                alpha[i] = c * y[i];
+            }
+            let sum: f64 = m.dual_coefficients().iter().sum();
+            assert!(sum.abs() < 1e-9, "{kernel:?}: sum y a = {sum}");
+            // libsvm's rule bounds each violation by eps around the bias; f32 kernel rows add
+            // a little.
+            let tol = 2.0 * p.tolerance;
+            for i in 0..n {
+                let (a, r) = (alpha[i], margins[i] - 1.0);
+                assert!((0.0..=p.c).contains(&a), "{kernel:?} row {i}: alpha {a}");
+                if a == 0.0 {
+                    assert!(r >= -tol, "{kernel:?} row {i}: alpha 0, y f - 1 = {r}");
+                } else if a == p.c {
+                    assert!(r <= tol, "{kernel:?} row {i}: alpha C, y f - 1 = {r}");
+                } else {
+                    assert!(r.abs() <= tol, "{kernel:?} row {i}: free, y f - 1 = {r}");
+                }
+            }
+            assert_eq!(
+                m.bounded_support_vectors(),
+                alpha.iter().filter(|&&a| a == p.c).count()
+            );
+        }
+    }
+
+    #[test]
+    fn exact_linear_solver_agrees_with_smo() {
+        let (dim, n) = (8, 300);
+        let (x, y) = clouds(n, dim, 3);
+        let p = params(SvmKernel::Linear);
+        let (alpha, _) = linear::solve(&x, dim, &y, p.c).expect("exact solver converges");
+        let grad = linear_gradient(&x, dim, &y, &alpha);
+        assert!(smo::max_violation(&alpha, &grad, &y, p.c) < 1e-6);
+        let (smo_alpha, smo_grad, _) = smo_solve(&x, dim, &y, &p);
+        let (exact, by_smo) = (
+            smo::objective(&alpha, &grad),
+            smo::objective(&smo_alpha, &smo_grad),
+        );
+        assert!(
+            exact <= by_smo + 1e-6 * by_smo.abs(),
+            "exact {exact} above SMO {by_smo}"
+        );
+        assert!(
+            ((exact - by_smo) / exact).abs() < 1e-4,
+            "exact {exact} vs SMO {by_smo}"
+        );
+        let sv = |a: &[f64]| a.iter().filter(|&&v| v > 0.0).count() as f64;
+        assert!((sv(&alpha) - sv(&smo_alpha)).abs() <= 0.02 * sv(&alpha) + 1.0);
+    }
+
+    #[test]
+    fn separable_points_give_the_obvious_classifier() {
+        // Class +1 at x0 >= 1, class -1 at x0 <= -1, x1 irrelevant: the maximum-margin
+        // classifier is f = x0 (margin points at x0 = +-1).
+        let mut x = Vec::new();
+        let mut y = Vec::new();
+        for i in 0..10 {
+            let x1 = (i as f32 - 4.5) * 0.4;
+            x.extend([1.0 + (i % 3) as f32, x1, -1.0 - (i % 4) as f32, -x1]);
+            y.extend([1.0, -1.0]);
+        }
+        let hard = SvmParams {
+            kernel: SvmKernel::Linear,
+            c: 100.0,
+            tolerance: 1e-3,
+        };
+        let m = train(&x, 2, &y, &hard).expect("train");
+        for (probe, want) in [
+            ([1.0f32, 0.0], 1.0),
+            ([-1.0, 3.0], -1.0),
+            ([4.0, -2.0], 4.0),
+            ([0.0, 5.0], 0.0),
+        ] {
+            assert!(
+                (m.decision_value(&probe) - want).abs() < 1e-3,
+                "f({probe:?}) = {}",
+                m.decision_value(&probe)
+            );
+        }
+        assert!(m.support_indices().iter().all(|&i| x[2 * i].abs() == 1.0));
+        let rbf = train(
+            &x,
+            2,
+            &y,
+            &SvmParams {
+                kernel: SvmKernel::Rbf { gamma: 0.5 },
+                ..hard
+            },
+        )
+        .expect("train");
+        let mut out = vec![0.0f32; 20];
+        rbf.decision_values(&x, &mut out);
+        for (f, label) in out.iter().zip(&y) {
+            assert!(
+                f64::from(*f) * label > 0.0,
+                "training point misclassified: {f} for {label}"
+            );
+        }
+    }
+
+    #[test]
+    fn bad_inputs_are_errors() {
+        let x = [0.0f32, 1.0, 2.0, 3.0];
+        let y = [1.0, -1.0];
+        let ok = params(SvmKernel::Linear);
+        let invalid = |x: &[f32], dim: usize, y: &[f64], p: SvmParams| {
+            matches!(train(x, dim, y, &p), Err(SvmError::InvalidInput(_)))
+        };
+        assert!(invalid(&x, 0, &y, ok), "dim 0");
+        assert!(invalid(&[], 2, &[], ok), "empty");
+        assert!(invalid(&x[..3], 2, &y, ok), "length mismatch");
+        assert!(invalid(&x, 2, &[1.0, 0.0], ok), "label 0");
+        assert!(invalid(&x, 2, &[1.0, f64::NAN], ok), "NaN label");
+        assert!(
+            invalid(&[0.0, f32::NAN, 2.0, 3.0], 2, &y, ok),
+            "NaN feature"
+        );
+        assert!(
+            invalid(&[0.0, f32::INFINITY, 2.0, 3.0], 2, &y, ok),
+            "infinite feature"
+        );
+        assert!(invalid(&x, 2, &y, SvmParams { c: 0.0, ..ok }), "C = 0");
+        assert!(invalid(&x, 2, &y, SvmParams { c: f64::NAN, ..ok }), "C NaN");
+        assert!(
+            invalid(
+                &x,
+                2,
+                &y,
+                SvmParams {
+                    tolerance: -1.0,
+                    ..ok
+                }
+            ),
+            "tolerance"
+        );
+        assert!(
+            invalid(
+                &x,
+                2,
+                &y,
+                SvmParams {
+                    kernel: SvmKernel::Rbf { gamma: 0.0 },
+                    ..ok
+                }
+            ),
+            "gamma"
+        );
+        assert_eq!(
+            train(&x, 2, &[1.0, 1.0], &ok).unwrap_err(),
+            SvmError::OneClass
+        );
+        assert!(train(&x, 2, &y, &ok).is_ok());
+    }
+
+    #[test]
+    fn decision_values_tolerate_mismatched_buffers() {
+        let (x, y) = clouds(30, 3, 5);
+        for kernel in KERNELS {
+            let m = train(&x, 3, &y, &params(kernel)).expect("train");
+            let mut out = vec![7.0f32; 4];
+            m.decision_values(&x[..3 * 2 + 1], &mut out);
+            assert_eq!(out[2..], [7.0, 7.0]);
+            assert!((f64::from(out[1]) - m.decision_value(&x[3..6])).abs() < 1e-4);
+            m.decision_values(&x, &mut out[..0]);
+            assert!(m.decision_value(&x[..2]).is_nan());
+        }
+    }
+
+    #[test]
+    fn scale_gamma_is_one_over_dim_times_variance() {
+        // Entries 0, 2, 4, 6: mean 3, variance 5.
+        assert!((scale_gamma(&[0.0, 2.0, 4.0, 6.0], 2) - 1.0 / 10.0).abs() < 1e-12);
+        assert_eq!(scale_gamma(&[3.0; 8], 4), 1.0);
+        assert_eq!(scale_gamma(&[], 4), 1.0);
+    }
+}
