@@ -25,7 +25,9 @@ const WIDTHS: [f64; 4] = [1.0, 0.1, 0.01, 0.001];
 /// Newton iterations per width.
 const MAX_NEWTON: usize = 60;
 /// Active-set iterations.
-const MAX_ACTIVE_SET: usize = 40;
+const MAX_ACTIVE_SET: usize = 400;
+/// A bound variable is released when its margin condition is violated by more than this.
+const RELEASE_TOLERANCE: f64 = 1e-10;
 
 /// Where a dual variable sits.
 #[derive(Clone, Copy, PartialEq, Eq)]
@@ -47,45 +49,125 @@ pub(super) fn solve(x: &[f32], dim: usize, y: &[f64], c: f64) -> Option<(Vec<f64
         iterations += huber_newton(x, &xt, dim, y, c, h, &mut wb, &mut z)?;
     }
     let h = WIDTHS[WIDTHS.len() - 1];
-    let mut state: Vec<Bound> = z
+    let mut alpha: Vec<f64> = z
         .iter()
-        .map(|&zi| {
-            if zi >= 1.0 {
-                Bound::Zero
-            } else if zi <= 1.0 - h {
-                Bound::Upper
-            } else {
-                Bound::Free
-            }
-        })
+        .map(|&zi| c * ((1.0 - zi) / h).clamp(0.0, 1.0))
         .collect();
-    let mut alpha = vec![0.0f64; n];
+    let mut state: Vec<Bound> = alpha.iter().map(|&a| bound_of(a, c)).collect();
     for round in 0..MAX_ACTIVE_SET {
-        let margin = active_set_solve(x, dim, y, c, &state, &mut alpha)?;
-        let mut changed = false;
-        for i in 0..n {
-            let next = match state[i] {
-                Bound::Free if alpha[i] <= 0.0 => Bound::Zero,
-                Bound::Free if alpha[i] >= c => Bound::Upper,
-                Bound::Zero if margin[i] < 0.0 => Bound::Free,
-                Bound::Upper if margin[i] > 0.0 => Bound::Free,
-                s => s,
-            };
-            changed |= next != state[i];
-            state[i] = next;
+        let free: Vec<usize> = (0..n).filter(|&i| state[i] == Bound::Free).collect();
+        let m = free.len();
+        if m == 0 || m > 4 * (dim + 1) {
+            return None;
         }
-        if !changed {
-            for (a, s) in alpha.iter_mut().zip(&state) {
-                match s {
-                    Bound::Zero => *a = 0.0,
-                    Bound::Upper => *a = c,
-                    Bound::Free => {}
-                }
+        let w = weight_vector(x, dim, y, &alpha);
+        let row = |i: usize| &x[i * dim..(i + 1) * dim];
+        // KKT system of the subproblem in the free variables, from the current point:
+        // [Q_FF y_F; y_F^T 0] (d, b) = (-g_F, -y^T a).
+        let mut kkt = DMatrix::<f64>::zeros(m + 1, m + 1);
+        let mut rhs = DVector::<f64>::zeros(m + 1);
+        for (a, &i) in free.iter().enumerate() {
+            for (b, &j) in free.iter().enumerate().take(a + 1) {
+                let v = y[i] * y[j] * dot64(row(i), row(j));
+                kkt[(a, b)] = v;
+                kkt[(b, a)] = v;
             }
-            return Some((alpha, iterations + round + 1));
+            kkt[(a, m)] = y[i];
+            kkt[(m, a)] = y[i];
+            rhs[a] = 1.0 - y[i] * dot_mixed(row(i), &w);
+        }
+        rhs[m] = -alpha.iter().zip(y).map(|(a, yi)| a * yi).sum::<f64>();
+        let newton = kkt
+            .clone()
+            .lu()
+            .solve(&rhs)
+            .filter(|s| s.iter().all(|v| v.is_finite()) && s.rows(0, m).amax() <= 1e3 * c);
+        let (d, bias) = match newton {
+            Some(sol) => (sol.rows(0, m).into_owned(), Some(sol[m])),
+            // Singular (more free samples than the rank allows): the objective is linear
+            // along the null direction; follow it downhill to a bound.
+            None => {
+                let svd = kkt.svd(false, true);
+                let v_t = svd.v_t?;
+                let k = svd.singular_values.argmin().0;
+                let mut d = v_t.row(k).columns(0, m).transpose();
+                // Downhill: g_F . d <= 0, with g_F = -rhs_F.
+                if d.dot(&rhs.rows(0, m)) < 0.0 {
+                    d = -d;
+                }
+                (d, None)
+            }
+        };
+        // Ratio test: the longest step in [0, 1] (unbounded for a null direction) keeping
+        // the free variables in [0, C].
+        let mut t = if bias.is_some() { 1.0 } else { f64::INFINITY };
+        let mut blocking = None;
+        for (a, &i) in free.iter().enumerate() {
+            let limit = if d[a] < 0.0 {
+                alpha[i] / -d[a]
+            } else if d[a] > 0.0 {
+                (c - alpha[i]) / d[a]
+            } else {
+                continue;
+            };
+            if limit < t {
+                t = limit;
+                blocking = Some(a);
+            }
+        }
+        if !t.is_finite() {
+            return None;
+        }
+        for (a, &i) in free.iter().enumerate() {
+            alpha[i] = (alpha[i] + t * d[a]).clamp(0.0, c);
+        }
+        if let Some(a) = blocking {
+            let i = free[a];
+            alpha[i] = if d[a] < 0.0 { 0.0 } else { c };
+            state[i] = bound_of(alpha[i], c);
+            continue;
+        }
+        // Full Newton step: the subproblem's optimum, with bias b. Release the bound
+        // variable that violates its sign condition most, or stop.
+        let b = bias?;
+        let w = weight_vector(x, dim, y, &alpha);
+        let mut worst = (RELEASE_TOLERANCE, None);
+        for i in (0..n).filter(|&i| state[i] != Bound::Free) {
+            let r = y[i] * (dot_mixed(row(i), &w) + b) - 1.0;
+            let violation = if state[i] == Bound::Zero { -r } else { r };
+            if violation > worst.0 {
+                worst = (violation, Some(i));
+            }
+        }
+        match worst.1 {
+            Some(i) => state[i] = Bound::Free,
+            None => return Some((alpha, iterations + round + 1)),
         }
     }
     None
+}
+
+fn bound_of(a: f64, c: f64) -> Bound {
+    if a <= 0.0 {
+        Bound::Zero
+    } else if a >= c {
+        Bound::Upper
+    } else {
+        Bound::Free
+    }
+}
+
+/// `w = sum_i y_i a_i x_i` in f64.
+pub(super) fn weight_vector(x: &[f32], dim: usize, y: &[f64], alpha: &[f64]) -> Vec<f64> {
+    let mut w = vec![0.0f64; dim];
+    for ((row, &yi), &a) in x.chunks_exact(dim).zip(y).zip(alpha) {
+        if a != 0.0 {
+            for (wk, &v) in w.iter_mut().zip(row) {
+                *wk += yi * a * f64::from(v);
+            }
+        }
+    }
+    w
 }
 
 /// One Huber width: Newton with Armijo backtracking on
@@ -246,90 +328,6 @@ fn primal(wb: &[f64], z: &[f64], c: f64, h: f64) -> f64 {
         })
         .sum();
     0.5 * w.iter().map(|a| a * a).sum::<f64>() + c * loss
-}
-
-/// Solves the KKT system for the free set of `state` (bound variables at their bound),
-/// writes the free `alpha`s, and returns the margins minus one, `y_i (w . x_i + b) - 1`.
-fn active_set_solve(
-    x: &[f32],
-    dim: usize,
-    y: &[f64],
-    c: f64,
-    state: &[Bound],
-    alpha: &mut [f64],
-) -> Option<Vec<f64>> {
-    let free: Vec<usize> = (0..y.len()).filter(|&i| state[i] == Bound::Free).collect();
-    let m = free.len();
-    if m == 0 || m > 4 * (dim + 1) {
-        return None;
-    }
-    let row = |i: usize| &x[i * dim..(i + 1) * dim];
-    let mut w_upper = vec![0.0f64; dim];
-    let mut y_upper = 0.0;
-    for i in (0..y.len()).filter(|&i| state[i] == Bound::Upper) {
-        y_upper += y[i];
-        for (w, &v) in w_upper.iter_mut().zip(row(i)) {
-            *w += c * y[i] * f64::from(v);
-        }
-    }
-    let mut k = DMatrix::<f64>::zeros(m, m);
-    let mut trace = 0.0;
-    for (a, &i) in free.iter().enumerate() {
-        for (b, &j) in free.iter().enumerate().take(a + 1) {
-            let v = y[i] * y[j] * dot64(row(i), row(j));
-            k[(a, b)] = v;
-            k[(b, a)] = v;
-        }
-        trace += k[(a, a)];
-    }
-    let r1 = DVector::from_iterator(
-        m,
-        free.iter()
-            .map(|&i| 1.0 - y[i] * dot_mixed(row(i), &w_upper)),
-    );
-    let yf = DVector::from_iterator(m, free.iter().map(|&i| y[i]));
-    // The saddle-point system [Q_FF y_F; y_F^T 0] (a_F, b) = (r1, -C y_U^T e) is regular
-    // when the free samples are in general position (at most dim + 1 of them); `Q_FF` alone
-    // is singular at dim + 1, so it is solved as a whole by LU.
-    let mut kkt = DMatrix::<f64>::zeros(m + 1, m + 1);
-    kkt.view_mut((0, 0), (m, m)).copy_from(&k);
-    for a in 0..m {
-        kkt[(a, m)] = yf[a];
-        kkt[(m, a)] = yf[a];
-    }
-    let mut rhs = DVector::<f64>::zeros(m + 1);
-    rhs.rows_mut(0, m).copy_from(&r1);
-    rhs[m] = -c * y_upper;
-    let (af, b) = match kkt.lu().solve(&rhs) {
-        Some(sol) if sol.iter().all(|v| v.is_finite()) => (sol.rows(0, m).into_owned(), sol[m]),
-        _ => {
-            // More free samples than the rank allows: a ridge keeps the Schur complement
-            // solvable; the resulting large coefficients send samples to their bounds.
-            let ridge = 1e-10 * (trace / m as f64).max(1e-300);
-            for a in 0..m {
-                k[(a, a)] += ridge;
-            }
-            let chol = k.cholesky()?;
-            let (kr, ky) = (chol.solve(&r1), chol.solve(&yf));
-            let b = (yf.dot(&kr) + c * y_upper) / yf.dot(&ky);
-            (kr - &ky * b, b)
-        }
-    };
-    let mut w = w_upper;
-    for (&i, &a) in free.iter().zip(af.iter()) {
-        alpha[i] = a;
-        for (wk, &v) in w.iter_mut().zip(row(i)) {
-            *wk += y[i] * a * f64::from(v);
-        }
-    }
-    if !b.is_finite() || w.iter().any(|v| !v.is_finite()) {
-        return None;
-    }
-    Some(
-        (0..y.len())
-            .map(|i| y[i] * (dot_mixed(row(i), &w) + b) - 1.0)
-            .collect(),
-    )
 }
 
 /// `a . b` in f64.

@@ -301,23 +301,11 @@ fn smo_solve(x: &[f32], dim: usize, y: &[f64], params: &SvmParams) -> (Vec<f64>,
 
 /// `G_i = y_i w . x_i - 1` with `w = sum_j y_j a_j x_j`, in f64.
 fn linear_gradient(x: &[f32], dim: usize, y: &[f64], alpha: &[f64]) -> Vec<f64> {
-    let w = weight_vector(x, dim, y, alpha);
+    let w = linear::weight_vector(x, dim, y, alpha);
     x.chunks_exact(dim)
         .zip(y)
         .map(|(row, &yi)| yi * linear::dot_mixed(row, &w) - 1.0)
         .collect()
-}
-
-fn weight_vector(x: &[f32], dim: usize, y: &[f64], alpha: &[f64]) -> Vec<f64> {
-    let mut w = vec![0.0f64; dim];
-    for ((row, &yi), &a) in x.chunks_exact(dim).zip(y).zip(alpha) {
-        if a != 0.0 {
-            for (wk, &v) in w.iter_mut().zip(row) {
-                *wk += yi * a * f64::from(v);
-            }
-        }
-    }
-    w
 }
 
 fn build_model(
@@ -338,7 +326,7 @@ fn build_model(
     let coef: Vec<f64> = support.iter().map(|&i| y[i] * alpha[i]).collect();
     let eval = match params.kernel {
         SvmKernel::Linear => Evaluator::Linear {
-            w: weight_vector(x, dim, y, alpha),
+            w: linear::weight_vector(x, dim, y, alpha),
         },
         SvmKernel::Rbf { gamma } => Evaluator::Rbf {
             gamma: gamma as f32,
