@@ -20,10 +20,11 @@
 //!   samples, least-recently-used rows above), and a vectorisable `exp`.
 //!
 //! Prediction collapses the linear model to `w . x + b`; the RBF model evaluates
-//! `exp(-gamma (|x|^2 + |s|^2 - 2 x . s))` with precomputed norms, eight rows at a time.
+//! `exp(-gamma (|x|^2 + |s|^2 - 2 x . s))` with precomputed norms, in register blocks (AVX2 when the CPU has it).
 
 mod kernel;
 mod linear;
+mod rbf;
 mod smo;
 
 /// Kernel and its parameter.
@@ -83,17 +84,9 @@ pub struct SvmModel {
 enum Evaluator {
     /// `w = sum_i coef_i sv_i`.
     Linear { w: Vec<f64> },
-    /// Feature-major support vectors (`svt[k * n_sv + j]`), their squared norms, `coef`.
-    Rbf {
-        gamma: f32,
-        svt: Vec<f32>,
-        norms: Vec<f32>,
-        coef: Vec<f32>,
-    },
+    /// Support vectors in evaluation panels.
+    Rbf(rbf::RbfEvaluator),
 }
-
-/// Rows evaluated together by the RBF decision function (they share each support-vector load).
-const RBF_BLOCK: usize = 8;
 
 impl SvmModel {
     /// Number of support vectors (`a_i > 0`).
@@ -175,55 +168,7 @@ impl SvmModel {
                     *o = (linear::dot_mixed(row, w) + self.bias) as f32;
                 }
             }
-            Evaluator::Rbf {
-                gamma,
-                svt,
-                norms,
-                coef,
-            } => {
-                rbf_decision_values(*gamma, svt, norms, coef, self.bias as f32, dim, rows, out);
-            }
-        }
-    }
-}
-
-/// RBF decision values, [`RBF_BLOCK`] rows at a time: `acc[r][j] = x_r . s_j` accumulated
-/// over features from contiguous support-vector columns, then `exp` and the dot with `coef`.
-#[allow(clippy::too_many_arguments)]
-fn rbf_decision_values(
-    gamma: f32,
-    svt: &[f32],
-    norms: &[f32],
-    coef: &[f32],
-    bias: f32,
-    dim: usize,
-    rows: &[f32],
-    out: &mut [f32],
-) {
-    let nsv = norms.len();
-    let mut acc = vec![0.0f32; RBF_BLOCK * nsv];
-    for (block, outs) in rows.chunks(RBF_BLOCK * dim).zip(out.chunks_mut(RBF_BLOCK)) {
-        let r_count = outs.len();
-        acc.fill(0.0);
-        for k in 0..dim {
-            let col = &svt[k * nsv..(k + 1) * nsv];
-            for (r, a) in acc.chunks_exact_mut(nsv).take(r_count).enumerate() {
-                let xk = block[r * dim + k];
-                for (ai, &s) in a.iter_mut().zip(col) {
-                    *ai += xk * s;
-                }
-            }
-        }
-        for ((o, row), a) in outs
-            .iter_mut()
-            .zip(block.chunks_exact(dim))
-            .zip(acc.chunks_exact_mut(nsv))
-        {
-            let xn = kernel::dot(row, row);
-            for (ai, &sn) in a.iter_mut().zip(norms) {
-                *ai = kernel::fast_exp_neg(-gamma * (xn + sn - 2.0 * *ai).max(0.0));
-            }
-            *o = kernel::dot(a, coef) + bias;
+            Evaluator::Rbf(e) => e.eval(self.bias as f32, rows, out),
         }
     }
 }
@@ -328,15 +273,9 @@ fn build_model(
         SvmKernel::Linear => Evaluator::Linear {
             w: linear::weight_vector(x, dim, y, alpha),
         },
-        SvmKernel::Rbf { gamma } => Evaluator::Rbf {
-            gamma: gamma as f32,
-            svt: kernel::transpose(&vectors, support.len(), dim),
-            norms: vectors
-                .chunks_exact(dim)
-                .map(|r| kernel::dot(r, r))
-                .collect(),
-            coef: coef.iter().map(|&v| v as f32).collect(),
-        },
+        SvmKernel::Rbf { gamma } => {
+            Evaluator::Rbf(rbf::RbfEvaluator::new(gamma, &vectors, &coef, dim))
+        }
     };
     SvmModel {
         kernel: params.kernel,
