@@ -186,50 +186,50 @@ fn huber_newton(
 ) -> Option<usize> {
     let n = y.len();
     let m = dim + 1;
-    let mut v = vec![0.0f32; n];
     let mut dz = vec![0.0f64; n];
+    let s = c / h;
+    // Hessian I (w block) + C/h sum over the quadratic zone of (x, 1)(x, 1)^T, lower
+    // triangle of an m x m array, kept up to date by rank-one updates as samples enter and
+    // leave the zone. b is not regularised: a small curvature keeps the system definite
+    // while no sample is in the zone (the line search then shortens the step).
+    let mut hess = vec![0.0f64; m * m];
+    for k in 0..dim {
+        hess[k * m + k] = 1.0;
+    }
+    hess[dim * m + dim] = 1e-9 * s * n as f64;
+    let mut in_zone = vec![false; n];
+    let mut xe = vec![1.0f64; m];
     for it in 0..MAX_NEWTON {
         margins(xt, dim, y, &wb[..dim], wb[dim], z);
+        let quad: Vec<Piece> = z.iter().map(|&zi| piece(zi, h)).collect();
         // Gradient: w + C sum l'(z_i) y_i x_i, and C sum l'(z_i) y_i for b.
-        let mut quad = Vec::with_capacity(n);
-        for i in 0..n {
-            let d = huber_slope(z[i], h);
-            v[i] = (c * d * y[i]) as f32;
-            quad.push(piece(z[i], h));
-        }
         let mut g = DVector::<f64>::zeros(m);
-        for k in 0..dim {
-            g[k] = wb[k] + f64::from(super::kernel::dot(&xt[k * n..(k + 1) * n], &v));
-        }
-        g[dim] = v.iter().map(|&t| f64::from(t)).sum();
-        // Hessian: I (w block) + C/h sum over the quadratic zone of (x, 1)(x, 1)^T.
-        let mut hess = DMatrix::<f64>::zeros(m, m);
-        for k in 0..dim {
-            hess[(k, k)] = 1.0;
-        }
-        let s = c / h;
-        // b is not regularised: a small curvature keeps the system definite while no sample
-        // is in the quadratic zone (the line search then shortens the step).
-        hess[(dim, dim)] = 1e-9 * s * n as f64;
-        for (_, row) in x
-            .chunks_exact(dim)
-            .enumerate()
-            .filter(|(i, _)| quad[*i] == Piece::Quadratic)
-        {
-            for a in 0..m {
-                let xa = if a < dim { f64::from(row[a]) } else { 1.0 };
-                for b in 0..=a {
-                    let xb = if b < dim { f64::from(row[b]) } else { 1.0 };
-                    hess[(a, b)] += s * xa * xb;
+        g.as_mut_slice()[..dim].copy_from_slice(&wb[..dim]);
+        for (i, row) in x.chunks_exact(dim).enumerate() {
+            let v = c * huber_slope(z[i], h) * y[i];
+            if v != 0.0 {
+                for (gk, &xv) in g.as_mut_slice().iter_mut().zip(row) {
+                    *gk += v * f64::from(xv);
+                }
+                g[dim] += v;
+            }
+            let zone = quad[i] == Piece::Quadratic;
+            if zone != in_zone[i] {
+                in_zone[i] = zone;
+                for (e, &xv) in xe.iter_mut().zip(row) {
+                    *e = f64::from(xv);
+                }
+                let sign = if zone { s } else { -s };
+                for a in 0..m {
+                    let xa = sign * xe[a];
+                    for (hb, &xb) in hess[a * m..a * m + a + 1].iter_mut().zip(&xe) {
+                        *hb += xa * xb;
+                    }
                 }
             }
         }
-        for a in 0..m {
-            for b in 0..a {
-                hess[(b, a)] = hess[(a, b)];
-            }
-        }
-        let step = hess.cholesky()?.solve(&-&g);
+        let full = DMatrix::from_fn(m, m, |a, b| hess[a.max(b) * m + a.min(b)]);
+        let step = full.cholesky()?.solve(&-&g);
         let slope = g.dot(&step);
         if !slope.is_finite() {
             return None;
