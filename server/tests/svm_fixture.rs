@@ -166,3 +166,12 @@ fn linear_matches_libsvm() {
         ours + m.dual_objective()
     );
 }
+
+/// scikit-learn's `gamma = "scale"` as recorded in the fixture (features are f32 here).
+#[test]
+fn scale_gamma_matches_scikit_learn() {
+    let (x, _, dim) = load();
+    let want = reference("SVC_rbf")["params"]["gamma"].as_f64().unwrap();
+    let got = svm::scale_gamma(&x, dim);
+    assert!(((got - want) / want).abs() < 1e-6, "gamma {got} vs {want}");
+}

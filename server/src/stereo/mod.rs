@@ -29,7 +29,15 @@ pub struct SgmMatcher {}
 
 impl SgmMatcher {
     /// Computes the disparity of the left grey image into `out` (`width * height`, NaN invalid).
-    pub fn compute(&mut self, params: &SgmParams, left: &[u8], right: &[u8], width: usize, height: usize, out: &mut Vec<f32>) {
+    pub fn compute(
+        &mut self,
+        params: &SgmParams,
+        left: &[u8],
+        right: &[u8],
+        width: usize,
+        height: usize,
+        out: &mut Vec<f32>,
+    ) {
         let _ = (params, left, right, width, height, out);
         todo!("stereo helper")
     }
@@ -38,7 +46,8 @@ impl SgmMatcher {
 /// Converts RGB to 8-bit grey (BT.601 luma).
 pub fn rgb_to_grey(rgb: &[u8], out: &mut Vec<u8>) {
     out.clear();
-    out.extend(rgb.chunks_exact(3).map(|p| {
-        ((p[0] as u32 * 77 + p[1] as u32 * 150 + p[2] as u32 * 29 + 128) >> 8) as u8
-    }));
+    out.extend(
+        rgb.chunks_exact(3)
+            .map(|p| ((p[0] as u32 * 77 + p[1] as u32 * 150 + p[2] as u32 * 29 + 128) >> 8) as u8),
+    );
 }

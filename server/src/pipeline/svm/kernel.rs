@@ -95,9 +95,14 @@ pub(super) struct RowCache {
 const NO_SLOT: usize = usize::MAX;
 
 impl RowCache {
-    /// An empty cache for `n`-sample rows.
+    /// An empty cache for `n`-sample rows within [`CACHE_BYTES`].
     pub(super) fn new(n: usize) -> Self {
-        let capacity = (CACHE_BYTES / (4 * n.max(1))).clamp(2, n.max(2));
+        Self::with_rows(n, CACHE_BYTES / (4 * n.max(1)))
+    }
+
+    /// An empty cache holding at most `rows` rows (at least 2, at most `n`).
+    pub(super) fn with_rows(n: usize, rows: usize) -> Self {
+        let capacity = rows.clamp(2, n.max(2));
         Self {
             n,
             data: vec![0.0; capacity * n],

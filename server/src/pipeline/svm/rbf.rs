@@ -115,3 +115,50 @@ impl RbfEvaluator {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    use crate::pipeline::svm::SvmKernel;
+
+    #[test]
+    fn dispatched_evaluation_matches_portable_build() {
+        let (dim, nsv, rows) = (7, 21, 11);
+        let sv: Vec<f32> = (0..nsv * dim)
+            .map(|i| ((i * 13 % 17) as f32 - 8.0) * 0.25)
+            .collect();
+        let coef: Vec<f64> = (0..nsv)
+            .map(|j| if j % 2 == 0 { 0.5 } else { -0.3 })
+            .collect();
+        let x: Vec<f32> = (0..rows * dim)
+            .map(|i| ((i * 5 % 11) as f32 - 5.0) * 0.3)
+            .collect();
+        let e = RbfEvaluator::new(0.2, &sv, &coef, dim);
+        let (mut fast, mut portable) = (vec![0.0f32; rows], vec![0.0f32; rows]);
+        e.eval(0.1, &x, &mut fast);
+        e.eval_portable(0.1, &x, &mut portable);
+        for (r, (a, b)) in fast.iter().zip(&portable).enumerate() {
+            let want: f64 = sv
+                .chunks_exact(dim)
+                .zip(&coef)
+                .map(|(s, c)| {
+                    c * super::super::kernel_f64(
+                        SvmKernel::Rbf { gamma: 0.2 },
+                        s,
+                        &x[r * dim..(r + 1) * dim],
+                    )
+                })
+                .sum::<f64>()
+                + 0.1;
+            assert!(
+                (a - b).abs() <= 1e-5 * (1.0 + b.abs()),
+                "row {r}: {a} vs {b}"
+            );
+            assert!(
+                (f64::from(*b) - want).abs() < 1e-5,
+                "row {r}: {b} vs {want}"
+            );
+        }
+    }
+}

@@ -26,16 +26,25 @@ pub(super) struct DualSolution {
 /// Runs SMO from `a = 0` until the maximal KKT violation is below `eps`, or libsvm's
 /// iteration cap `max(10^7, 100 n)` is reached (then, as libsvm, the current point is kept).
 pub(super) fn solve(gram: &Gram, y: &[f64], c: f64, eps: f64) -> DualSolution {
+    solve_cached(gram, &mut RowCache::new(gram.len()), y, c, eps)
+}
+
+/// [`solve`] with a given row cache.
+pub(super) fn solve_cached(
+    gram: &Gram,
+    cache: &mut RowCache,
+    y: &[f64],
+    c: f64,
+    eps: f64,
+) -> DualSolution {
     let n = gram.len();
     let qd = gram.diagonal();
-    let mut cache = RowCache::new(n);
     let mut alpha = vec![0.0f64; n];
     let mut grad = vec![-1.0f64; n];
     let max_iter = 10_000_000usize.max(n.saturating_mul(100));
     let mut iterations = 0;
     while iterations < max_iter {
-        let Some((i, j)) = select_working_set(&mut cache, gram, &qd, y, &alpha, &grad, c, eps)
-        else {
+        let Some((i, j)) = select_working_set(cache, gram, &qd, y, &alpha, &grad, c, eps) else {
             break;
         };
         iterations += 1;
@@ -254,4 +263,29 @@ pub(super) fn objective(alpha: &[f64], grad: &[f64]) -> f64 {
         .map(|(a, g)| a * (g - 1.0))
         .sum::<f64>()
         / 2.0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pipeline::svm::SvmKernel;
+
+    #[test]
+    fn a_small_row_cache_gives_the_same_solution() {
+        let (n, dim) = (90, 4);
+        let x: Vec<f32> = (0..n * dim)
+            .map(|i| (((i * 7919) % 97) as f32 / 97.0 - 0.5) * 3.0)
+            .collect();
+        let y: Vec<f64> = (0..n)
+            .map(|i| if (i * 31) % 5 < 2 { 1.0 } else { -1.0 })
+            .collect();
+        let gram = Gram::new(&x, dim, &y, SvmKernel::Rbf { gamma: 0.3 });
+        let full = solve(&gram, &y, 1.0, 1e-3);
+        let mut small = RowCache::with_rows(n, 3);
+        let evicting = solve_cached(&gram, &mut small, &y, 1.0, 1e-3);
+        assert!(small.computed > n, "the small cache must have evicted rows");
+        assert_eq!(full.alpha, evicting.alpha);
+        assert_eq!(full.iterations, evicting.iterations);
+        assert!(max_violation(&full.alpha, &full.grad, &y, 1.0) < 1e-3);
+    }
 }
