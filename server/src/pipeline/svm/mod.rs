@@ -20,10 +20,11 @@
 //!   samples, least-recently-used rows above), and a vectorisable `exp`.
 //!
 //! Prediction collapses the linear model to `w . x + b`; the RBF model evaluates
-//! `exp(-gamma (|x|^2 + |s|^2 - 2 x . s))` with precomputed norms, eight rows at a time.
+//! `exp(-gamma (|x|^2 + |s|^2 - 2 x . s))` with precomputed norms, in register blocks (AVX2 when the CPU has it).
 
 mod kernel;
 mod linear;
+mod rbf;
 mod smo;
 
 /// Kernel and its parameter.
@@ -83,17 +84,9 @@ pub struct SvmModel {
 enum Evaluator {
     /// `w = sum_i coef_i sv_i`.
     Linear { w: Vec<f64> },
-    /// Feature-major support vectors (`svt[k * n_sv + j]`), their squared norms, `coef`.
-    Rbf {
-        gamma: f32,
-        svt: Vec<f32>,
-        norms: Vec<f32>,
-        coef: Vec<f32>,
-    },
+    /// Support vectors in evaluation panels.
+    Rbf(rbf::RbfEvaluator),
 }
-
-/// Rows evaluated together by the RBF decision function (they share each support-vector load).
-const RBF_BLOCK: usize = 8;
 
 impl SvmModel {
     /// Number of support vectors (`a_i > 0`).
@@ -175,55 +168,7 @@ impl SvmModel {
                     *o = (linear::dot_mixed(row, w) + self.bias) as f32;
                 }
             }
-            Evaluator::Rbf {
-                gamma,
-                svt,
-                norms,
-                coef,
-            } => {
-                rbf_decision_values(*gamma, svt, norms, coef, self.bias as f32, dim, rows, out);
-            }
-        }
-    }
-}
-
-/// RBF decision values, [`RBF_BLOCK`] rows at a time: `acc[r][j] = x_r . s_j` accumulated
-/// over features from contiguous support-vector columns, then `exp` and the dot with `coef`.
-#[allow(clippy::too_many_arguments)]
-fn rbf_decision_values(
-    gamma: f32,
-    svt: &[f32],
-    norms: &[f32],
-    coef: &[f32],
-    bias: f32,
-    dim: usize,
-    rows: &[f32],
-    out: &mut [f32],
-) {
-    let nsv = norms.len();
-    let mut acc = vec![0.0f32; RBF_BLOCK * nsv];
-    for (block, outs) in rows.chunks(RBF_BLOCK * dim).zip(out.chunks_mut(RBF_BLOCK)) {
-        let r_count = outs.len();
-        acc.fill(0.0);
-        for k in 0..dim {
-            let col = &svt[k * nsv..(k + 1) * nsv];
-            for (r, a) in acc.chunks_exact_mut(nsv).take(r_count).enumerate() {
-                let xk = block[r * dim + k];
-                for (ai, &s) in a.iter_mut().zip(col) {
-                    *ai += xk * s;
-                }
-            }
-        }
-        for ((o, row), a) in outs
-            .iter_mut()
-            .zip(block.chunks_exact(dim))
-            .zip(acc.chunks_exact_mut(nsv))
-        {
-            let xn = kernel::dot(row, row);
-            for (ai, &sn) in a.iter_mut().zip(norms) {
-                *ai = kernel::fast_exp_neg(-gamma * (xn + sn - 2.0 * *ai).max(0.0));
-            }
-            *o = kernel::dot(a, coef) + bias;
+            Evaluator::Rbf(e) => e.eval(self.bias as f32, rows, out),
         }
     }
 }
@@ -301,23 +246,11 @@ fn smo_solve(x: &[f32], dim: usize, y: &[f64], params: &SvmParams) -> (Vec<f64>,
 
 /// `G_i = y_i w . x_i - 1` with `w = sum_j y_j a_j x_j`, in f64.
 fn linear_gradient(x: &[f32], dim: usize, y: &[f64], alpha: &[f64]) -> Vec<f64> {
-    let w = weight_vector(x, dim, y, alpha);
+    let w = linear::weight_vector(x, dim, y, alpha);
     x.chunks_exact(dim)
         .zip(y)
         .map(|(row, &yi)| yi * linear::dot_mixed(row, &w) - 1.0)
         .collect()
-}
-
-fn weight_vector(x: &[f32], dim: usize, y: &[f64], alpha: &[f64]) -> Vec<f64> {
-    let mut w = vec![0.0f64; dim];
-    for ((row, &yi), &a) in x.chunks_exact(dim).zip(y).zip(alpha) {
-        if a != 0.0 {
-            for (wk, &v) in w.iter_mut().zip(row) {
-                *wk += yi * a * f64::from(v);
-            }
-        }
-    }
-    w
 }
 
 fn build_model(
@@ -338,17 +271,11 @@ fn build_model(
     let coef: Vec<f64> = support.iter().map(|&i| y[i] * alpha[i]).collect();
     let eval = match params.kernel {
         SvmKernel::Linear => Evaluator::Linear {
-            w: weight_vector(x, dim, y, alpha),
+            w: linear::weight_vector(x, dim, y, alpha),
         },
-        SvmKernel::Rbf { gamma } => Evaluator::Rbf {
-            gamma: gamma as f32,
-            svt: kernel::transpose(&vectors, support.len(), dim),
-            norms: vectors
-                .chunks_exact(dim)
-                .map(|r| kernel::dot(r, r))
-                .collect(),
-            coef: coef.iter().map(|&v| v as f32).collect(),
-        },
+        SvmKernel::Rbf { gamma } => {
+            Evaluator::Rbf(rbf::RbfEvaluator::new(gamma, &vectors, &coef, dim))
+        }
     };
     SvmModel {
         kernel: params.kernel,
@@ -407,4 +334,285 @@ fn validate(x: &[f32], dim: usize, y: &[f64], params: &SvmParams) -> Result<(), 
         return Err(SvmError::OneClass);
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two overlapping Gaussian-ish clouds (sum of uniforms), deterministic.
+    fn clouds(n: usize, dim: usize, seed: u64) -> (Vec<f32>, Vec<f64>) {
+        let mut state = seed;
+        let mut uniform = move || {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            (state >> 40) as f32 / (1u64 << 24) as f32 - 0.5
+        };
+        let mut x = Vec::with_capacity(n * dim);
+        let mut y = Vec::with_capacity(n);
+        for i in 0..n {
+            let label = if i % 3 == 0 { 1.0 } else { -1.0 };
+            for k in 0..dim {
+                let noise: f32 = (0..4).map(|_| uniform()).sum::<f32>() * 1.7;
+                let centre = if k < 3 { 0.6 * label as f32 } else { 0.0 };
+                x.push(centre + noise);
+            }
+            y.push(label);
+        }
+        (x, y)
+    }
+
+    fn params(kernel: SvmKernel) -> SvmParams {
+        SvmParams {
+            kernel,
+            c: 1.0,
+            tolerance: 1e-3,
+        }
+    }
+
+    const KERNELS: [SvmKernel; 2] = [SvmKernel::Linear, SvmKernel::Rbf { gamma: 0.15 }];
+
+    /// Plain O(n^2) evaluation of the model against the training set: dual objective, the
+    /// gradient `G_i = y_i f(x_i) - y_i b - 1`, from the kernel in f64.
+    fn dense_reference(m: &SvmModel, x: &[f32], dim: usize, y: &[f64]) -> (f64, Vec<f64>) {
+        let sv = m.support_vectors();
+        let coef = m.dual_coefficients();
+        let mut quad = 0.0;
+        for (a, ca) in sv.chunks_exact(dim).zip(coef) {
+            for (b, cb) in sv.chunks_exact(dim).zip(coef) {
+                quad += ca * cb * kernel_f64(m.kernel(), a, b);
+            }
+        }
+        let objective = 0.5 * quad - coef.iter().map(|c| c.abs()).sum::<f64>();
+        let margins = x
+            .chunks_exact(dim)
+            .zip(y)
+            .map(|(row, &yi)| {
+                let f: f64 = sv
+                    .chunks_exact(dim)
+                    .zip(coef)
+                    .map(|(s, c)| c * kernel_f64(m.kernel(), s, row))
+                    .sum();
+                yi * (f + m.bias())
+            })
+            .collect();
+        (objective, margins)
+    }
+
+    #[test]
+    fn objective_and_decision_values_match_dense_reference() {
+        let (dim, n) = (6, 150);
+        let (x, y) = clouds(n, dim, 7);
+        for kernel in KERNELS {
+            let m = train(&x, dim, &y, &params(kernel)).expect("train");
+            let (objective, margins) = dense_reference(&m, &x, dim, &y);
+            let rel = ((objective - m.dual_objective()) / objective).abs();
+            assert!(
+                rel < 1e-5,
+                "{kernel:?}: objective {} vs dense {objective}",
+                m.dual_objective()
+            );
+            let mut fast = vec![0.0f32; n];
+            m.decision_values(&x, &mut fast);
+            for (i, row) in x.chunks_exact(dim).enumerate() {
+                let reference = m.decision_value(row);
+                assert!(
+                    (reference - y[i] * margins[i]).abs() < 1e-9,
+                    "{kernel:?} row {i}"
+                );
+                assert!(
+                    (f64::from(fast[i]) - reference).abs() < 1e-4,
+                    "{kernel:?} row {i}: {} vs {reference}",
+                    fast[i]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn kkt_conditions_hold_at_the_solution() {
+        let (dim, n) = (5, 200);
+        let (x, y) = clouds(n, dim, 11);
+        for kernel in KERNELS {
+            let p = params(kernel);
+            let m = train(&x, dim, &y, &p).expect("train");
+            let (_, margins) = dense_reference(&m, &x, dim, &y);
+            let mut alpha = vec![0.0; n];
+            for (&i, &c) in m.support_indices().iter().zip(m.dual_coefficients()) {
+                alpha[i] = c * y[i];
+            }
+            let sum: f64 = m.dual_coefficients().iter().sum();
+            assert!(sum.abs() < 1e-9, "{kernel:?}: sum y a = {sum}");
+            // libsvm's rule bounds each violation by eps around the bias; f32 kernel rows add
+            // a little.
+            let tol = 2.0 * p.tolerance;
+            for i in 0..n {
+                let (a, r) = (alpha[i], margins[i] - 1.0);
+                assert!((0.0..=p.c).contains(&a), "{kernel:?} row {i}: alpha {a}");
+                if a == 0.0 {
+                    assert!(r >= -tol, "{kernel:?} row {i}: alpha 0, y f - 1 = {r}");
+                } else if a == p.c {
+                    assert!(r <= tol, "{kernel:?} row {i}: alpha C, y f - 1 = {r}");
+                } else {
+                    assert!(r.abs() <= tol, "{kernel:?} row {i}: free, y f - 1 = {r}");
+                }
+            }
+            assert_eq!(
+                m.bounded_support_vectors(),
+                alpha.iter().filter(|&&a| a == p.c).count()
+            );
+        }
+    }
+
+    #[test]
+    fn exact_linear_solver_agrees_with_smo() {
+        let (dim, n) = (8, 300);
+        let (x, y) = clouds(n, dim, 3);
+        let p = params(SvmKernel::Linear);
+        let (alpha, _) = linear::solve(&x, dim, &y, p.c).expect("exact solver converges");
+        let grad = linear_gradient(&x, dim, &y, &alpha);
+        assert!(smo::max_violation(&alpha, &grad, &y, p.c) < 1e-6);
+        let (smo_alpha, smo_grad, _) = smo_solve(&x, dim, &y, &p);
+        let (exact, by_smo) = (
+            smo::objective(&alpha, &grad),
+            smo::objective(&smo_alpha, &smo_grad),
+        );
+        assert!(
+            exact <= by_smo + 1e-6 * by_smo.abs(),
+            "exact {exact} above SMO {by_smo}"
+        );
+        assert!(
+            ((exact - by_smo) / exact).abs() < 1e-4,
+            "exact {exact} vs SMO {by_smo}"
+        );
+        let sv = |a: &[f64]| a.iter().filter(|&&v| v > 0.0).count() as f64;
+        assert!((sv(&alpha) - sv(&smo_alpha)).abs() <= 0.02 * sv(&alpha) + 1.0);
+    }
+
+    #[test]
+    fn separable_points_give_the_obvious_classifier() {
+        // Class +1 at x0 >= 1, class -1 at x0 <= -1, x1 irrelevant: the maximum-margin
+        // classifier is f = x0 (margin points at x0 = +-1).
+        let mut x = Vec::new();
+        let mut y = Vec::new();
+        for i in 0..10 {
+            let x1 = (i as f32 - 4.5) * 0.4;
+            x.extend([1.0 + (i % 3) as f32, x1, -1.0 - (i % 4) as f32, -x1]);
+            y.extend([1.0, -1.0]);
+        }
+        let hard = SvmParams {
+            kernel: SvmKernel::Linear,
+            c: 100.0,
+            tolerance: 1e-3,
+        };
+        let m = train(&x, 2, &y, &hard).expect("train");
+        for (probe, want) in [
+            ([1.0f32, 0.0], 1.0),
+            ([-1.0, 3.0], -1.0),
+            ([4.0, -2.0], 4.0),
+            ([0.0, 5.0], 0.0),
+        ] {
+            assert!(
+                (m.decision_value(&probe) - want).abs() < 1e-3,
+                "f({probe:?}) = {}",
+                m.decision_value(&probe)
+            );
+        }
+        assert!(m.support_indices().iter().all(|&i| x[2 * i].abs() == 1.0));
+        let rbf = train(
+            &x,
+            2,
+            &y,
+            &SvmParams {
+                kernel: SvmKernel::Rbf { gamma: 0.5 },
+                ..hard
+            },
+        )
+        .expect("train");
+        let mut out = vec![0.0f32; 20];
+        rbf.decision_values(&x, &mut out);
+        for (f, label) in out.iter().zip(&y) {
+            assert!(
+                f64::from(*f) * label > 0.0,
+                "training point misclassified: {f} for {label}"
+            );
+        }
+    }
+
+    #[test]
+    fn bad_inputs_are_errors() {
+        let x = [0.0f32, 1.0, 2.0, 3.0];
+        let y = [1.0, -1.0];
+        let ok = params(SvmKernel::Linear);
+        let invalid = |x: &[f32], dim: usize, y: &[f64], p: SvmParams| {
+            matches!(train(x, dim, y, &p), Err(SvmError::InvalidInput(_)))
+        };
+        assert!(invalid(&x, 0, &y, ok), "dim 0");
+        assert!(invalid(&[], 2, &[], ok), "empty");
+        assert!(invalid(&x[..3], 2, &y, ok), "length mismatch");
+        assert!(invalid(&x, 2, &[1.0, 0.0], ok), "label 0");
+        assert!(invalid(&x, 2, &[1.0, f64::NAN], ok), "NaN label");
+        assert!(
+            invalid(&[0.0, f32::NAN, 2.0, 3.0], 2, &y, ok),
+            "NaN feature"
+        );
+        assert!(
+            invalid(&[0.0, f32::INFINITY, 2.0, 3.0], 2, &y, ok),
+            "infinite feature"
+        );
+        assert!(invalid(&x, 2, &y, SvmParams { c: 0.0, ..ok }), "C = 0");
+        assert!(invalid(&x, 2, &y, SvmParams { c: f64::NAN, ..ok }), "C NaN");
+        assert!(
+            invalid(
+                &x,
+                2,
+                &y,
+                SvmParams {
+                    tolerance: -1.0,
+                    ..ok
+                }
+            ),
+            "tolerance"
+        );
+        assert!(
+            invalid(
+                &x,
+                2,
+                &y,
+                SvmParams {
+                    kernel: SvmKernel::Rbf { gamma: 0.0 },
+                    ..ok
+                }
+            ),
+            "gamma"
+        );
+        assert_eq!(
+            train(&x, 2, &[1.0, 1.0], &ok).unwrap_err(),
+            SvmError::OneClass
+        );
+        assert!(train(&x, 2, &y, &ok).is_ok());
+    }
+
+    #[test]
+    fn decision_values_tolerate_mismatched_buffers() {
+        let (x, y) = clouds(30, 3, 5);
+        for kernel in KERNELS {
+            let m = train(&x, 3, &y, &params(kernel)).expect("train");
+            let mut out = vec![7.0f32; 4];
+            m.decision_values(&x[..3 * 2 + 1], &mut out);
+            assert_eq!(out[2..], [7.0, 7.0]);
+            assert!((f64::from(out[1]) - m.decision_value(&x[3..6])).abs() < 1e-4);
+            m.decision_values(&x, &mut out[..0]);
+            assert!(m.decision_value(&x[..2]).is_nan());
+        }
+    }
+
+    #[test]
+    fn scale_gamma_is_one_over_dim_times_variance() {
+        // Entries 0, 2, 4, 6: mean 3, variance 5.
+        assert!((scale_gamma(&[0.0, 2.0, 4.0, 6.0], 2) - 1.0 / 10.0).abs() < 1e-12);
+        assert_eq!(scale_gamma(&[3.0; 8], 4), 1.0);
+        assert_eq!(scale_gamma(&[], 4), 1.0);
+    }
 }
