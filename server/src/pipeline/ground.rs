@@ -129,12 +129,14 @@ impl NearPoints {
         self.u.clear();
         self.v.clear();
         self.d.clear();
-        for (i, &d) in disparity.iter().enumerate() {
-            // NaN compares false, so invalid pixels are skipped here.
-            if d >= min_disparity {
-                self.u.push((i % width) as f32);
-                self.v.push((i / width) as f32);
-                self.d.push(d);
+        for (v, row) in disparity.chunks_exact(width).enumerate() {
+            for (u, &d) in row.iter().enumerate() {
+                // NaN compares false, so invalid pixels are skipped here.
+                if d >= min_disparity {
+                    self.u.push(u as f32);
+                    self.v.push(v as f32);
+                    self.d.push(d);
+                }
             }
         }
     }
@@ -160,16 +162,16 @@ pub fn count_inliers_brute_force(points: &NearPoints, plane: &Plane, band: f32) 
         .count()
 }
 
-/// Counts points within `band` of `plane` over the given index sample.
-fn count_inliers_sampled(points: &NearPoints, sample: &[u32], plane: &Plane, band: f32) -> usize {
+/// Counts points within `band` of `plane`: the fast scoring loop, in f32 over
+/// contiguous columns so that it vectorises.
+fn count_inliers(points: &NearPoints, plane: &Plane, band: f32) -> usize {
     let (a, b, c) = (plane.a as f32, plane.b as f32, plane.c as f32);
-    sample
+    points
+        .u
         .iter()
-        .map(|&i| {
-            let i = i as usize;
-            let e = a * points.u[i] + b * points.v[i] + c - points.d[i];
-            (e.abs() <= band) as usize
-        })
+        .zip(&points.v)
+        .zip(&points.d)
+        .map(|((&u, &v), &d)| ((a * u + b * v + c - d).abs() <= band) as usize)
         .sum()
 }
 
@@ -222,7 +224,8 @@ fn refit(points: &NearPoints, plane: &Plane, band: f32) -> Option<(Plane, usize)
 pub struct GroundScratch {
     /// The near-field points of the current frame.
     pub points: NearPoints,
-    sample: Vec<u32>,
+    /// The seeded subset hypotheses are drawn from and scored on, copied contiguously.
+    sample: NearPoints,
 }
 
 /// Fits the ground plane to the near-field points already collected in
@@ -240,14 +243,21 @@ pub fn fit_ground_plane(
         return None;
     }
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
-    scratch.sample.clear();
+    let sample = &mut scratch.sample;
     if n <= SCORING_SAMPLE {
-        scratch.sample.extend(0..n as u32);
+        sample.clone_from(points);
     } else {
-        scratch
-            .sample
-            .extend((0..SCORING_SAMPLE).map(|_| rng.random_range(0..n as u32)));
+        sample.u.clear();
+        sample.v.clear();
+        sample.d.clear();
+        for _ in 0..SCORING_SAMPLE {
+            let i = rng.random_range(0..n);
+            sample.u.push(points.u[i]);
+            sample.v.push(points.v[i]);
+            sample.d.push(points.d[i]);
+        }
     }
+    let sample = &*sample;
     let plausible =
         |plane: &Plane| match plane.geometry(width, height, config.focal_px, config.baseline_m) {
             Some((h, tilt)) => {
@@ -256,7 +266,6 @@ pub fn fit_ground_plane(
             }
             None => false,
         };
-    let sample = &scratch.sample;
     let mut best: Option<(Plane, usize)> = None;
     // `iterations` counts scored hypotheses. Implausible ones cost a few flops to reject,
     // so many more are drawn: on a street frame where the road is a tenth of the near
@@ -266,8 +275,8 @@ pub fn fit_ground_plane(
     while scored < config.iterations && draws < max_draws {
         draws += 1;
         let pick = |rng: &mut ChaCha8Rng| {
-            let i = sample[rng.random_range(0..sample.len())] as usize;
-            (points.u[i] as f64, points.v[i] as f64, points.d[i] as f64)
+            let i = rng.random_range(0..sample.len());
+            (sample.u[i] as f64, sample.v[i] as f64, sample.d[i] as f64)
         };
         let three = [pick(&mut rng), pick(&mut rng), pick(&mut rng)];
         let Some(plane) = plane_through(three) else {
@@ -277,7 +286,7 @@ pub fn fit_ground_plane(
             continue;
         }
         scored += 1;
-        let score = count_inliers_sampled(points, sample, &plane, config.inlier_px);
+        let score = count_inliers(sample, &plane, config.inlier_px);
         if best.is_none_or(|(_, s)| score > s) {
             best = Some((plane, score));
         }
@@ -446,7 +455,6 @@ mod tests {
             }
         }
         let s = points_from(&disparity);
-        let all: Vec<u32> = (0..s.points.len() as u32).collect();
         for band in [0.25, 0.5, 1.0, 2.0] {
             // The fast path works in f32, the reference in f64: they may differ only on
             // points within rounding distance of the band's edge.
@@ -460,7 +468,7 @@ mod tests {
                     ((ground.disparity(u, v) - d).abs() - band as f64).abs() < 1e-4
                 })
                 .count();
-            let fast = count_inliers_sampled(&s.points, &all, &ground, band);
+            let fast = count_inliers(&s.points, &ground, band);
             let reference = count_inliers_brute_force(&s.points, &ground, band);
             assert!(
                 fast.abs_diff(reference) <= on_edge,

@@ -28,15 +28,22 @@ pub fn basic_labels(
     scores.clear();
     labels.resize(disparity.len(), NONE);
     scores.resize(disparity.len(), 0.0);
-    for (i, &d_m) in disparity.iter().enumerate() {
-        // Invalid (NaN) and far pixels stay unlabelled.
-        if d_m.is_nan() || d_m < min_disparity {
-            continue;
+    let rows = disparity.chunks_exact(width).zip(
+        labels
+            .chunks_exact_mut(width)
+            .zip(scores.chunks_exact_mut(width)),
+    );
+    for (v, (d_row, (l_row, f_row))) in rows.enumerate() {
+        let row_base = plane.b * v as f64 + plane.c;
+        for (u, ((&d_m, l), f)) in d_row.iter().zip(l_row).zip(f_row).enumerate() {
+            // Invalid (NaN) and far pixels stay unlabelled.
+            if d_m.is_nan() || d_m < min_disparity {
+                continue;
+            }
+            let threshold = (plane.a * u as f64 + row_base) as f32 + eps;
+            *l = if d_m >= threshold { POSITIVE } else { NEGATIVE };
+            *f = (d_m - threshold).abs();
         }
-        let d_e = plane.disparity((i % width) as f64, (i / width) as f64) as f32;
-        let threshold = d_e + eps;
-        labels[i] = if d_m >= threshold { POSITIVE } else { NEGATIVE };
-        scores[i] = (d_m - threshold).abs();
     }
 }
 
