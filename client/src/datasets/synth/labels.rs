@@ -1,0 +1,25 @@
+//! Hand labels from what each pixel sees.
+
+use farsight_proto::{OBSTACLE, UNKNOWN};
+
+/// Hand labels like a person would draw: the surface code per pixel (0 ground, 1 obstacle,
+/// 2 sky as unknown), with a one-pixel unknown band on each side of every obstacle
+/// silhouette, where a labeller cannot tell.
+pub(crate) fn hand_labels(surface: &[u8], w: usize, h: usize) -> Vec<u8> {
+    let mut labels = surface.to_vec();
+    for v in 0..h {
+        for u in 0..w {
+            let i = v * w + u;
+            let here = surface[i] == OBSTACLE;
+            let differs = |j: usize| (surface[j] == OBSTACLE) != here;
+            let edge = (u > 0 && differs(i - 1))
+                || (u + 1 < w && differs(i + 1))
+                || (v > 0 && differs(i - w))
+                || (v + 1 < h && differs(i + w));
+            if edge {
+                labels[i] = UNKNOWN;
+            }
+        }
+    }
+    labels
+}
