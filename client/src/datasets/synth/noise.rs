@@ -45,6 +45,12 @@ fn lattice(x: i64, y: i64, z: i64, seed: u64) -> f64 {
     h as f64 * (1.0 / 4_294_967_296.0)
 }
 
+/// `x.floor()` as an integer, without the libm call `f64::floor` becomes on baseline x86-64.
+fn floor_int(x: f64) -> i64 {
+    let i = x as i64;
+    if (i as f64) > x { i - 1 } else { i }
+}
+
 /// Quintic fade: C2-continuous interpolation weight. Its slope is at most 1.875.
 fn fade(t: f64) -> f64 {
     t * t * t * (t * (t * 6.0 - 15.0) + 10.0)
@@ -60,18 +66,20 @@ pub(crate) const VALUE2_MAX_SLOPE: f64 = 1.875 * std::f64::consts::SQRT_2;
 
 /// 2-D value noise in `[0, 1]`.
 pub(crate) fn value2(x: f64, y: f64, seed: u64) -> f64 {
-    let (xf, yf) = (x.floor(), y.floor());
-    let (xi, yi) = (xf as i64, yf as i64);
-    let (tx, ty) = (fade(x - xf), fade(y - yf));
+    let (xi, yi) = (floor_int(x), floor_int(y));
+    let (tx, ty) = (fade(x - xi as f64), fade(y - yi as f64));
     let c = |dx: i64, dy: i64| lattice(xi + dx, yi + dy, 0, seed);
     lerp(lerp(c(0, 0), c(1, 0), tx), lerp(c(0, 1), c(1, 1), tx), ty)
 }
 
 /// 3-D value noise in `[0, 1]`.
 pub(crate) fn value3(x: f64, y: f64, z: f64, seed: u64) -> f64 {
-    let (xf, yf, zf) = (x.floor(), y.floor(), z.floor());
-    let (xi, yi, zi) = (xf as i64, yf as i64, zf as i64);
-    let (tx, ty, tz) = (fade(x - xf), fade(y - yf), fade(z - zf));
+    let (xi, yi, zi) = (floor_int(x), floor_int(y), floor_int(z));
+    let (tx, ty, tz) = (
+        fade(x - xi as f64),
+        fade(y - yi as f64),
+        fade(z - zi as f64),
+    );
     let c = |dx: i64, dy: i64, dz: i64| lattice(xi + dx, yi + dy, zi + dz, seed);
     let plane = |dz: i64| {
         lerp(

@@ -10,6 +10,11 @@ pub(crate) const CAMERA_TILT_RAD: f64 = 7.0 * std::f64::consts::PI / 180.0;
 /// World `x` of frame 0.
 pub(crate) const START_X_M: f64 = 0.0;
 
+/// Spatial frequencies (cycles/m) of the terrain's two swell octaves.
+const SWELL_FREQ: [f64; 2] = [0.025, 0.05];
+/// Spatial frequencies (cycles/m) of the terrain's two bump octaves.
+const BUMP_FREQ: [f64; 2] = [0.25, 0.6];
+
 /// Gently undulating terrain `z = h(x, y)`: broad swells plus optional rough bumps.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Terrain {
@@ -19,40 +24,56 @@ pub(crate) struct Terrain {
     pub(crate) roughness_m: f64,
     /// Noise seed.
     pub(crate) seed: u64,
-    /// Phases of the swell sinusoids.
-    pub(crate) phases: [f64; 3],
 }
 
 impl Terrain {
     /// Height of the ground at `(x, y)`.
     pub(crate) fn height(&self, x: f64, y: f64) -> f64 {
-        let [p0, p1, p2] = self.phases;
-        let swell = 0.5 * (0.045 * x + p0).sin() * (0.06 * y + p1).cos()
-            + 0.3 * (0.11 * x + 0.07 * y + p2).sin()
-            + 0.8 * (value2(x * 0.03, y * 0.03, self.seed) - 0.5);
-        let bumps = 2.0 * (value2(x * 0.25, y * 0.25, self.seed + 1) - 0.5)
-            + (value2(x * 0.6, y * 0.6, self.seed + 2) - 0.5);
-        self.undulation_m * swell + self.roughness_m * bumps
+        self.swell(x, y) + self.bumps(x, y)
+    }
+
+    /// The broad swells alone.
+    pub(crate) fn swell(&self, x: f64, y: f64) -> f64 {
+        let [f0, f1] = SWELL_FREQ;
+        self.undulation_m
+            * ((value2(x * f0, y * f0, self.seed) - 0.5)
+                + 0.6 * (value2(x * f1, y * f1, self.seed + 3) - 0.5))
+    }
+
+    /// The metre-scale bumps alone; `|bumps| <= max_bump()`.
+    pub(crate) fn bumps(&self, x: f64, y: f64) -> f64 {
+        let [f0, f1] = BUMP_FREQ;
+        self.roughness_m
+            * (2.0 * (value2(x * f0, y * f0, self.seed + 1) - 0.5)
+                + (value2(x * f1, y * f1, self.seed + 2) - 0.5))
+    }
+
+    /// An upper bound of `|bumps|`.
+    pub(crate) fn max_bump(&self) -> f64 {
+        self.roughness_m * 1.5
     }
 
     /// An upper bound of `|h|`.
     pub(crate) fn max_abs_height(&self) -> f64 {
-        self.undulation_m * 1.2 + self.roughness_m * 1.5
+        self.undulation_m * 0.8 + self.max_bump()
+    }
+
+    /// An upper bound of the slope of the swells (a Lipschitz constant for ray marching).
+    pub(crate) fn max_swell_slope(&self) -> f64 {
+        self.undulation_m * (SWELL_FREQ[0] + 0.6 * SWELL_FREQ[1]) * VALUE2_MAX_SLOPE
     }
 
     /// An upper bound of the slope `|grad h|` (a Lipschitz constant for ray marching).
     pub(crate) fn max_slope(&self) -> f64 {
-        let swell = 0.5 * (0.045f64.hypot(0.06))
-            + 0.3 * 0.11f64.hypot(0.07)
-            + 0.8 * 0.03 * VALUE2_MAX_SLOPE;
-        let bumps = (2.0 * 0.25 + 0.6) * VALUE2_MAX_SLOPE;
-        self.undulation_m * swell + self.roughness_m * bumps
+        let bumps = (2.0 * BUMP_FREQ[0] + BUMP_FREQ[1]) * VALUE2_MAX_SLOPE;
+        self.max_swell_slope() + self.roughness_m * bumps
     }
 
-    /// Unit surface normal at `(x, y)`, by central differences over `eps` metres.
-    pub(crate) fn normal(&self, x: f64, y: f64, eps: f64) -> Vec3 {
-        let dx = (self.height(x + eps, y) - self.height(x - eps, y)) / (2.0 * eps);
-        let dy = (self.height(x, y + eps) - self.height(x, y - eps)) / (2.0 * eps);
+    /// Unit surface normal at `(x, y)` whose height is `z`, by forward differences over
+    /// `eps` metres.
+    pub(crate) fn normal(&self, x: f64, y: f64, z: f64, eps: f64) -> Vec3 {
+        let dx = (self.height(x + eps, y) - z) / eps;
+        let dy = (self.height(x, y + eps) - z) / eps;
         Vec3::new(-dx, -dy, 1.0).normalized()
     }
 }
@@ -139,7 +160,6 @@ mod tests {
             undulation_m: 1.0,
             roughness_m: 0.12,
             seed: 5,
-            phases: [0.3, 1.1, 2.0],
         };
         let (l, e) = (t.max_slope(), 0.01);
         for i in 0..4000 {

@@ -111,47 +111,63 @@ fn cull(scene: &Scene, view: &View) -> Vec<Footprint> {
 
 /// First crossing of the ray `o + t d` with the terrain, `NEAR_M < t < t_max`.
 ///
-/// Sphere-tracing on a heightfield: the gap `g(t) = z(t) - h(x(t), y(t))` can shrink no
+/// Sphere tracing on a heightfield: the gap `g(t) = z(t) - h(x(t), y(t))` can shrink no
 /// faster than `slope * |d_xy| - d_z` per unit `t`, so stepping by `g / rate` cannot pass
-/// through the ground; a floor on the step (1.2% of the range) bounds the work on grazing
-/// rays at the price of possibly skipping bumps thinner than that; bisection refines it.
+/// through the ground. Two levels: while the ray is above the swells plus the largest bump,
+/// only the (cheap, gentle) swells are evaluated and their smaller slope bound used; inside
+/// that band, the full height. A floor on the step (2% of the range) bounds the work on
+/// grazing rays at the price of possibly skipping bumps thinner than that; bisection and a
+/// final linear interpolation refine the crossing.
 fn march_terrain(terrain: &Terrain, o: Vec3, d: Vec3, t_max: f64) -> Option<f64> {
     let top = terrain.max_abs_height();
-    let rate = terrain.max_slope() * d.x.hypot(d.y) - d.z;
+    let band = terrain.max_bump();
+    let dxy = d.x.hypot(d.y);
+    let swell_rate = terrain.max_swell_slope() * dxy - d.z;
+    let full_rate = terrain.max_slope() * dxy - d.z;
     let gap = |t: f64| {
         let p = o + d * t;
         p.z - terrain.height(p.x, p.y)
     };
-    let mut t = NEAR_M;
-    let mut g = gap(t);
-    if g <= 0.0 {
-        return Some(t);
-    }
+    let (mut t, mut prev_t, mut prev_g) = (NEAR_M, NEAR_M, f64::INFINITY);
     loop {
-        let z = o.z + d.z * t;
-        if rate <= 0.0 || (d.z >= 0.0 && z > top) {
+        let p = o + d * t;
+        if full_rate <= 0.0 || (d.z >= 0.0 && p.z > top) || t > t_max {
             return None;
         }
-        let step = (g / rate).max(0.012 * t + 0.005);
-        let t1 = t + step;
-        if t1 > t_max {
-            return None;
-        }
-        let g1 = gap(t1);
-        if g1 <= 0.0 {
-            let (mut lo, mut hi) = (t, t1);
-            for _ in 0..16 {
-                let mid = 0.5 * (lo + hi);
-                if gap(mid) > 0.0 {
-                    lo = mid;
-                } else {
-                    hi = mid;
+        let above_swell = p.z - terrain.swell(p.x, p.y);
+        let step = if above_swell > band && swell_rate > 0.0 {
+            (above_swell - band) / swell_rate
+        } else {
+            let g = above_swell - terrain.bumps(p.x, p.y);
+            if g <= 0.0 {
+                if t == NEAR_M {
+                    return Some(t);
                 }
+                let (mut lo, mut hi, mut g_lo, mut g_hi) = (prev_t, t, prev_g, g);
+                for _ in 0..6 {
+                    let mid = 0.5 * (lo + hi);
+                    let g_mid = gap(mid);
+                    if g_mid > 0.0 {
+                        (lo, g_lo) = (mid, g_mid);
+                    } else {
+                        (hi, g_hi) = (mid, g_mid);
+                    }
+                }
+                return Some(if g_lo.is_finite() && g_lo > g_hi {
+                    lo + (hi - lo) * g_lo / (g_lo - g_hi)
+                } else {
+                    hi
+                });
             }
-            return Some(0.5 * (lo + hi));
+            prev_g = g;
+            g / full_rate
+        };
+        if above_swell > band {
+            // Not yet near the ground: the true gap is unknown here, only positive.
+            prev_g = f64::INFINITY;
         }
-        t = t1;
-        g = g1;
+        prev_t = t;
+        t += step.max(0.02 * t + 0.005);
     }
 }
 
@@ -254,7 +270,9 @@ fn trace(scene: &Scene, view: &View, u: usize, v: usize, candidates: &[Footprint
         }
     } else if let Some(t) = terrain_t {
         let p = o + d * t;
-        let normal = scene.terrain.normal(p.x, p.y, 0.05);
+        let normal = scene
+            .terrain
+            .normal(p.x, p.y, scene.terrain.height(p.x, p.y), 0.05);
         let albedo = terrain_albedo(
             &scene.look,
             &scene.path,

@@ -102,18 +102,12 @@ impl Scene {
         // (and DS3 and DS4) are the same place under two lightings, as in the paper.
         let scene_seed = super::noise::mix64(seed ^ if cluttered { 0xB0B } else { 0xA0A });
         let mut rng = ChaCha8Rng::seed_from_u64(scene_seed);
-        let phases = [
-            rng.random_range(0.0..6.3),
-            rng.random_range(0.0..6.3),
-            rng.random_range(0.0..6.3),
-        ];
         let (terrain, path, track_half_width_m, look, noise) = if cluttered {
             (
                 Terrain {
                     undulation_m: 1.1,
                     roughness_m: 0.10,
                     seed: scene_seed,
-                    phases,
                 },
                 DrivenPath {
                     waves: [
@@ -132,7 +126,6 @@ impl Scene {
                     undulation_m: 0.5,
                     roughness_m: 0.02,
                     seed: scene_seed,
-                    phases,
                 },
                 DrivenPath {
                     waves: [(3.0, 110.0, rng.random_range(0.0..6.3)), (0.0, 1.0, 0.0)],

@@ -94,42 +94,51 @@ pub(crate) fn terrain_albedo(
     let edge = track_half_width_m + 0.5 * (fbm2(p.x, 0.0, 0.4, 3, 0.5, footprint, seed + 1) - 0.5);
     let on_track = smoothstep(edge + 0.15, edge - 0.15, lateral.abs());
 
-    // Grass: high-frequency blades over low-frequency patches of greener and drier grass.
-    let blades = contrast(fbm2(p.x, p.y, 10.0, 5, 0.9, footprint, seed + 10), 3.0);
-    let tufts = contrast(fbm2(p.x, p.y, 1.2, 3, 0.6, footprint, seed + 11), 2.0);
-    let patches = fbm2(p.x, p.y, 0.12, 3, 0.5, footprint, seed + 20);
-    let mut grass = mix(look.grass[0], look.grass[1], blades);
-    grass = scaled(grass, 0.75 + 0.5 * tufts);
-    grass = mix(
-        grass,
-        look.dry_grass,
-        smoothstep(0.42, 0.7, patches) * look.dry_amount,
-    );
-
-    // Gravel: grey speckle in patches.
-    let speckle = contrast(fbm2(p.x, p.y, 30.0, 3, 0.8, footprint, seed + 30), 3.5);
-    let gravel = mix(look.gravel[0], look.gravel[1], speckle);
-    let gravel_patch = smoothstep(
-        0.58,
-        0.66,
-        fbm2(p.x, p.y, 0.06, 2, 0.5, footprint, seed + 40),
-    ) * look.gravel_amount.sqrt();
-    let field = mix(grass, gravel, gravel_patch);
-
-    // Dirt track: smooth brown, darker wheel ruts, some gravel in scene B.
-    let clods = contrast(fbm2(p.x, p.y, 0.7, 4, 0.5, footprint, seed + 50), 2.0);
-    let grit = contrast(fbm2(p.x, p.y, 12.0, 3, 0.7, footprint, seed + 51), 2.0);
-    let rut = smoothstep(0.3, 0.0, (lateral.abs() - 0.75).abs()) * 0.25;
-    let dirt = scaled(
-        mix(look.dirt[0], look.dirt[1], clods),
-        (1.0 - rut) * (0.85 + 0.3 * grit),
-    );
-    let track = mix(
-        dirt,
-        gravel,
-        look.track_gravel * smoothstep(0.4, 0.6, speckle),
-    );
-    mix(field, track, on_track)
+    // Only the layers that show are evaluated: this runs once per ground pixel.
+    let speckle = || contrast(fbm2(p.x, p.y, 30.0, 3, 0.8, footprint, seed + 30), 3.5);
+    let gravel = |speckle: f64| mix(look.gravel[0], look.gravel[1], speckle);
+    let field = || {
+        // Grass: high-frequency blades over low-frequency patches of greener and drier grass.
+        let blades = contrast(fbm2(p.x, p.y, 10.0, 5, 0.9, footprint, seed + 10), 3.0);
+        let tufts = contrast(fbm2(p.x, p.y, 1.2, 3, 0.6, footprint, seed + 11), 2.0);
+        let patches = fbm2(p.x, p.y, 0.12, 3, 0.5, footprint, seed + 20);
+        let mut grass = mix(look.grass[0], look.grass[1], blades);
+        grass = scaled(grass, 0.75 + 0.5 * tufts);
+        grass = mix(
+            grass,
+            look.dry_grass,
+            smoothstep(0.42, 0.7, patches) * look.dry_amount,
+        );
+        // Gravel: grey speckle in patches.
+        let patch = fbm2(p.x, p.y, 0.06, 2, 0.5, footprint, seed + 40);
+        let gravel_patch = smoothstep(0.58, 0.66, patch) * look.gravel_amount.sqrt();
+        if gravel_patch > 0.0 {
+            mix(grass, gravel(speckle()), gravel_patch)
+        } else {
+            grass
+        }
+    };
+    let track = || {
+        // Dirt track: smooth brown, darker wheel ruts, some gravel in scene B.
+        let clods = contrast(fbm2(p.x, p.y, 0.7, 4, 0.5, footprint, seed + 50), 2.0);
+        let grit = contrast(fbm2(p.x, p.y, 12.0, 3, 0.7, footprint, seed + 51), 2.0);
+        let rut = smoothstep(0.3, 0.0, (lateral.abs() - 0.75).abs()) * 0.25;
+        let shade = (1.0 - rut) * (0.85 + 0.3 * grit);
+        let dirt = scaled(mix(look.dirt[0], look.dirt[1], clods), shade);
+        if look.track_gravel > 0.0 {
+            let s = speckle();
+            mix(dirt, gravel(s), look.track_gravel * smoothstep(0.4, 0.6, s))
+        } else {
+            dirt
+        }
+    };
+    if on_track <= 0.0 {
+        field()
+    } else if on_track >= 1.0 {
+        track()
+    } else {
+        mix(field(), track(), on_track)
+    }
 }
 
 /// Albedo of an obstacle part at `p`.
