@@ -2,7 +2,10 @@
 //! (green ground, red obstacle, blue unknown), exact and measured disparity (brighter is
 //! nearer, black invalid), and prints the render time.
 //!
-//! `cargo run --release -p farsight-client --example synth_preview -- ds1 0 /tmp/synth [WIDTH HEIGHT]`
+//! `cargo run --release -p farsight-client --example synth_preview -- ds1 0 /tmp/synth [WIDTH HEIGHT [REPEAT]]`
+//!
+//! With `REPEAT`, the frame is rendered that many times more and the median wall time of
+//! one full render (both cameras, exact and measured disparity, labels) is printed.
 
 use std::time::Instant;
 
@@ -70,5 +73,19 @@ fn main() -> anyhow::Result<()> {
     }
     write("sheet", encode_rgb_png(2 * w, 2 * h, sheet))?;
     println!("wrote {}/{prefix}_*.png", dir.display());
+    let repeat: usize = args.get(5).map_or(Ok(0), |s| s.parse())?;
+    if repeat > 0 {
+        let mut times: Vec<f64> = (0..repeat)
+            .map(|_| {
+                let start = Instant::now();
+                ds.render(index).map(|_| start.elapsed().as_secs_f64())
+            })
+            .collect::<Result<_, _>>()?;
+        times.sort_by(f64::total_cmp);
+        println!(
+            "median render time over {repeat} runs: {:.3} s",
+            times[repeat / 2]
+        );
+    }
     Ok(())
 }

@@ -2,7 +2,7 @@
 //! stereo pair, and the faults of the measured disparity.
 
 use farsight_client::datasets::synth::{
-    BASELINE_M, Scenario, SynthDataset, SynthFrame, SynthFrameKind, SynthOptions,
+    BASELINE_M, MAX_FRAMES, Scenario, SynthDataset, SynthFrame, SynthFrameKind, SynthOptions,
 };
 use farsight_client::datasets::{Dataset, DatasetError};
 use farsight_proto::pixels::{DEFAULT_MAX_PIXELS, decode_disparity, decode_rgb};
@@ -112,6 +112,8 @@ fn frames_have_the_requested_count_size_and_kind() {
     let mut empty = SynthDataset::new(Scenario::Ds1, options(2, 1, 0, 10));
     assert!(matches!(empty.frame(0), Err(DatasetError::Format { .. })));
     assert_eq!(SynthOptions::default(), options(100, 1, 640, 480));
+    let huge = SynthDataset::new(Scenario::Ds3, options(usize::MAX, 1, 8, 8));
+    assert_eq!(huge.len(), MAX_FRAMES);
 }
 
 #[test]

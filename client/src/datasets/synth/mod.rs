@@ -79,6 +79,9 @@ use scene::Scene;
 pub const FOCAL_PX_AT_640: f64 = 500.0;
 /// Stereo baseline, m.
 pub const BASELINE_M: f64 = 0.2;
+/// Most frames a dataset can have (a path of 7-8 km): obstacles along the whole path are
+/// placed, and indexed for shadow rays, when the dataset is made.
+pub const MAX_FRAMES: usize = 20_000;
 
 /// The four scenarios mirroring the paper's data sets DS1..DS4.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -223,7 +226,9 @@ pub struct SynthDataset {
 
 impl SynthDataset {
     /// The dataset of `scenario` with `options`. Cheap: frames are rendered on demand.
-    pub fn new(scenario: Scenario, options: SynthOptions) -> Self {
+    /// `options.frames` is capped at [`MAX_FRAMES`].
+    pub fn new(scenario: Scenario, mut options: SynthOptions) -> Self {
+        options.frames = options.frames.min(MAX_FRAMES);
         Self {
             name: format!("synth:{}", scenario.name()),
             scenario,
@@ -237,7 +242,7 @@ impl SynthDataset {
         self.scenario
     }
 
-    /// The options it was made with.
+    /// The options it was made with (frames capped at [`MAX_FRAMES`]).
     pub fn options(&self) -> SynthOptions {
         self.options
     }
