@@ -217,3 +217,88 @@ pub(crate) fn measure(noise: &StereoNoise, exact: &Exact<'_>, seed: u64) -> Vec<
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use farsight_proto::UNKNOWN;
+
+    use super::*;
+
+    /// A matcher that only smears: no noise, no dropouts, no fattening.
+    fn smear_only() -> StereoNoise {
+        StereoNoise {
+            sigma_px: 0.0,
+            sigma_per_m: 0.0,
+            smear_m: 0.3,
+            fatten_px: 0,
+            texture_floor: 1e-9,
+            far_m: (1e3, 1e4),
+            blob_threshold: 2.0,
+            speckle: 0.0,
+        }
+    }
+
+    /// One image column: sky rows, then an obstacle of disparity 20 from `obstacle.0` to
+    /// `obstacle.1`, then ground whose disparity starts at `ground_top` and grows 0.5 px/row.
+    fn column(obstacle: (usize, usize), ground_top: f32) -> (Vec<f32>, Vec<f32>, Vec<u8>) {
+        let h = 40;
+        let (mut d, mut terrain, mut surface) =
+            (vec![f32::NAN; h], vec![f32::NAN; h], vec![UNKNOWN; h]);
+        for v in obstacle.0..h {
+            let ground = ground_top + (v as f32 - obstacle.1 as f32 - 1.0) * 0.5;
+            terrain[v] = ground;
+            if v <= obstacle.1 {
+                (d[v], surface[v]) = (20.0, OBSTACLE);
+            } else {
+                (d[v], surface[v]) = (ground, GROUND);
+            }
+        }
+        (d, terrain, surface)
+    }
+
+    fn run(d: &[f32], terrain: &[f32], surface: &[u8]) -> Vec<f32> {
+        let rgb: Vec<u8> = (0..d.len())
+            .flat_map(|v| [(v % 2 * 255) as u8; 3])
+            .collect();
+        let exact = Exact {
+            width: 1,
+            height: d.len(),
+            disparity: d,
+            terrain,
+            surface,
+            rgb: &rgb,
+            focal_baseline: 100.0,
+            baseline: 0.2,
+        };
+        measure(&smear_only(), &exact, 1)
+    }
+
+    #[test]
+    fn the_foot_of_a_standing_obstacle_reads_as_ground() {
+        let (d, terrain, surface) = column((10, 24), 20.0);
+        let m = run(&d, &terrain, &surface);
+        // Smear height: 0.3 m at 20 px disparity and 0.2 m baseline is 30 rows, more than
+        // the obstacle's 15: all of it is pulled towards the ground behind it.
+        assert_eq!(m[24], terrain[24]);
+        for v in 10..24 {
+            assert!(
+                m[v] > terrain[v] && m[v] < d[v],
+                "row {v}: {} vs {}..{}",
+                m[v],
+                terrain[v],
+                d[v]
+            );
+            let lift = |r: usize| (m[r] - terrain[r]) / (d[r] - terrain[r]);
+            assert!(lift(v) > lift(v + 1), "row {v}");
+        }
+        assert!(m[25..].iter().zip(&d[25..]).all(|(a, b)| a == b));
+        assert!(m[..10].iter().all(|x| x.is_nan()));
+    }
+
+    #[test]
+    fn an_overhang_above_farther_ground_is_not_smeared() {
+        let (d, terrain, surface) = column((10, 19), 10.0);
+        let m = run(&d, &terrain, &surface);
+        assert_eq!(&m[10..20], &d[10..20]);
+    }
+}

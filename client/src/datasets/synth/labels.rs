@@ -23,3 +23,32 @@ pub(crate) fn hand_labels(surface: &[u8], w: usize, h: usize) -> Vec<u8> {
     }
     labels
 }
+
+#[cfg(test)]
+mod tests {
+    use farsight_proto::GROUND;
+
+    use super::*;
+
+    #[test]
+    fn silhouettes_get_an_unknown_band_on_both_sides() {
+        let (g, o, s) = (GROUND, OBSTACLE, UNKNOWN);
+        #[rustfmt::skip]
+        let surface = [
+            s, s, s, s, s,
+            g, o, o, o, g,
+            g, o, o, o, g,
+            g, o, o, o, g,
+            g, g, g, g, g,
+        ];
+        #[rustfmt::skip]
+        let expected = [
+            s, s, s, s, s,
+            s, s, s, s, s,
+            s, s, o, s, s,
+            s, s, s, s, s,
+            g, s, s, s, g,
+        ];
+        assert_eq!(hand_labels(&surface, 5, 5), expected);
+    }
+}
