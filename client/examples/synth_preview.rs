@@ -34,6 +34,30 @@ fn main() -> anyhow::Result<()> {
         start.elapsed().as_secs_f64()
     );
     let (w, h) = (f.width, f.height);
+    // Label counts, and the measured disparity's density and error on ground, near/far.
+    let near_d = 500.0 * w as f32 / 640.0 * 0.2 / 7.0;
+    let count = |code: u8| f.labels.iter().filter(|&&l| l == code).count();
+    let (mut n, mut valid, mut err) = ([0usize; 2], [0usize; 2], [0f64; 2]);
+    for i in 0..w * h {
+        if f.surface[i] == 0 {
+            let k = usize::from(f.disparity[i] < near_d);
+            n[k] += 1;
+            if f.measured_disparity[i] > 0.0 {
+                valid[k] += 1;
+                err[k] += (f.measured_disparity[i] - f.disparity[i]).abs() as f64;
+            }
+        }
+    }
+    println!(
+        "labels ground/obstacle/unknown {}/{}/{}; ground density near {:.2} far {:.2}; mean |error| near {:.2} px far {:.2} px",
+        count(0),
+        count(1),
+        count(2),
+        valid[0] as f64 / n[0].max(1) as f64,
+        valid[1] as f64 / n[1].max(1) as f64,
+        err[0] / valid[0].max(1) as f64,
+        err[1] / valid[1].max(1) as f64,
+    );
     let prefix = format!("{}_{index:03}", scenario.name());
     let write =
         |name: &str, png: Vec<u8>| std::fs::write(dir.join(format!("{prefix}_{name}.png")), png);

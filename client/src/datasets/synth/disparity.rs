@@ -34,7 +34,7 @@ impl StereoNoise {
             sigma_per_m: 0.015,
             smear_m: 0.15,
             fatten_px: 1,
-            texture_floor: 2.0,
+            texture_floor: 2.5,
             far_m: (30.0, 60.0),
             blob_threshold: 0.88,
             speckle: 0.02,
@@ -48,7 +48,7 @@ impl StereoNoise {
             sigma_per_m: 0.03,
             smear_m: 0.3,
             fatten_px: 2,
-            texture_floor: 3.0,
+            texture_floor: 3.5,
             far_m: (20.0, 40.0),
             blob_threshold: 0.82,
             speckle: 0.04,
@@ -74,12 +74,14 @@ pub(crate) struct Exact<'a> {
     pub(crate) baseline: f64,
 }
 
-/// Mean absolute grey gradient over a 5x5 window, per pixel.
+/// Mean absolute grey gradient over a 5x5 window, per pixel, of the image smoothed over
+/// 3x3 first (so sensor noise, which does not help a matcher, barely counts as texture).
 fn texture_strength(rgb: &[u8], w: usize, h: usize) -> Vec<f32> {
     let grey: Vec<f32> = rgb
         .chunks_exact(3)
         .map(|p| (p[0] as f32 + p[1] as f32 + p[2] as f32) / 3.0)
         .collect();
+    let grey = box_mean(&box_mean_rows(&grey, w, h, 1), w, h, 1);
     let mut grad = vec![0.0f32; w * h];
     for v in 0..h {
         for u in 0..w {
