@@ -11,9 +11,9 @@
 //! [`FOCAL_PX_AT_640`] x `width / 640` px (so any size has the same ~65 degree field of
 //! view), baseline [`BASELINE_M`] = 0.2 m, left camera 1.3 m above the ground and tilted 7
 //! degrees down, pitched and rolled with the ground under the vehicle. At 640x480 the paper's
-//! 7 m near-field limit is disparity `500 * 0.2 / 7 = 14.3` px, about image row 280, so the
-//! near field fills the lower ~40% of the image; the nearest visible ground (~2 m) has
-//! disparity ~50 px.
+//! 7 m near-field limit is disparity `500 * 0.2 / 7 = 14.3` px, about image row 270 on flat
+//! ground, so the near field fills the lower ~45% of the image; the nearest visible ground
+//! (~2 m) has disparity ~46 px.
 //!
 //! **Ground truth.** [`SynthDataset::render`] returns a [`SynthFrame`] with everything: both
 //! images, the exact disparity `f * B / Z` of the left image (NaN for sky), the disparity
@@ -43,6 +43,11 @@
 //!
 //! Everything is a pure function of (scenario, seed, frame index, size): the same seed
 //! gives byte-identical frames in any order.
+//!
+//! **Cost.** Rendering a 640x480 frame (both cameras, rayon over rows) takes about 0.6-0.8 s
+//! of CPU in release, i.e. ~0.35 s on two idle cores. To look at frames, run
+//! `cargo run --release -p farsight-client --example synth_preview -- ds3 40 /tmp/synth`
+//! (writes the images, labels and both disparities as PNGs).
 //!
 //! ```no_run
 //! use farsight_client::datasets::Dataset;
