@@ -70,6 +70,7 @@ fn frames_have_the_requested_count_size_and_kind() {
         (Scenario::Ds2, SynthFrameKind::Disparity, 80, 40, 2),
         (Scenario::Ds3, SynthFrameKind::Disparity, 32, 24, 5),
         (Scenario::Ds4, SynthFrameKind::Stereo, 48, 64, 1),
+        (Scenario::Ds4, SynthFrameKind::Disparity, 1, 1, 2),
     ];
     for (scenario, kind, w, h, frames) in cases {
         let mut ds = SynthDataset::new(
