@@ -9,11 +9,15 @@
 //!    (quadratic on `1 - h < y f < 1`), for `h = 1, 0.1, 0.01, 0.001`, each warm-started from
 //!    the previous one. Its dual variables `C clamp((1 - y f) / h, 0, 1)` give a guess of
 //!    which samples sit at 0, at C, or on the margin.
-//! 2. Primal-dual active-set iterations on the exact dual: with the free set `F` fixed,
-//!    the KKT conditions are the linear system `Q_FF a_F + b y_F = e_F - Q_FU C`,
-//!    `y_F^T a_F = -C y_U^T e` (`|F| + 1` unknowns, `|F|` at most about `dim + 1`); free
-//!    variables leaving `[0, C]` go to that bound, bound variables violating their sign
-//!    condition become free, until nothing changes.
+//! 2. A primal active-set method on the exact dual, started from those dual variables
+//!    (feasible for the box; the equality `y^T a = 0` is restored by the first full step).
+//!    With the free set `F` fixed, the step solves the KKT system
+//!    `[Q_FF y_F; y_F^T 0] (d, b) = (-g_F, -y^T a)` (`|F| + 1` unknowns, `|F|` about
+//!    `rank + 1` at most), shortened by a ratio test so that `a` stays in `[0, C]`; a
+//!    blocking variable goes to its bound. When the system is singular (more free samples
+//!    than the data's rank allows, or duplicated rows), the objective is linear along the
+//!    null direction, which is followed downhill to a bound. After a full step the bound
+//!    variable violating its margin condition most is freed; none left means optimal.
 //!
 //! The caller checks the result with libsvm's stopping rule and falls back to SMO if it fails
 //! (or if a stage does not converge), so this is an accelerator, never a different answer.
@@ -23,7 +27,7 @@ use nalgebra::{DMatrix, DVector};
 /// Huber widths of the continuation.
 const WIDTHS: [f64; 4] = [1.0, 0.1, 0.01, 0.001];
 /// Newton iterations per width.
-const MAX_NEWTON: usize = 60;
+const MAX_NEWTON: usize = 100;
 /// Active-set iterations.
 const MAX_ACTIVE_SET: usize = 400;
 /// A bound variable is released when its margin condition is violated by more than this.
@@ -172,7 +176,8 @@ pub(super) fn weight_vector(x: &[f32], dim: usize, y: &[f64], alpha: &[f64]) -> 
 
 /// One Huber width: Newton with Armijo backtracking on
 /// `1/2 |w|^2 + C sum_i l_h(y_i (w . x_i + b))`. `wb` is `(w, b)`, `z` the margins
-/// `y_i f(x_i)`, both updated in place. Returns the iteration count.
+/// `y_i f(x_i)`, both updated in place. Returns the iteration count (the cap when not
+/// converged), `None` on a numerical failure.
 #[allow(clippy::too_many_arguments)]
 fn huber_newton(
     x: &[f32],
@@ -263,7 +268,8 @@ fn huber_newton(
             return Some(it + 1);
         }
     }
-    None
+    // Not converged: the point is still a warm start; the active-set stage is exact.
+    Some(MAX_NEWTON)
 }
 
 /// `out_i = y_i (x_i . w + b)` in f64, over the feature-major samples `xt`.

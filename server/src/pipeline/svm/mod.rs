@@ -615,4 +615,25 @@ mod tests {
         assert_eq!(scale_gamma(&[3.0; 8], 4), 1.0);
         assert_eq!(scale_gamma(&[], 4), 1.0);
     }
+
+    #[test]
+    fn exact_linear_solver_handles_rank_deficient_data() {
+        // Duplicated rows (one pair with contradicting labels) and a constant feature: the
+        // free set's kernel block is singular, which the null-direction steps must handle.
+        let (mut x, mut y) = clouds(120, 6, 9);
+        for v in x.iter_mut().skip(5).step_by(6) {
+            *v = 1.0;
+        }
+        let (x2, mut y2) = (x.clone(), y.clone());
+        y2[0] = -y2[0];
+        x.extend(x2);
+        y.append(&mut y2);
+        for c in [0.5, 10.0] {
+            let (alpha, _) = linear::solve(&x, 6, &y, c).expect("exact solver converges");
+            let grad = linear_gradient(&x, 6, &y, &alpha);
+            assert!(smo::max_violation(&alpha, &grad, &y, c) < 1e-6, "C = {c}");
+            assert!(alpha.iter().all(|a| (0.0..=c).contains(a)));
+            assert!(alpha.iter().zip(&y).map(|(a, y)| a * y).sum::<f64>().abs() < 1e-9);
+        }
+    }
 }
