@@ -56,7 +56,28 @@ impl Gram {
     }
 
     /// Writes row `i` of `Q` (`y_i y_j K(x_i, x_j)` for all `j`) into `out` (`n` long).
+    /// Uses an AVX2 + FMA build of the same code when the CPU has them.
     pub(super) fn q_row(&self, i: usize, out: &mut [f32]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // Safety: `q_row_avx2` only requires AVX2 and FMA, detected just above.
+            unsafe { self.q_row_avx2(i, out) };
+            return;
+        }
+        self.q_row_portable(i, out);
+    }
+
+    /// [`Self::q_row`] compiled for AVX2 + FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn q_row_avx2(&self, i: usize, out: &mut [f32]) {
+        self.q_row_portable(i, out);
+    }
+
+    /// [`Self::q_row`] for whatever target features it is compiled with.
+    #[inline(always)]
+    pub(super) fn q_row_portable(&self, i: usize, out: &mut [f32]) {
         let n = self.n;
         out.fill(0.0);
         for k in 0..self.dim {
@@ -245,6 +266,15 @@ mod tests {
                 }
             }
             assert_eq!(cache.computed, 3);
+            let (mut fast, mut portable) = (vec![0.0f32; n], vec![0.0f32; n]);
+            gram.q_row(5, &mut fast);
+            gram.q_row_portable(5, &mut portable);
+            for (a, b) in fast.iter().zip(&portable) {
+                assert!(
+                    (a - b).abs() <= 1e-6 * (1.0 + b.abs()),
+                    "{kernel:?}: {a} vs {b}"
+                );
+            }
         }
     }
 }

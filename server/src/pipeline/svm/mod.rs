@@ -15,7 +15,7 @@
 //!   linear kernel when the exact solver below does not converge.
 //! * [`linear`]: for the linear kernel an exact solver (Huber-smoothed primal Newton, then
 //!   active-set iterations on the dual); its result must pass the same KKT test as SMO.
-//! * [`kernel`]: kernel rows over flat feature-major slices, a row cache bounded by
+//! * [`kernel`]: kernel rows over flat feature-major slices (AVX2 build chosen at run time), a row cache bounded by
 //!   [`kernel::CACHE_BYTES`] (128 MiB: the whole f32 `n x n` matrix up to about 5 800
 //!   samples, least-recently-used rows above), and a vectorisable `exp`.
 //!
