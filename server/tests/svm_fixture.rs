@@ -72,6 +72,30 @@ fn check(case: &Case) {
         case.model
     );
 
+    let libsvm_support: Vec<usize> = r["support_indices"]
+        .as_array()
+        .expect("support_indices")
+        .iter()
+        .map(|v| v.as_u64().expect("index") as usize)
+        .collect();
+    let common = m
+        .support_indices()
+        .iter()
+        .filter(|i| libsvm_support.contains(i))
+        .count() as f64;
+    assert!(
+        common >= 0.99 * n_sv,
+        "{}: only {common} support vectors shared with libsvm",
+        case.model
+    );
+    let bounded = r["n_bounded_SV(alpha==C)"].as_u64().unwrap() as f64;
+    let got_bounded = m.bounded_support_vectors() as f64;
+    assert!(
+        (got_bounded - bounded).abs() <= 0.01 * bounded,
+        "{}: {got_bounded} bounded SVs",
+        case.model
+    );
+
     let obj = r["dual_objective_computed"].as_f64().unwrap();
     let rel = ((m.dual_objective() - obj) / obj).abs();
     assert!(
