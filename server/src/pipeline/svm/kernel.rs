@@ -215,8 +215,8 @@ pub(super) fn fast_exp_neg(x: f32) -> f32 {
     p = p * r + 1.666_666_5e-1;
     p = p * r + 0.5;
     let e = p * r * r + r + 1.0;
-    let ki = t.to_bits() as i32 - ROUND.to_bits() as i32;
-    e * f32::from_bits(((ki + 127) << 23) as u32)
+    let ki = (t.to_bits() as i32).wrapping_sub(ROUND.to_bits() as i32);
+    e * f32::from_bits((ki.wrapping_add(127) << 23) as u32)
 }
 
 #[cfg(test)]

@@ -6,21 +6,25 @@
 //! `f(x) = sum_i y_i a_i K(x_i, x) + b` (positive = class +1), libsvm's convention.
 //!
 //! Written by hand rather than taken from a crate: `linfa-svm` stores an `n^2` kernel matrix
-//! in f64 and is 10-100x slower than libsvm, `smartcore` does not expose the support vectors,
-//! and the pipeline needs libsvm's results (the fixture's support-vector counts, dual
-//! objective and decision values) at interactive speed. The solvers:
+//! and is 10-100x slower than libsvm, `smartcore` does not expose the support vectors, and
+//! the pipeline needs libsvm's results (the fixture's support vectors, dual objective and
+//! decision values) at interactive speed. The solvers:
 //!
-//! * [`smo`]: libsvm's SMO with WSS3 second-order working-set selection, tolerance `eps`
-//!   on the maximal KKT violation, libsvm's bias rule. Used for the RBF kernel, and for the
-//!   linear kernel when the exact solver below does not converge.
-//! * [`linear`]: for the linear kernel an exact solver (Huber-smoothed primal Newton, then
-//!   active-set iterations on the dual); its result must pass the same KKT test as SMO.
-//! * [`kernel`]: kernel rows over flat feature-major slices (AVX2 build chosen at run time), a row cache bounded by
-//!   [`kernel::CACHE_BYTES`] (128 MiB: the whole f32 `n x n` matrix up to about 5 800
-//!   samples, least-recently-used rows above), and a vectorisable `exp`.
+//! * `smo`: libsvm's SMO with WSS3 second-order working-set selection, tolerance `eps` on
+//!   the maximal KKT violation, libsvm's bias rule (no shrinking). Used for the RBF kernel,
+//!   and for the linear kernel when the exact solver below does not converge.
+//! * `linear`: for the linear kernel an exact solver (Huber-smoothed primal Newton, then
+//!   primal active-set steps on the dual); its result must pass the same KKT test as SMO.
+//!   On the linear dual SMO is slow (libsvm: 329 000 iterations on the 768-row fixture) and
+//!   stops, at `eps = 1e-3`, up to 9e-3 away from the exact optimum in decision value; this
+//!   solver returns the optimum itself (same support vectors, lower objective).
+//! * `kernel`: kernel rows over flat feature-major slices (an AVX2 build chosen at run
+//!   time), a row cache bounded by `kernel::CACHE_BYTES` (128 MiB: the whole f32 `n x n`
+//!   matrix up to about 5 800 samples, least-recently-used rows above), and a vectorisable
+//!   `exp`.
 //!
-//! Prediction collapses the linear model to `w . x + b`; the RBF model evaluates
-//! `exp(-gamma (|x|^2 + |s|^2 - 2 x . s))` with precomputed norms, in register blocks (AVX2 when the CPU has it).
+//! Prediction collapses the linear model to `w . x + b`; the RBF model (`rbf`) evaluates
+//! `exp(-gamma (|x|^2 + |s|^2 - 2 x . s))` with precomputed norms in register blocks.
 
 mod kernel;
 mod linear;
@@ -605,6 +609,10 @@ mod tests {
             assert!((f64::from(out[1]) - m.decision_value(&x[3..6])).abs() < 1e-4);
             m.decision_values(&x, &mut out[..0]);
             assert!(m.decision_value(&x[..2]).is_nan());
+            // Non-finite rows give non-finite values, not a panic.
+            let mut one = [0.0f32];
+            m.decision_values(&[f32::NAN, 0.0, 1.0], &mut one);
+            assert!(!one[0].is_finite());
         }
     }
 

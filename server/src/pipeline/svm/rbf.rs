@@ -109,8 +109,13 @@ impl RbfEvaluator {
                     }
                 }
             }
-            for (o, s) in outs.iter_mut().zip(&sums) {
-                *o = s.iter().sum::<f32>() + bias;
+            // A non-finite row would be clamped to distance 0 above: report it as NaN.
+            for ((o, s), n) in outs.iter_mut().zip(&sums).zip(xn) {
+                *o = if n.is_finite() {
+                    s.iter().sum::<f32>() + bias
+                } else {
+                    f32::NAN
+                };
             }
         }
     }
