@@ -1,0 +1,162 @@
+//! Scoring a traversability mask against hand labels over all pixels and the far field.
+//!
+//! The counts themselves are [`farsight_proto::score::Confusion`] (paper eq. 7-8,
+//! positive = obstacle; hand-labelled pixels the mask leaves unknown are `unscored` and
+//! lower the coverage, not the G-means), shared with the server's `run-frame` command.
+//! This module adds the far field: every frame is scored over all labelled pixels and
+//! over the **far field** only — pixels beyond the near-field range or without valid
+//! disparity, which stereo could not label and which near-to-far learning exists for. A
+//! pixel is near when its disparity `d >= focal_px * baseline_m / near_range_m`
+//! ([`near_disparity`]); NaN is never near.
+//!
+//! ```
+//! use farsight_client::metrics::{Confusion, score_pixels};
+//!
+//! // truth:  obstacle, obstacle, ground, ground,  unknown
+//! // mask:   obstacle, ground,   ground, unknown, obstacle
+//! let s = score_pixels(&[1, 1, 0, 0, 2], &[1, 0, 0, 2, 1], &[true, false, true, true, true]);
+//! assert_eq!(s.all, Confusion { tp: 1, fn_: 1, tn: 1, fp: 0, unscored: 1 });
+//! assert_eq!(s.all.gmeans(), Some(0.5f64.sqrt()));
+//! assert_eq!(s.all.coverage(), Some(0.75));
+//! assert_eq!(s.far, Confusion { tp: 1, fn_: 0, tn: 1, fp: 0, unscored: 1 });
+//! ```
+
+use farsight_proto::Camera;
+pub use farsight_proto::score::Confusion;
+use serde::{Deserialize, Serialize};
+
+/// A frame's confusion over all labelled pixels and over the far field.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FrameScore {
+    /// Every labelled pixel.
+    pub all: Confusion,
+    /// Labelled far-field pixels.
+    pub far: Confusion,
+}
+
+impl FrameScore {
+    /// Adds another score's counts.
+    pub fn merge(&mut self, other: &FrameScore) {
+        self.all.merge(&other.all);
+        self.far.merge(&other.far);
+    }
+}
+
+/// Hand-labelled pixels of a confusion: scored plus unscored.
+pub fn labelled(c: &Confusion) -> u64 {
+    c.tp + c.fn_ + c.tn + c.fp + c.unscored
+}
+
+/// Scores `predicted` label codes against `truth` codes; `far_field[i]` marks far pixels.
+///
+/// # Panics
+/// When the three slices differ in length.
+pub fn score_pixels(truth: &[u8], predicted: &[u8], far_field: &[bool]) -> FrameScore {
+    assert_eq!(
+        truth.len(),
+        far_field.len(),
+        "truth and far-field lengths differ"
+    );
+    let all = Confusion::of(predicted, truth);
+    let mut far = Confusion::default();
+    far.add(predicted, truth, |i| far_field[i]);
+    FrameScore { all, far }
+}
+
+/// The disparity at the near-field limit: pixels with `d >=` it are near.
+pub fn near_disparity(camera: &Camera, near_range_m: f64) -> f32 {
+    camera.disparity_at(near_range_m) as f32
+}
+
+/// Fills `far_field` with one flag per pixel of `disparity`: true where the disparity is
+/// invalid (NaN) or below `near_disparity`.
+pub fn far_field_mask(disparity: &[f32], near_disparity: f32, far_field: &mut Vec<bool>) {
+    far_field.clear();
+    far_field.extend(disparity.iter().map(|&d| d.is_nan() || d < near_disparity));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Hand-computed cases: truth, mask, far flags, expected (tp, fn, tn, fp, unscored)
+    /// over all pixels and over the far field.
+    #[test]
+    fn confusions_match_hand_counts() {
+        type Counts = (u64, u64, u64, u64, u64);
+        type Case = (
+            &'static [u8],
+            &'static [u8],
+            &'static [bool],
+            Counts,
+            Counts,
+        );
+        let cases: [Case; 3] = [
+            // Every cell once, an unknown truth (ignored) and an unknown prediction.
+            (
+                &[1, 1, 0, 0, 2, 0],
+                &[1, 0, 0, 1, 1, 2],
+                &[false, true, true, false, true, true],
+                (1, 1, 1, 1, 1),
+                (0, 1, 1, 0, 1),
+            ),
+            // All unknown truth: nothing counts.
+            (
+                &[2, 2],
+                &[0, 1],
+                &[true, true],
+                (0, 0, 0, 0, 0),
+                (0, 0, 0, 0, 0),
+            ),
+            // Codes other than 0 and 1 in the mask are unknown.
+            (
+                &[0, 1, 1],
+                &[7, 1, 1],
+                &[true, false, true],
+                (2, 0, 0, 0, 1),
+                (1, 0, 0, 0, 1),
+            ),
+        ];
+        let flat = |c: &Confusion| (c.tp, c.fn_, c.tn, c.fp, c.unscored);
+        for (truth, mask, far, all, far_counts) in cases {
+            let s = score_pixels(truth, mask, far);
+            assert_eq!(flat(&s.all), all, "{truth:?} {mask:?}");
+            assert_eq!(flat(&s.far), far_counts, "{truth:?} {mask:?}");
+            assert_eq!(
+                labelled(&s.all),
+                truth.iter().filter(|&&t| t < 2).count() as u64
+            );
+        }
+    }
+
+    #[test]
+    fn far_field_is_below_the_near_disparity_or_invalid() {
+        let camera = Camera {
+            focal_px: 700.0,
+            baseline_m: 0.1,
+        };
+        let near = near_disparity(&camera, 7.0);
+        assert_eq!(near, 10.0);
+        let mut far = vec![true; 9];
+        far_field_mask(&[12.0, 10.0, 9.99, f32::NAN], near, &mut far);
+        assert_eq!(far, vec![false, false, true, true]);
+    }
+
+    #[test]
+    fn frame_scores_pool_by_adding_counts() {
+        let mut pooled = score_pixels(&[1, 0], &[1, 1], &[true, false]);
+        pooled.merge(&score_pixels(&[1, 0], &[0, 0], &[false, true]));
+        assert_eq!(
+            pooled.all,
+            Confusion {
+                tp: 1,
+                fn_: 1,
+                tn: 1,
+                fp: 1,
+                unscored: 0
+            }
+        );
+        assert_eq!(pooled.all.gmeans(), Some(0.5));
+        assert_eq!((pooled.far.tp, pooled.far.tn), (1, 1));
+    }
+}
