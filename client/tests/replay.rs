@@ -359,3 +359,31 @@ fn the_synth_subcommand_writes_a_dir_dataset() {
     assert_eq!(frame.labels.map(|l| l.len()), Some(160 * 120));
     std::fs::remove_dir_all(&out).unwrap();
 }
+
+#[test]
+fn the_binary_replays_a_synthetic_dataset() {
+    let output = std::process::Command::new(env!("CARGO_BIN_EXE_farsight-replay"))
+        .args([
+            "synth:ds2",
+            "--frames",
+            "2",
+            "--ablation",
+            "--json",
+            "--no-progress",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let json: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    let dataset = &json["datasets"][0];
+    assert_eq!(dataset["paper_column"], "DS2");
+    assert_eq!(dataset["frames"], 2);
+    for row in dataset["rows"].as_array().unwrap() {
+        assert_eq!(row["errors"], 0, "{row}");
+        assert_eq!(row["scored"], 2, "{row}");
+    }
+}
