@@ -24,7 +24,7 @@ mod processor;
 use std::path::PathBuf;
 use std::time::Instant;
 
-use farsight_proto::{FrameImages, Labeling, Params, Status, Weighting, pixels};
+use farsight_proto::{FrameImages, FrameResult, Labeling, Params, Status, Weighting, pixels};
 use serde::Serialize;
 
 use crate::datasets::{Dataset, DatasetError};
@@ -213,6 +213,49 @@ pub fn sampled_frames(frames: usize, count: usize) -> Vec<usize> {
     picked
 }
 
+/// Why a frame's far-field disparity could not be had.
+enum FarFieldError {
+    Dataset(DatasetError),
+    Decode(String),
+}
+
+/// The disparity that splits a frame's near and far field, and where it came from: the
+/// dataset's reference disparity, else the frame's own, else none.
+fn far_field_disparity(
+    dataset: &mut dyn Dataset,
+    index: usize,
+    images: &FrameImages,
+) -> Result<(Option<Vec<f32>>, FarFieldSource), FarFieldError> {
+    if let Some(d) = dataset
+        .reference_disparity(index)
+        .map_err(FarFieldError::Dataset)?
+    {
+        return Ok((Some(d), FarFieldSource::Reference));
+    }
+    match images {
+        FrameImages::Disparity { disparity, .. } => {
+            let map = pixels::decode_disparity(disparity, pixels::DEFAULT_MAX_PIXELS)
+                .map_err(|e| FarFieldError::Decode(e.to_string()))?;
+            Ok((Some(map.data), FarFieldSource::Frame))
+        }
+        FrameImages::Stereo { .. } => Ok((None, FarFieldSource::None)),
+    }
+}
+
+/// The outcome a result reports; a degenerate reason by its wire name.
+fn outcome_of(result: &FrameResult) -> Outcome {
+    match (&result.status, &result.degenerate) {
+        (Status::Ok, _) => Outcome::Ok,
+        (Status::Degenerate, Some(d)) => Outcome::Degenerate(
+            serde_json::to_value(d.reason)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_owned))
+                .unwrap_or_default(),
+        ),
+        (Status::Degenerate, None) => Outcome::Degenerate(String::new()),
+    }
+}
+
 /// Replays `dataset` through `processor` with every row of `config`; `on_record` is
 /// called after each frame and row (for a progress bar).
 pub fn run_dataset(
@@ -248,21 +291,26 @@ pub fn run_dataset(
         effective
             .apply_overrides(&labeled.frame.overrides)
             .map_err(|e| frame_error(e.to_string()))?;
-        let (disparity, source) = match dataset.reference_disparity(index)? {
-            Some(d) => (Some(d), FarFieldSource::Reference),
-            None => match &labeled.frame.images {
-                FrameImages::Disparity { disparity, .. } => {
-                    let map = pixels::decode_disparity(disparity, pixels::DEFAULT_MAX_PIXELS)
-                        .map_err(|e| frame_error(e.to_string()))?;
-                    (Some(map.data), FarFieldSource::Frame)
-                }
-                FrameImages::Stereo { .. } => (None, FarFieldSource::None),
-            },
-        };
+        let (disparity, source) = far_field_disparity(dataset, index, &labeled.frame.images)
+            .map_err(|e| match e {
+                FarFieldError::Dataset(e) => ReplayError::Dataset(e),
+                FarFieldError::Decode(m) => frame_error(m),
+            })?;
         let near = metrics::near_disparity(&labeled.frame.camera, effective.near_range_m);
-        match &disparity {
-            Some(d) => metrics::far_field_mask(d, near, &mut far_field),
-            None => far_field.clear(),
+        let pixels_of_frame = labeled.labels.as_ref().map(Vec::len);
+        match (&disparity, pixels_of_frame) {
+            (Some(d), Some(n)) if d.len() != n => {
+                return Err(frame_error(format!(
+                    "{} hand labels but a disparity of {} pixels",
+                    n,
+                    d.len()
+                )));
+            }
+            (Some(d), _) => metrics::far_field_mask(d, near, &mut far_field),
+            (None, n) => {
+                far_field.clear();
+                far_field.resize(n.unwrap_or(0), false);
+            }
         }
         let mut masks: Vec<(String, Vec<u8>)> = Vec::new();
         for row in &config.rows {
@@ -286,16 +334,7 @@ pub fn run_dataset(
             };
             match result {
                 Ok(result) => {
-                    record.outcome = match (&result.status, &result.degenerate) {
-                        (Status::Ok, _) => Outcome::Ok,
-                        (Status::Degenerate, Some(d)) => Outcome::Degenerate(
-                            serde_json::to_value(d.reason)
-                                .ok()
-                                .and_then(|v| v.as_str().map(str::to_owned))
-                                .unwrap_or_default(),
-                        ),
-                        (Status::Degenerate, None) => Outcome::Degenerate(String::new()),
-                    };
+                    record.outcome = outcome_of(&result);
                     record.support_vectors = result.support_vectors;
                     record.server_ms = result.timings_ms.total;
                     if let Some(labels) = &labeled.labels {
@@ -305,11 +344,6 @@ pub fn run_dataset(
                                 labels.len(),
                                 result.mask.len()
                             )));
-                        }
-                        if far_field.len() != labels.len() {
-                            far_field.clear();
-                            far_field.resize(labels.len(), false);
-                            record.far_field_source = FarFieldSource::None;
                         }
                         record.score =
                             Some(metrics::score_pixels(labels, &result.mask, &far_field));
@@ -333,9 +367,7 @@ pub fn run_dataset(
             let figure = overlay::Figure {
                 rgb: &rgb,
                 labels: labeled.labels.as_deref(),
-                far_field: (source != FarFieldSource::None
-                    && far_field.len() == rgb.width * rgb.height)
-                    .then_some(far_field.as_slice()),
+                far_field: (source != FarFieldSource::None).then_some(far_field.as_slice()),
                 results: &masks,
             };
             let written = overlay::write_figure(dir, &name, &labeled.name, &figure)

@@ -118,7 +118,10 @@ pub fn block_lines(summary: &Summary, row: &str) -> Vec<(&'static str, Vec<Strin
                 )
             }),
         ),
-        ("ms per frame (service)", cells(&|r| number(r.mean_server_ms, 1))),
+        (
+            "ms per frame (service)",
+            cells(&|r| number(r.mean_server_ms, 1)),
+        ),
         ("coverage, all", cells(&|r| percent(r.coverage_all))),
         (
             "frames ok/degenerate/error",
