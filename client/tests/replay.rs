@@ -24,7 +24,7 @@ use farsight_proto::{
 
 /// Classifies the tiny scene by its known ground plane `d = 0.1 * (v - 40)`: obstacle
 /// where the disparity exceeds it by 2.45 px or more, ground elsewhere, unknown without
-/// disparity. Reports 10 support vectors for basic labels and 5 for confidence labels.
+/// disparity (ground everywhere for stereo frames). Reports 10 support vectors for basic labels and 5 for confidence labels.
 /// Fails on the frame whose `seq` is `fail_seq`.
 struct PlaneProcessor {
     fail_seq: Option<u64>,
@@ -42,10 +42,20 @@ impl FrameProcessor for PlaneProcessor {
                 source: "refused".into(),
             });
         }
-        let FrameImages::Disparity { disparity, .. } = &frame.images else {
-            unreachable!("the tiny dataset has image + disparity frames");
+        let map = match &frame.images {
+            FrameImages::Disparity { disparity, .. } => {
+                pixels::decode_disparity(disparity, pixels::DEFAULT_MAX_PIXELS).unwrap()
+            }
+            // A stereo frame: no disparity, so everything is classified ground below.
+            FrameImages::Stereo { left, .. } => {
+                let rgb = pixels::decode_rgb(left, pixels::DEFAULT_MAX_PIXELS).unwrap();
+                pixels::DisparityMap {
+                    width: rgb.width,
+                    height: rgb.height,
+                    data: vec![0.0; rgb.width * rgb.height],
+                }
+            }
         };
-        let map = pixels::decode_disparity(disparity, pixels::DEFAULT_MAX_PIXELS).unwrap();
         let mask = map
             .data
             .iter()
@@ -202,6 +212,47 @@ fn scores_and_reports_match_hand_counts() {
     assert!(text.contains("95.9%"), "{text}");
     std::fs::remove_dir_all(&data).unwrap();
     std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
+fn stereo_frames_without_reference_disparity_have_no_far_field() {
+    let data = scratch_dir("replay-stereo");
+    let manifest = DirManifest {
+        name: "tiny-stereo".into(),
+        camera: TINY_CAMERA,
+        pipeline: BTreeMap::new(),
+    };
+    let mut frame = tiny_frame(1);
+    let FrameImages::Disparity { image, .. } = frame.frame.images else {
+        unreachable!("tiny frames carry a disparity");
+    };
+    frame.frame.images = FrameImages::Stereo {
+        left: image.clone(),
+        right: image,
+    };
+    DirWriter::create(&data, &manifest)
+        .unwrap()
+        .write_frame(0, &frame, None)
+        .unwrap();
+    let mut dataset = DirDataset::open(&data).unwrap();
+    let rows = vec![Row::new(Labeling::Basic, farsight_proto::Weighting::None)];
+    let run = run_dataset(
+        &mut dataset,
+        &mut PlaneProcessor { fail_seq: None },
+        &config(rows, None, None),
+        &mut |_| {},
+    )
+    .unwrap();
+    let record = &run.records[0];
+    assert_eq!(record.far_field_source, FarFieldSource::None);
+    let score = record.score.unwrap();
+    // All ground: 11140 TN and the box's 1500 obstacle pixels missed; no far field.
+    assert_eq!(
+        (score.all.tn, score.all.fn_, score.all.tp),
+        (11140, 1500, 0)
+    );
+    assert_eq!(metrics::labelled(&score.far), 0);
+    std::fs::remove_dir_all(&data).unwrap();
 }
 
 #[test]
