@@ -159,6 +159,14 @@ pub enum OpenError {
     /// `synth:` with an unknown scenario.
     #[error("{0}")]
     Scenario(String),
+    /// `--lagr-focal-px` or `--lagr-baseline-m` not positive.
+    #[error("LAGR camera: focal length {focal_px} px and baseline {baseline_m} m must be > 0")]
+    Camera {
+        /// The focal length given.
+        focal_px: f64,
+        /// The baseline given.
+        baseline_m: f64,
+    },
     /// A path that is neither a dir dataset nor a LAGR folder.
     #[error("{0}: not a dataset (no dataset.toml, no .mat files)")]
     NotADataset(PathBuf),
@@ -225,7 +233,14 @@ impl ReplayArgs {
         if DirDataset::detect(path) {
             Ok(Box::new(DirDataset::open(path)?))
         } else if LagrDataset::detect(path) {
-            Ok(Box::new(LagrDataset::open(path, self.lagr_camera())?))
+            let camera = self.lagr_camera();
+            if !(camera.focal_px > 0.0 && camera.baseline_m > 0.0) {
+                return Err(OpenError::Camera {
+                    focal_px: camera.focal_px,
+                    baseline_m: camera.baseline_m,
+                });
+            }
+            Ok(Box::new(LagrDataset::open(path, camera)?))
         } else {
             Err(OpenError::NotADataset(path.to_owned()))
         }
@@ -280,6 +295,28 @@ mod tests {
         assert!(parse(&["x", "--labeling", "fancy"]).is_err());
         let cli = parse(&["x", "--set", "svm_c=-1"]).unwrap();
         assert!(cli.replay.config().is_err());
+    }
+
+    #[test]
+    fn datasets_open_by_kind_and_bad_ones_are_named() {
+        let lagr = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../shared/fixtures/lagr/labeled_lagr_data_640x480_DS1A"
+        );
+        let cli = parse(&[lagr, "--lagr-focal-px", "500"]).unwrap();
+        let dataset = cli.replay.open_dataset(lagr).unwrap();
+        assert_eq!((dataset.name(), dataset.camera().focal_px), ("DS1A", 500.0));
+        let cli = parse(&[lagr, "--lagr-baseline-m", "0"]).unwrap();
+        assert!(matches!(
+            cli.replay.open_dataset(lagr),
+            Err(OpenError::Camera { .. })
+        ));
+        assert!(matches!(
+            cli.replay.open_dataset("synth:ds7"),
+            Err(OpenError::Scenario(_))
+        ));
+        let missing = cli.replay.open_dataset("/nonexistent/dataset");
+        assert!(matches!(missing, Err(OpenError::NotADataset(_))));
     }
 
     #[test]
