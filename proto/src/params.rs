@@ -176,9 +176,12 @@ params! {
     /// Near-field limit in metres (default 7.0, the paper's stereo range). Pixels nearer
     /// than this, i.e. with disparity `>= focal_px * baseline_m / near_range_m`, are labelled.
     near_range_m: f64 = 7.0,
-    /// Eq. 1 threshold in disparity pixels (default 1.0): a pixel whose measured
-    /// disparity exceeds the ground plane's by at least this much is an obstacle.
-    eps_px: f32 = 1.0,
+    /// Eq. 1 threshold in disparity pixels (default 0.5): a pixel whose measured
+    /// disparity exceeds the ground plane's by at least this much is an obstacle. Chosen by
+    /// validation, as the paper does: over synth:ds1 and synth:ds3 (20 frames each) and
+    /// the LAGR fixture, the default cycle's mean G-means was 0.937 at 0.5 px, 0.933 at 1,
+    /// 0.930 at 1.5, 0.929 at 2 and 0.926 at 3 (README, "Choosing eps").
+    eps_px: f32 = 0.5,
     /// Side of the square, non-overlapping patches in pixels (default 10).
     patch_size: u32 = 10,
     /// Fraction of a patch's pixels that must carry a kept label for the patch to be a
