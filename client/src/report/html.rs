@@ -63,6 +63,24 @@ pub fn render(summary: &Summary) -> String {
         out.push_str("</table>\n");
     }
     out.push_str(
+        "<h2>Datasets</h2>\n<table>\n<tr><th class=\"l\">dataset</th><th>frames</th>\
+         <th>far field from reference disparity</th><th>from the frame's disparity</th>\
+         <th>unknown</th></tr>\n",
+    );
+    for d in &summary.datasets {
+        let sources = d.far_field_sources;
+        let _ = writeln!(
+            out,
+            "<tr><td class=\"l\">{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            escape(&d.name),
+            d.frames,
+            sources.reference,
+            sources.frame,
+            sources.none
+        );
+    }
+    out.push_str("</table>\n");
+    out.push_str(
         "<h2>Overlays</h2>\n<p>Ground green, obstacle red, unknown dimmed; far field blue.</p>\n",
     );
     for dataset in &summary.datasets {
