@@ -227,6 +227,9 @@ pub struct SynthDataset {
     scenario: Scenario,
     options: SynthOptions,
     scene: Scene,
+    /// The exact disparity of the frame last returned by `frame`, so that scoring it
+    /// does not render it a second time.
+    last_exact: Option<(usize, Vec<f32>)>,
 }
 
 impl SynthDataset {
@@ -239,6 +242,7 @@ impl SynthDataset {
             scenario,
             options,
             scene: Scene::new(scenario, options.seed, options.frames),
+            last_exact: None,
         }
     }
 
@@ -379,6 +383,7 @@ impl Dataset for SynthDataset {
     fn frame(&mut self, index: usize) -> Result<LabeledFrame, DatasetError> {
         let stereo = self.options.kind == SynthFrameKind::Stereo;
         let f = self.render_frame(index, stereo)?;
+        self.last_exact = Some((index, f.disparity));
         let (w, h) = (f.width as u32, f.height as u32);
         let rgb = |data: Vec<u8>| ImageData::Rgb8 {
             width: w,
@@ -408,6 +413,14 @@ impl Dataset for SynthDataset {
             },
             labels: Some(f.labels),
         })
+    }
+
+    /// The exact disparity, from the frame just rendered when it is that frame.
+    fn reference_disparity(&mut self, index: usize) -> Result<Option<Vec<f32>>, DatasetError> {
+        match &self.last_exact {
+            Some((i, exact)) if *i == index => Ok(Some(exact.clone())),
+            _ => self.ground_truth_disparity(index).map(Some),
+        }
     }
 }
 
