@@ -2,3 +2,5 @@
 #![deny(missing_docs)]
 
 pub mod datasets;
+pub mod http;
+pub mod zenoh;

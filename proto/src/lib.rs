@@ -10,6 +10,8 @@
 //!   label counts and per-stage [`Timings`].
 //! - [`Params`]: every parameter of the learning cycle with its documented default.
 //! - Label codes [`GROUND`], [`OBSTACLE`], [`UNKNOWN`] and the [`FEATURE_NAMES`].
+//! - [`ErrorBody`]: the `{"error": {"code", "message"}}` body of every refused request.
+//! - `zenoh_config` (feature `zenoh`): the one builder of every Zenoh configuration.
 //! - [`pixels`]: decoding [`ImageData`] to buffers, and PNG encodings of masks and
 //!   disparity maps.
 //!
@@ -36,12 +38,16 @@
 //! ```
 #![deny(missing_docs)]
 
+mod api_error;
 mod frame;
 mod labels;
 mod params;
 pub mod pixels;
 mod result;
+#[cfg(feature = "zenoh")]
+pub mod zenoh_config;
 
+pub use api_error::{ErrorBody, ErrorDetail};
 pub use frame::{Camera, Frame, FrameImages, ImageData};
 pub use labels::{
     FEATURE_COUNT, FEATURE_NAMES, GABOR_ORIENTATIONS, GABOR_SCALES, GROUND, OBSTACLE, UNKNOWN,

@@ -2,4 +2,5 @@
 #![deny(missing_docs)]
 
 pub mod pipeline;
+pub mod service;
 pub mod stereo;

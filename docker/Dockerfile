@@ -1,0 +1,28 @@
+# farsight: server and replay images from one multi-stage build.
+#
+#   docker build -f docker/Dockerfile --target server -t farsight-server .
+#   docker build -f docker/Dockerfile --target replay -t farsight-replay .
+#
+# Not built on the development machines (no Docker engine there); the commands are the
+# ones the tests and `cargo build` run.
+FROM rust:1.95-bookworm AS build
+WORKDIR /src
+COPY . .
+# `zenoh-tls` adds Zenoh's TLS links (see zenoh/tls.json5); everything else is the
+# default build.
+RUN cargo build --release --locked -p farsight-server --features zenoh-tls \
+ && cargo build --release --locked -p farsight-client --bin farsight-replay
+
+FROM debian:bookworm-slim AS base
+RUN useradd --system --uid 10001 farsight
+USER farsight
+
+FROM base AS server
+COPY --from=build /src/target/release/farsight-server /usr/local/bin/farsight-server
+EXPOSE 8080 7447
+ENTRYPOINT ["farsight-server"]
+CMD ["serve"]
+
+FROM base AS replay
+COPY --from=build /src/target/release/farsight-replay /usr/local/bin/farsight-replay
+ENTRYPOINT ["farsight-replay"]

@@ -1,0 +1,41 @@
+# A Zenoh router, the farsight server connected to it as a Zenoh client, and a replay
+# job that sends frames through the router. Scouting is off everywhere: every node names
+# its endpoints. Not run on the development machines (no Docker engine there).
+#
+#   echo "$(openssl rand -hex 32)" > docker/api-tokens.txt
+#   docker compose -f docker/compose.yaml up --build
+name: farsight
+
+services:
+  zenohd:
+    image: eclipse/zenoh:1.10.2
+    command: ["-c", "/etc/zenoh/router.json5"]
+    volumes:
+      - ./zenoh/router.json5:/etc/zenoh/router.json5:ro
+
+  server:
+    build: { context: .., dockerfile: docker/Dockerfile, target: server }
+    depends_on: [zenohd]
+    # HTTP binds all interfaces inside the container, so a token is required; the port
+    # is published on the host's loopback only.
+    # farsight-server command (parsed and resolved by the cli::serve tests):
+    command: ["serve", "--http-addr", "0.0.0.0:8080", "--api-token-file", "/run/secrets/api_tokens", "--zenoh-mode", "client", "--zenoh-connect", "tcp/zenohd:7447"]
+    secrets: [api_tokens]
+    ports:
+      - "127.0.0.1:8080:8080"
+    healthcheck:
+      # No curl in the slim image: the probe is the server's own HTTP port.
+      test: ["CMD-SHELL", "exec 3<>/dev/tcp/127.0.0.1/8080 && printf 'GET /readyz HTTP/1.0\\r\\n\\r\\n' >&3 && grep -q '200 OK' <&3"]
+      interval: 10s
+
+  replay:
+    build: { context: .., dockerfile: docker/Dockerfile, target: replay }
+    depends_on:
+      server: { condition: service_healthy }
+    # Frames of the synthetic data set by Zenoh request/reply through the router.
+    command: ["--dataset", "synth:ds1", "--zenoh", "tcp/zenohd:7447", "--mode", "query", "--rate", "10", "--concurrency", "2"]
+    restart: "no"
+
+secrets:
+  api_tokens:
+    file: ./api-tokens.txt

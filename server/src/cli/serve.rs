@@ -1,0 +1,191 @@
+//! `farsight-server serve` (also the default command): HTTP and Zenoh in one process.
+//!
+//! Every flag has a `FARSIGHT_*` environment twin and a TOML key of the same name in the
+//! `--config` file; the table is in `farsight_server::service::config`.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+use anyhow::Context as _;
+use clap::Args;
+use farsight_proto::zenoh_config::ZenohArgs;
+use farsight_server::service::workers::pipeline_factory;
+use farsight_server::service::{ConfigLayer, RunningService, ServiceConfig, shutdown_signal};
+
+use super::ParamArgs;
+
+/// Flags of `farsight-server serve`.
+#[derive(Debug, Clone, Default, Args)]
+pub struct ServeArgs {
+    /// TOML configuration file (same names as the flags, snake_case; `[params]` table).
+    #[arg(long, env = "FARSIGHT_CONFIG", value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// HTTP listen address [default: 127.0.0.1:8080].
+    #[arg(long, env = "FARSIGHT_HTTP_ADDR", value_name = "ADDR")]
+    pub http_addr: Option<SocketAddr>,
+    /// Worker threads [default: number of cores].
+    #[arg(long, env = "FARSIGHT_WORKERS", value_name = "N")]
+    pub workers: Option<usize>,
+    /// Frames that may wait for a worker; beyond, HTTP gets 503 [default: 4 x workers].
+    #[arg(long, env = "FARSIGHT_QUEUE_CAPACITY", value_name = "N")]
+    pub queue_capacity: Option<usize>,
+    /// Largest request body in bytes [default: 33554432].
+    #[arg(long, env = "FARSIGHT_MAX_BODY_BYTES", value_name = "BYTES")]
+    pub max_body_bytes: Option<usize>,
+    /// Largest image in pixels [default: 16777216].
+    #[arg(long, env = "FARSIGHT_MAX_PIXELS", value_name = "PIXELS")]
+    pub max_pixels: Option<u64>,
+    /// Time limit of one request in milliseconds [default: 30000].
+    #[arg(long, env = "FARSIGHT_REQUEST_TIMEOUT_MS", value_name = "MS")]
+    pub request_timeout_ms: Option<u64>,
+    /// File of accepted bearer tokens, one a line; without it there is no authentication.
+    #[arg(long, env = "FARSIGHT_API_TOKEN_FILE", value_name = "FILE")]
+    pub api_token_file: Option<PathBuf>,
+    /// Serve a non-loopback address without a token.
+    #[arg(long, env = "FARSIGHT_ALLOW_UNAUTHENTICATED")]
+    pub allow_unauthenticated: bool,
+    /// Open the embedded Zenoh session [default: true].
+    #[arg(long, env = "FARSIGHT_ZENOH_ENABLED", value_name = "BOOL")]
+    pub zenoh_enabled: Option<bool>,
+    /// Zenoh session flags.
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+    /// Pipeline parameters.
+    #[command(flatten)]
+    pub params: ParamArgs,
+    /// Print the resolved configuration as TOML and exit.
+    #[arg(long)]
+    pub print_config: bool,
+}
+
+impl ServeArgs {
+    /// Flags and environment over the file over the defaults.
+    pub fn resolve(&self) -> anyhow::Result<ServiceConfig> {
+        let file = match &self.config {
+            Some(path) => ConfigLayer::from_file(path)?,
+            None => ConfigLayer::default(),
+        };
+        let non_empty = |v: &Vec<String>| (!v.is_empty()).then(|| v.clone());
+        let flags = ConfigLayer {
+            http_addr: self.http_addr,
+            workers: self.workers,
+            queue_capacity: self.queue_capacity,
+            max_body_bytes: self.max_body_bytes,
+            max_pixels: self.max_pixels,
+            request_timeout_ms: self.request_timeout_ms,
+            api_token_file: self.api_token_file.clone(),
+            allow_unauthenticated: self.allow_unauthenticated.then_some(true),
+            zenoh_enabled: self.zenoh_enabled,
+            zenoh_mode: self.zenoh.mode.map(|m| m.as_str().to_owned()),
+            zenoh_connect: non_empty(&self.zenoh.connect),
+            zenoh_listen: non_empty(&self.zenoh.listen),
+            zenoh_config: self.zenoh.config_file.clone(),
+            zenoh_scouting: self.zenoh.scouting.then_some(true),
+            zenoh_set: non_empty(&self.zenoh.overrides),
+            params: None,
+        };
+        let mut layer = flags.over(file);
+        let params = match layer.params.take() {
+            Some(mut from_file) => {
+                from_file
+                    .apply_assignments(self.params.set.iter().map(String::as_str))
+                    .context("--set")?;
+                from_file
+            }
+            None => self.params.params().context("--set")?,
+        };
+        layer.params = Some(params);
+        Ok(layer.resolve()?)
+    }
+}
+
+/// Runs the service until SIGINT or SIGTERM, then shuts down gracefully.
+pub fn run(args: ServeArgs) -> anyhow::Result<()> {
+    let config = args.resolve()?;
+    if args.print_config {
+        print!("{}", config.to_toml());
+        return Ok(());
+    }
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"));
+    tracing_subscriber::fmt().with_env_filter(filter).init();
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("starting the async runtime")?;
+    runtime.block_on(async {
+        let service = RunningService::start(config, pipeline_factory()).await?;
+        println!("farsight-server listening on http://{}", service.http_addr());
+        shutdown_signal().await;
+        tracing::info!("shutdown requested");
+        service.shutdown().await?;
+        anyhow::Ok(())
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    use super::*;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        serve: ServeArgs,
+    }
+
+    fn resolve(args: &[&str]) -> anyhow::Result<ServiceConfig> {
+        let cli = Cli::try_parse_from(std::iter::once("farsight-server").chain(args.iter().copied()))?;
+        cli.serve.resolve()
+    }
+
+    #[test]
+    fn flags_reach_the_configuration() {
+        let config = resolve(&[
+            "--http-addr", "127.0.0.1:0", "--workers", "2", "--queue-capacity", "1",
+            "--zenoh-connect", "tcp/127.0.0.1:17447", "--set", "labeling=basic",
+        ])
+        .unwrap();
+        assert_eq!((config.workers, config.queue_capacity), (2, 1));
+        assert_eq!(config.params.labeling, farsight_proto::Labeling::Basic);
+        assert_eq!(config.zenoh.unwrap().connect, ["tcp/127.0.0.1:17447"]);
+    }
+
+    #[test]
+    fn the_compose_file_server_command_resolves() {
+        let compose = include_str!("../../../docker/compose.yaml");
+        let line = compose
+            .lines()
+            .find_map(|l| l.trim().strip_prefix("command: [\"serve\""))
+            .expect("the server command in docker/compose.yaml");
+        let mut argv: Vec<String> = serde_json::from_str(&format!("[\"serve\"{line}")).unwrap();
+        assert_eq!(argv.remove(0), "serve");
+        let tokens = std::env::temp_dir().join(format!("farsight-compose-{}", std::process::id()));
+        std::fs::write(&tokens, "token\n").unwrap();
+        let at = argv.iter().position(|a| a == "--api-token-file").unwrap() + 1;
+        argv[at] = tokens.display().to_string();
+        let argv: Vec<&str> = argv.iter().map(String::as_str).collect();
+        let config = resolve(&argv).unwrap();
+        std::fs::remove_file(&tokens).unwrap();
+        assert_eq!(config.http_addr.to_string(), "0.0.0.0:8080");
+        let zenoh = config.zenoh.unwrap();
+        assert_eq!(zenoh.connect, ["tcp/zenohd:7447"]);
+        let built = farsight_proto::zenoh_config::build_config(
+            &zenoh,
+            farsight_proto::zenoh_config::ZenohMode::Peer,
+            &[],
+        )
+        .unwrap();
+        assert_eq!(built.get_json("mode").unwrap(), "\"client\"");
+        assert_eq!(built.get_json("scouting/multicast/enabled").unwrap(), "false");
+    }
+
+    #[test]
+    fn public_bind_without_token_is_refused() {
+        let refused = resolve(&["--http-addr", "0.0.0.0:8080"]).unwrap_err();
+        assert!(refused.to_string().contains("--allow-unauthenticated"), "{refused}");
+        assert!(resolve(&["--http-addr", "0.0.0.0:8080", "--allow-unauthenticated"]).is_ok());
+        assert!(resolve(&["--set", "svm_c=-1"]).is_err());
+    }
+}

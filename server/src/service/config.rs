@@ -1,0 +1,413 @@
+//! Service configuration: one set of names for flags, `FARSIGHT_*` environment variables
+//! and the TOML file.
+//!
+//! | TOML key | flag | environment | default |
+//! |---|---|---|---|
+//! | `http_addr` | `--http-addr` | `FARSIGHT_HTTP_ADDR` | `127.0.0.1:8080` |
+//! | `workers` | `--workers` | `FARSIGHT_WORKERS` | number of cores |
+//! | `queue_capacity` | `--queue-capacity` | `FARSIGHT_QUEUE_CAPACITY` | `4 x workers` |
+//! | `max_body_bytes` | `--max-body-bytes` | `FARSIGHT_MAX_BODY_BYTES` | `33554432` (32 MiB) |
+//! | `max_pixels` | `--max-pixels` | `FARSIGHT_MAX_PIXELS` | `16777216` (4096 x 4096) per image |
+//! | `request_timeout_ms` | `--request-timeout-ms` | `FARSIGHT_REQUEST_TIMEOUT_MS` | `30000` |
+//! | `api_token_file` | `--api-token-file` | `FARSIGHT_API_TOKEN_FILE` | none (no auth) |
+//! | `allow_unauthenticated` | `--allow-unauthenticated` | `FARSIGHT_ALLOW_UNAUTHENTICATED` | `false` |
+//! | `zenoh_enabled` | `--zenoh-enabled` | `FARSIGHT_ZENOH_ENABLED` | `true` |
+//! | `zenoh_mode` | `--zenoh-mode` | `FARSIGHT_ZENOH_MODE` | `peer` |
+//! | `zenoh_connect` | `--zenoh-connect` | `FARSIGHT_ZENOH_CONNECT` | none |
+//! | `zenoh_listen` | `--zenoh-listen` | `FARSIGHT_ZENOH_LISTEN` | `tcp/127.0.0.1:7447` without `zenoh_connect`, else none |
+//! | `zenoh_config` | `--zenoh-config` | `FARSIGHT_ZENOH_CONFIG` | none |
+//! | `zenoh_scouting` | `--zenoh-scouting` | `FARSIGHT_ZENOH_SCOUTING` | `false` |
+//! | `zenoh_set` | `--zenoh-set` | — | none |
+//! | `[params]` table | `--set KEY=VALUE` | — | `Params` defaults |
+//!
+//! The file is named by `--config FILE` (`FARSIGHT_CONFIG`). Precedence: flag, then
+//! environment, then file, then default. List-valued environment variables are
+//! comma-separated.
+//!
+//! **Security rule:** an HTTP address outside the loopback range without an API token is
+//! refused unless `allow_unauthenticated` is set.
+
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use farsight_proto::zenoh_config::{ZenohArgs, ZenohMode};
+use farsight_proto::{ParamError, Params};
+use serde::{Deserialize, Serialize};
+
+/// The server's default HTTP address.
+pub const DEFAULT_HTTP_ADDR: &str = "127.0.0.1:8080";
+/// The server's default Zenoh listen endpoint (when it connects nowhere).
+pub const DEFAULT_ZENOH_LISTEN: &str = "tcp/127.0.0.1:7447";
+/// Default body limit, bytes.
+pub const DEFAULT_MAX_BODY_BYTES: usize = 32 << 20;
+/// Default request time limit, milliseconds.
+pub const DEFAULT_REQUEST_TIMEOUT_MS: u64 = 30_000;
+
+/// One layer of configuration (file, or flags and environment); every field optional.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ConfigLayer {
+    /// HTTP listen address.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub http_addr: Option<SocketAddr>,
+    /// Worker threads.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub workers: Option<usize>,
+    /// Frames that may wait for a worker.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub queue_capacity: Option<usize>,
+    /// Largest request body, bytes.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_body_bytes: Option<usize>,
+    /// Largest image, pixels.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_pixels: Option<u64>,
+    /// Request time limit, milliseconds.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub request_timeout_ms: Option<u64>,
+    /// File of bearer tokens, one a line (`#` comments).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub api_token_file: Option<PathBuf>,
+    /// Allow a non-loopback HTTP address without tokens.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub allow_unauthenticated: Option<bool>,
+    /// Open the Zenoh session.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub zenoh_enabled: Option<bool>,
+    /// Zenoh session mode.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub zenoh_mode: Option<String>,
+    /// Zenoh endpoints to connect to.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub zenoh_connect: Option<Vec<String>>,
+    /// Zenoh endpoints to listen on.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub zenoh_listen: Option<Vec<String>>,
+    /// Zenoh configuration file.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub zenoh_config: Option<PathBuf>,
+    /// Multicast and gossip scouting.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub zenoh_scouting: Option<bool>,
+    /// Zenoh `KEY=JSON5` settings.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub zenoh_set: Option<Vec<String>>,
+    /// Pipeline parameters.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub params: Option<Params>,
+}
+
+macro_rules! merge_fields {
+    ($high:ident, $low:ident; $($field:ident),*) => {
+        ConfigLayer { $( $field: $high.$field.or($low.$field), )* }
+    };
+}
+
+impl ConfigLayer {
+    /// Reads a TOML file.
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::File {
+            path: path.to_owned(),
+            reason: e.to_string(),
+        })?;
+        toml::from_str(&text).map_err(|e| ConfigError::File {
+            path: path.to_owned(),
+            reason: e.to_string(),
+        })
+    }
+
+    /// This layer over `lower`: each field from `self` when set, else from `lower`.
+    pub fn over(self, lower: ConfigLayer) -> ConfigLayer {
+        let high = self;
+        merge_fields!(high, lower; http_addr, workers, queue_capacity, max_body_bytes,
+            max_pixels, request_timeout_ms, api_token_file, allow_unauthenticated,
+            zenoh_enabled, zenoh_mode, zenoh_connect, zenoh_listen, zenoh_config,
+            zenoh_scouting, zenoh_set, params)
+    }
+
+    /// Fills the defaults, reads the token file and checks the security rule.
+    pub fn resolve(self) -> Result<ServiceConfig, ConfigError> {
+        let workers = self
+            .workers
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+        if workers == 0 {
+            return Err(ConfigError::Invalid("workers must be at least 1".into()));
+        }
+        let queue_capacity = self.queue_capacity.unwrap_or(4 * workers);
+        if queue_capacity == 0 {
+            return Err(ConfigError::Invalid("queue_capacity must be at least 1".into()));
+        }
+        let http_addr = match self.http_addr {
+            Some(addr) => addr,
+            None => DEFAULT_HTTP_ADDR.parse().expect("valid default address"),
+        };
+        let api_tokens = match &self.api_token_file {
+            Some(path) => read_tokens(path)?,
+            None => Vec::new(),
+        };
+        let allow_unauthenticated = self.allow_unauthenticated.unwrap_or(false);
+        if !http_addr.ip().is_loopback() && api_tokens.is_empty() && !allow_unauthenticated {
+            return Err(ConfigError::Unauthenticated(http_addr));
+        }
+        let params = self.params.unwrap_or_default();
+        params.validate()?;
+        let zenoh = if self.zenoh_enabled.unwrap_or(true) {
+            let mode = self
+                .zenoh_mode
+                .as_deref()
+                .map(str::parse::<ZenohMode>)
+                .transpose()
+                .map_err(ConfigError::Invalid)?
+                // A zenoh config file keeps its own mode unless one is named.
+                .or((self.zenoh_config.is_none()).then_some(ZenohMode::Peer));
+            let connect = self.zenoh_connect.unwrap_or_default();
+            let listen = match self.zenoh_listen {
+                Some(listen) => listen,
+                None if connect.is_empty() && self.zenoh_config.is_none() => {
+                    vec![DEFAULT_ZENOH_LISTEN.to_owned()]
+                }
+                None => Vec::new(),
+            };
+            Some(ZenohArgs {
+                config_file: self.zenoh_config,
+                mode,
+                connect,
+                listen,
+                scouting: self.zenoh_scouting.unwrap_or(false),
+                overrides: self.zenoh_set.unwrap_or_default(),
+            })
+        } else {
+            None
+        };
+        Ok(ServiceConfig {
+            http_addr,
+            workers,
+            queue_capacity,
+            max_body_bytes: self.max_body_bytes.unwrap_or(DEFAULT_MAX_BODY_BYTES),
+            max_pixels: self
+                .max_pixels
+                .unwrap_or(farsight_proto::pixels::DEFAULT_MAX_PIXELS),
+            request_timeout: Duration::from_millis(
+                self.request_timeout_ms.unwrap_or(DEFAULT_REQUEST_TIMEOUT_MS),
+            ),
+            api_token_file: self.api_token_file,
+            api_tokens,
+            allow_unauthenticated,
+            zenoh,
+            params,
+        })
+    }
+}
+
+fn read_tokens(path: &Path) -> Result<Vec<String>, ConfigError> {
+    let text = std::fs::read_to_string(path).map_err(|e| ConfigError::File {
+        path: path.to_owned(),
+        reason: e.to_string(),
+    })?;
+    let tokens: Vec<String> = text
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with('#'))
+        .map(str::to_owned)
+        .collect();
+    if tokens.is_empty() {
+        return Err(ConfigError::File {
+            path: path.to_owned(),
+            reason: "holds no token".into(),
+        });
+    }
+    Ok(tokens)
+}
+
+/// The resolved configuration the service runs with.
+#[derive(Clone, PartialEq)]
+pub struct ServiceConfig {
+    /// HTTP listen address (port 0 picks a free port; see `RunningService::http_addr`).
+    pub http_addr: SocketAddr,
+    /// Worker threads.
+    pub workers: usize,
+    /// Frames that may wait for a worker.
+    pub queue_capacity: usize,
+    /// Largest request body, bytes (413 above).
+    pub max_body_bytes: usize,
+    /// Largest image, pixels (413 above).
+    pub max_pixels: u64,
+    /// Time limit for one HTTP request or Zenoh query (504 above).
+    pub request_timeout: Duration,
+    /// Where the tokens came from.
+    pub api_token_file: Option<PathBuf>,
+    /// Accepted bearer tokens; empty means no authentication.
+    pub api_tokens: Vec<String>,
+    /// Whether a non-loopback address without tokens was allowed.
+    pub allow_unauthenticated: bool,
+    /// The Zenoh session, or `None` for HTTP only.
+    pub zenoh: Option<ZenohArgs>,
+    /// Base parameters of every frame (a frame's overrides go on top).
+    pub params: Params,
+}
+
+impl std::fmt::Debug for ServiceConfig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        // Tokens are secrets: never in logs.
+        f.debug_struct("ServiceConfig")
+            .field("http_addr", &self.http_addr)
+            .field("workers", &self.workers)
+            .field("queue_capacity", &self.queue_capacity)
+            .field("api_tokens", &self.api_tokens.len())
+            .field("zenoh", &self.zenoh)
+            .finish_non_exhaustive()
+    }
+}
+
+impl ServiceConfig {
+    /// A loopback configuration for tests and embedding: HTTP on `127.0.0.1:0`, Zenoh off,
+    /// `workers` workers, the other settings at their defaults.
+    pub fn loopback(workers: usize) -> Self {
+        ConfigLayer {
+            http_addr: Some("127.0.0.1:0".parse().expect("valid address")),
+            workers: Some(workers),
+            zenoh_enabled: Some(false),
+            ..ConfigLayer::default()
+        }
+        .resolve()
+        .expect("the loopback configuration is valid")
+    }
+
+    /// The configuration as a complete TOML file (`--print-config`); tokens are not
+    /// printed, only their file.
+    pub fn to_toml(&self) -> String {
+        let zenoh = self.zenoh.as_ref();
+        let layer = ConfigLayer {
+            http_addr: Some(self.http_addr),
+            workers: Some(self.workers),
+            queue_capacity: Some(self.queue_capacity),
+            max_body_bytes: Some(self.max_body_bytes),
+            max_pixels: Some(self.max_pixels),
+            request_timeout_ms: Some(self.request_timeout.as_millis() as u64),
+            api_token_file: self.api_token_file.clone(),
+            allow_unauthenticated: Some(self.allow_unauthenticated),
+            zenoh_enabled: Some(zenoh.is_some()),
+            zenoh_mode: zenoh.and_then(|z| z.mode.map(|m| m.as_str().to_owned())),
+            zenoh_connect: zenoh.map(|z| z.connect.clone()),
+            zenoh_listen: zenoh.map(|z| z.listen.clone()),
+            zenoh_config: zenoh.and_then(|z| z.config_file.clone()),
+            zenoh_scouting: zenoh.map(|z| z.scouting),
+            zenoh_set: zenoh.map(|z| z.overrides.clone()),
+            params: Some(self.params.clone()),
+        };
+        toml::to_string(&layer).expect("the configuration serialises to TOML")
+    }
+}
+
+/// A configuration that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// A file could not be read or parsed.
+    #[error("{path}: {reason}")]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        reason: String,
+    },
+    /// A value out of its range.
+    #[error("invalid configuration: {0}")]
+    Invalid(String),
+    /// A bad pipeline parameter.
+    #[error(transparent)]
+    Params(#[from] ParamError),
+    /// The security rule.
+    #[error(
+        "refusing to serve {0} without an API token: give --api-token-file, bind a loopback \
+         address, or pass --allow-unauthenticated"
+    )]
+    Unauthenticated(SocketAddr),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn temp_file(name: &str, text: &str) -> PathBuf {
+        let path = std::env::temp_dir().join(format!("farsight-{}-{name}", std::process::id()));
+        std::fs::write(&path, text).unwrap();
+        path
+    }
+
+    #[test]
+    fn defaults_are_loopback_peer_on_7447() {
+        let config = ConfigLayer::default().resolve().unwrap();
+        assert_eq!(config.http_addr.to_string(), DEFAULT_HTTP_ADDR);
+        assert!(config.workers >= 1);
+        assert_eq!(config.queue_capacity, 4 * config.workers);
+        let zenoh = config.zenoh.unwrap();
+        assert_eq!(zenoh.listen, [DEFAULT_ZENOH_LISTEN]);
+        assert!(!zenoh.scouting);
+    }
+
+    #[test]
+    fn flags_override_the_file_and_the_file_overrides_defaults() {
+        let file = temp_file(
+            "layer.toml",
+            "workers = 3\nqueue_capacity = 5\nzenoh_connect = [\"tcp/127.0.0.1:17000\"]\n\
+             [params]\nlabeling = \"basic\"\n",
+        );
+        let from_file = ConfigLayer::from_file(&file).unwrap();
+        std::fs::remove_file(&file).unwrap();
+        let flags = ConfigLayer {
+            workers: Some(2),
+            ..ConfigLayer::default()
+        };
+        let config = flags.over(from_file).resolve().unwrap();
+        assert_eq!((config.workers, config.queue_capacity), (2, 5));
+        assert_eq!(config.params.labeling, farsight_proto::Labeling::Basic);
+        let zenoh = config.zenoh.unwrap();
+        assert_eq!(zenoh.connect, ["tcp/127.0.0.1:17000"]);
+        assert!(zenoh.listen.is_empty(), "a connecting server listens only when told");
+    }
+
+    #[test]
+    fn print_config_round_trips() {
+        let config = ConfigLayer::default().resolve().unwrap();
+        let again = ConfigLayer::from_file(&temp_file("print.toml", &config.to_toml()))
+            .unwrap()
+            .resolve()
+            .unwrap();
+        assert_eq!(again, config);
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_are_refused() {
+        let file = temp_file("bad.toml", "wokers = 3\n");
+        assert!(matches!(ConfigLayer::from_file(&file), Err(ConfigError::File { .. })));
+        std::fs::remove_file(&file).unwrap();
+        let zero = ConfigLayer {
+            workers: Some(0),
+            ..ConfigLayer::default()
+        };
+        assert!(matches!(zero.resolve(), Err(ConfigError::Invalid(_))));
+    }
+
+    #[test]
+    fn public_address_needs_a_token_or_an_explicit_opt_out() {
+        let public = || ConfigLayer {
+            http_addr: Some("0.0.0.0:8080".parse().unwrap()),
+            ..ConfigLayer::default()
+        };
+        assert!(matches!(public().resolve(), Err(ConfigError::Unauthenticated(_))));
+        let opted_out = ConfigLayer {
+            allow_unauthenticated: Some(true),
+            ..public()
+        };
+        assert!(opted_out.resolve().is_ok());
+        let tokens = temp_file("tokens", "# ops\nsecret-1\n\n");
+        let with_token = ConfigLayer {
+            api_token_file: Some(tokens.clone()),
+            ..public()
+        };
+        let config = with_token.resolve().unwrap();
+        std::fs::remove_file(&tokens).unwrap();
+        assert_eq!(config.api_tokens, ["secret-1"]);
+    }
+}

@@ -1,0 +1,196 @@
+//! The farsight service: HTTP (axum) and Zenoh front ends over one worker pool.
+//!
+//! One module per idea:
+//! - [`config`]: flags, `FARSIGHT_*` environment and TOML file, one set of names.
+//! - [`http`]: the axum router; [`codec`]: multipart/CBOR bodies in, JSON/CBOR results out.
+//! - [`zenoh`]: subscriber, publisher and queryable.
+//! - [`workers`]: the bounded queue and the worker threads (latest-wins per vehicle for
+//!   pub/sub, panics caught per frame).
+//! - [`state`]: what the front ends share; [`error`]: every refusal, written once;
+//!   [`auth`]: bearer tokens; [`metrics`]: Prometheus text; [`openapi`]: the API document.
+//!
+//! **Architecture invariant:** the service knows the algorithm only through
+//! `Pipeline::run`, called on worker threads, never on the async runtime.
+//!
+//! [`RunningService::start`] binds and starts everything and reports the bound HTTP
+//! address; [`RunningService::shutdown`] stops accepting, finishes frames in flight
+//! (queued ones included), closes the Zenoh session and joins the workers.
+//!
+//! ```no_run
+//! # async fn demo() -> Result<(), farsight_server::service::ServiceError> {
+//! use farsight_server::service::{RunningService, ServiceConfig, workers::pipeline_factory};
+//!
+//! let service = RunningService::start(ServiceConfig::loopback(2), pipeline_factory()).await?;
+//! println!("serving on http://{}", service.http_addr());
+//! service.shutdown().await
+//! # }
+//! ```
+
+pub mod auth;
+pub mod codec;
+pub mod config;
+pub mod error;
+pub mod http;
+pub mod metrics;
+pub mod openapi;
+pub mod state;
+pub mod workers;
+pub mod zenoh;
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+
+use farsight_proto::zenoh_config::{ZenohConfigError, ZenohMode, build_config};
+use tokio::sync::watch;
+use tokio::task::JoinHandle;
+
+pub use config::{ConfigError, ConfigLayer, ServiceConfig};
+pub use error::{ApiError, ErrorCode};
+pub use state::ServiceState;
+
+use self::zenoh::ZenohFrontEnd;
+use workers::ProcessorFactory;
+
+/// Why the service could not start or stop cleanly.
+#[derive(Debug, thiserror::Error)]
+pub enum ServiceError {
+    /// The configuration is unusable.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The HTTP address could not be bound.
+    #[error("cannot listen on {addr}: {source}")]
+    Bind {
+        /// The address.
+        addr: SocketAddr,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The Zenoh configuration is unusable.
+    #[error(transparent)]
+    ZenohConfig(#[from] ZenohConfigError),
+    /// The Zenoh session failed to open, declare or close.
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+    /// The worker threads could not be started, or serving failed.
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// A started service.
+#[derive(Debug)]
+pub struct RunningService {
+    http_addr: SocketAddr,
+    state: Arc<ServiceState>,
+    stop: watch::Sender<bool>,
+    http: JoinHandle<std::io::Result<()>>,
+    zenoh: Option<ZenohFrontEnd>,
+}
+
+impl RunningService {
+    /// Starts the worker pool, binds HTTP and opens the Zenoh session (unless disabled),
+    /// with processors from `factory` ([`workers::pipeline_factory`] for the real one).
+    pub async fn start(
+        config: ServiceConfig,
+        factory: ProcessorFactory,
+    ) -> Result<Self, ServiceError> {
+        let zenoh_args = config.zenoh.clone();
+        let addr = config.http_addr;
+        let state = ServiceState::new(config, factory)?;
+        let listener = tokio::net::TcpListener::bind(addr)
+            .await
+            .map_err(|source| ServiceError::Bind { addr, source })?;
+        let http_addr = listener.local_addr()?;
+        let (stop, stopped) = watch::channel(false);
+        let zenoh = match zenoh_args {
+            Some(args) => {
+                let zenoh_config = build_config(&args, ZenohMode::Peer, &[])?;
+                let session = ::zenoh::open(zenoh_config)
+                    .await
+                    .map_err(|e| ServiceError::Zenoh(e.to_string()))?;
+                let front = ZenohFrontEnd::start(session, Arc::clone(&state), stopped.clone())
+                    .await
+                    .map_err(|e| ServiceError::Zenoh(e.to_string()))?;
+                Some(front)
+            }
+            None => None,
+        };
+        let app = http::app(Arc::clone(&state));
+        let mut http_stop = stopped;
+        let http = tokio::spawn(async move {
+            axum::serve(listener, app)
+                .with_graceful_shutdown(async move {
+                    // An error means the sender is gone: stop as well.
+                    let _ = http_stop.wait_for(|s| *s).await;
+                })
+                .await
+        });
+        tracing::info!(%http_addr, zenoh = zenoh.is_some(), "farsight service started");
+        Ok(RunningService {
+            http_addr,
+            state,
+            stop,
+            http,
+            zenoh,
+        })
+    }
+
+    /// The bound HTTP address (the real port when the configuration asked for port 0).
+    pub fn http_addr(&self) -> SocketAddr {
+        self.http_addr
+    }
+
+    /// The shared state (metrics, pool).
+    pub fn state(&self) -> &Arc<ServiceState> {
+        &self.state
+    }
+
+    /// Graceful shutdown: stop accepting (HTTP and Zenoh), answer every frame already
+    /// accepted, close the Zenoh session, join the workers.
+    pub async fn shutdown(self) -> Result<(), ServiceError> {
+        self.state.begin_drain();
+        // Nobody may be listening any more; that is fine.
+        let _ = self.stop.send(true);
+        let served = self
+            .http
+            .await
+            .map_err(|e| ServiceError::Io(std::io::Error::other(e)))?;
+        let closed = match self.zenoh {
+            Some(front) => front
+                .close()
+                .await
+                .map_err(|e| ServiceError::Zenoh(e.to_string())),
+            None => Ok(()),
+        };
+        let state = Arc::clone(&self.state);
+        tokio::task::spawn_blocking(move || state.pool.shutdown())
+            .await
+            .map_err(|e| ServiceError::Io(std::io::Error::other(e)))?;
+        tracing::info!("farsight service stopped");
+        served?;
+        closed
+    }
+}
+
+/// Resolves on SIGINT (Ctrl-C) or, on Unix, SIGTERM.
+pub async fn shutdown_signal() {
+    let ctrl_c = async {
+        if tokio::signal::ctrl_c().await.is_err() {
+            std::future::pending::<()>().await;
+        }
+    };
+    #[cfg(unix)]
+    let terminate = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut sigterm) => {
+                sigterm.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let terminate = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {}
+        _ = terminate => {}
+    }
+}

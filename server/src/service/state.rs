@@ -1,0 +1,131 @@
+//! [`ServiceState`]: what the HTTP and Zenoh front ends share — the worker pool, the
+//! metrics, the limits — and the one path a request/reply frame takes through them.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use farsight_proto::{Frame, FrameResult, Params};
+
+use super::codec::check_pixels;
+use super::config::ServiceConfig;
+use super::error::{ApiError, ErrorCode};
+use super::metrics::{Metrics, Transport};
+use super::workers::{ProcessError, ProcessorFactory, Refused, WorkerPool};
+
+/// How long a refused client should wait before retrying.
+pub const RETRY_AFTER: Duration = Duration::from_secs(1);
+
+/// The shared core of the service.
+#[derive(Debug)]
+pub struct ServiceState {
+    /// The worker pool.
+    pub pool: WorkerPool,
+    /// The metrics.
+    pub metrics: Arc<Metrics>,
+    /// The resolved configuration.
+    pub config: ServiceConfig,
+    draining: AtomicBool,
+}
+
+impl ServiceState {
+    /// Starts the worker pool of `config` with processors from `factory`.
+    pub fn new(config: ServiceConfig, factory: ProcessorFactory) -> std::io::Result<Arc<Self>> {
+        let metrics = Arc::new(Metrics::default());
+        let pool = WorkerPool::new(
+            config.workers,
+            config.queue_capacity,
+            config.params.clone(),
+            factory,
+            Arc::clone(&metrics),
+        )?;
+        Ok(Arc::new(ServiceState {
+            pool,
+            metrics,
+            config,
+            draining: AtomicBool::new(false),
+        }))
+    }
+
+    /// Marks the service as shutting down (`GET /readyz` answers 503 from then on).
+    pub fn begin_drain(&self) {
+        self.draining.store(true, Ordering::SeqCst);
+    }
+
+    /// True while new frames are welcome.
+    pub fn is_ready(&self) -> bool {
+        !self.draining.load(Ordering::SeqCst) && self.pool.is_accepting()
+    }
+
+    /// The base parameters (the `GET /v1/params` answer).
+    pub fn params(&self) -> &Params {
+        &self.config.params
+    }
+
+    /// Runs one request/reply frame: limits, queue (or 503), worker, time limit (504);
+    /// counts the outcome in the metrics.
+    pub async fn process(
+        &self,
+        frame: Frame,
+        transport: Transport,
+        arrived: Instant,
+    ) -> Result<FrameResult, ApiError> {
+        let outcome = self.process_inner(frame, transport, arrived).await;
+        match &outcome {
+            Ok(_) => self
+                .metrics
+                .request_seconds(transport, arrived.elapsed().as_secs_f64()),
+            Err(e) => self.metrics.error(transport, e.code),
+        }
+        outcome
+    }
+
+    async fn process_inner(
+        &self,
+        frame: Frame,
+        transport: Transport,
+        arrived: Instant,
+    ) -> Result<FrameResult, ApiError> {
+        check_pixels(&frame, self.config.max_pixels)?;
+        let receiver = self.pool.submit(frame).map_err(refused)?;
+        let remaining = self.config.request_timeout.saturating_sub(arrived.elapsed());
+        let outcome = tokio::time::timeout(remaining, receiver)
+            .await
+            .map_err(|_| {
+                ApiError::new(
+                    ErrorCode::Timeout,
+                    format!(
+                        "the frame was not done within {} ms",
+                        self.config.request_timeout.as_millis()
+                    ),
+                )
+            })?
+            .map_err(|_| ApiError::new(ErrorCode::Internal, "the worker pool stopped"))?;
+        let processed = outcome.map_err(processing_error)?;
+        self.metrics
+            .frame_done(transport, &processed.result, processed.queue_seconds);
+        Ok(processed.result)
+    }
+}
+
+/// A queue refusal as an API error.
+pub fn refused(refused: Refused) -> ApiError {
+    match refused {
+        Refused::QueueFull => ApiError::overloaded(RETRY_AFTER),
+        Refused::ShuttingDown => ApiError {
+            retry_after: Some(RETRY_AFTER),
+            ..ApiError::new(ErrorCode::Overloaded, "the service is shutting down")
+        },
+    }
+}
+
+/// A worker's failure as an API error (a panic is a 500 that names no internals).
+pub fn processing_error(error: ProcessError) -> ApiError {
+    match error {
+        ProcessError::Frame(e) => ApiError::from(e),
+        ProcessError::Panicked(message) => {
+            tracing::error!("panic while processing a frame: {message}");
+            ApiError::new(ErrorCode::Internal, "internal error while processing the frame")
+        }
+    }
+}

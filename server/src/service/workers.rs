@@ -1,0 +1,486 @@
+//! The worker pool: N threads off the async runtime, one bounded queue.
+//!
+//! - [`WorkerPool::submit`] (HTTP, Zenoh queries) queues a frame or refuses it at once
+//!   with [`Refused::QueueFull`]; an accepted frame is always answered.
+//! - [`WorkerPool::submit_latest`] (Zenoh pub/sub) keeps at most one queued frame per
+//!   vehicle: a newer frame replaces the older one in place (the older one's receiver
+//!   sees its sender dropped), and the number of frames skipped so far is written into
+//!   the next result's `skipped_frames`.
+//! - A panic while processing a frame is caught, answered as [`ProcessError::Panicked`]
+//!   for that frame alone, and the worker goes on with a fresh processor.
+//! - [`WorkerPool::shutdown`] refuses new frames, lets the workers finish every queued and
+//!   in-flight frame, and joins them.
+//!
+//! The pool knows nothing of the algorithm: it runs whatever [`ProcessorFactory`] makes,
+//! the real [`Pipeline`](crate::pipeline::Pipeline) in service ([`pipeline_factory`]), slow
+//! or panicking fakes in tests.
+
+use std::collections::{HashMap, VecDeque};
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::thread::JoinHandle;
+use std::time::Instant;
+
+use farsight_proto::{Frame, FrameResult, Params};
+use tokio::sync::oneshot;
+
+use super::metrics::{DropReason, Metrics};
+use crate::pipeline::{FrameError, Pipeline};
+
+/// One worker's frame processor (it may keep scratch state across frames).
+pub type Processor = Box<dyn FnMut(&Frame, &Params) -> Result<FrameResult, FrameError> + Send>;
+
+/// Makes a [`Processor`] per worker, and a fresh one after a panic.
+pub type ProcessorFactory = Arc<dyn Fn() -> Processor + Send + Sync>;
+
+/// The factory of the real learning cycle: one [`Pipeline`] per worker.
+pub fn pipeline_factory() -> ProcessorFactory {
+    Arc::new(|| -> Processor {
+        let mut pipeline = Pipeline::new();
+        Box::new(move |frame: &Frame, params: &Params| pipeline.run(frame, params))
+    })
+}
+
+/// Why a queued frame produced no result.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ProcessError {
+    /// The pipeline refused the frame.
+    #[error(transparent)]
+    Frame(#[from] FrameError),
+    /// The pipeline panicked on this frame.
+    #[error("internal error while processing the frame: {0}")]
+    Panicked(String),
+}
+
+/// A processed frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Processed {
+    /// The pipeline's result (with `skipped_frames` filled in for pub/sub frames).
+    pub result: FrameResult,
+    /// Seconds the frame waited in the queue.
+    pub queue_seconds: f64,
+}
+
+/// What a worker answers for a frame.
+pub type Outcome = Result<Processed, ProcessError>;
+
+/// Why a frame was not queued.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum Refused {
+    /// The queue holds `capacity` frames already.
+    #[error("the frame queue is full")]
+    QueueFull,
+    /// The pool is shutting down.
+    #[error("the service is shutting down")]
+    ShuttingDown,
+}
+
+struct Job {
+    frame: Frame,
+    /// `Some(vehicle)` for latest-wins (pub/sub) frames.
+    latest_of: Option<String>,
+    reply: oneshot::Sender<Outcome>,
+    enqueued: Instant,
+}
+
+#[derive(Default)]
+struct State {
+    queue: VecDeque<Job>,
+    /// Pub/sub frames dropped per vehicle since its last result was taken up.
+    skipped: HashMap<String, u32>,
+    in_flight: usize,
+    closed: bool,
+}
+
+struct Shared {
+    state: Mutex<State>,
+    work: Condvar,
+    capacity: usize,
+    params: Params,
+    metrics: Arc<Metrics>,
+}
+
+impl Shared {
+    fn lock(&self) -> MutexGuard<'_, State> {
+        // A worker never panics while holding the lock (frames run outside it), so a
+        // poisoned lock still guards consistent state.
+        self.state.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+/// N worker threads and their bounded queue.
+pub struct WorkerPool {
+    shared: Arc<Shared>,
+    threads: Mutex<Vec<JoinHandle<()>>>,
+    workers: usize,
+}
+
+impl std::fmt::Debug for WorkerPool {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("WorkerPool")
+            .field("workers", &self.workers)
+            .field("capacity", &self.shared.capacity)
+            .finish_non_exhaustive()
+    }
+}
+
+impl WorkerPool {
+    /// Starts `workers` threads (at least one) running processors from `factory` with
+    /// `params` as every frame's base parameters; at most `capacity` (at least one)
+    /// frames wait.
+    pub fn new(
+        workers: usize,
+        capacity: usize,
+        params: Params,
+        factory: ProcessorFactory,
+        metrics: Arc<Metrics>,
+    ) -> std::io::Result<Self> {
+        let workers = workers.max(1);
+        let shared = Arc::new(Shared {
+            state: Mutex::new(State::default()),
+            work: Condvar::new(),
+            capacity: capacity.max(1),
+            params,
+            metrics,
+        });
+        let threads = (0..workers)
+            .map(|i| {
+                let shared = Arc::clone(&shared);
+                let factory = Arc::clone(&factory);
+                std::thread::Builder::new()
+                    .name(format!("farsight-worker-{i}"))
+                    .spawn(move || work(&shared, &factory))
+            })
+            .collect::<std::io::Result<Vec<_>>>()?;
+        Ok(WorkerPool {
+            shared,
+            threads: Mutex::new(threads),
+            workers,
+        })
+    }
+
+    /// Number of worker threads.
+    pub fn workers(&self) -> usize {
+        self.workers
+    }
+
+    /// Queue capacity.
+    pub fn capacity(&self) -> usize {
+        self.shared.capacity
+    }
+
+    /// Frames waiting for a worker.
+    pub fn queue_depth(&self) -> usize {
+        self.shared.lock().queue.len()
+    }
+
+    /// Frames being processed now.
+    pub fn in_flight(&self) -> usize {
+        self.shared.lock().in_flight
+    }
+
+    /// False once shutdown has begun.
+    pub fn is_accepting(&self) -> bool {
+        !self.shared.lock().closed
+    }
+
+    /// Queues `frame`, or refuses it at once when the queue is full.
+    pub fn submit(&self, frame: Frame) -> Result<oneshot::Receiver<Outcome>, Refused> {
+        let mut state = self.shared.lock();
+        if state.closed {
+            return Err(Refused::ShuttingDown);
+        }
+        if state.queue.len() >= self.shared.capacity {
+            return Err(Refused::QueueFull);
+        }
+        let (reply, receiver) = oneshot::channel();
+        state.queue.push_back(Job {
+            frame,
+            latest_of: None,
+            reply,
+            enqueued: Instant::now(),
+        });
+        drop(state);
+        self.shared.work.notify_one();
+        Ok(receiver)
+    }
+
+    /// Queues `frame` latest-wins for its vehicle: an older queued frame of the same
+    /// vehicle is replaced (its receiver closes) and counted as skipped. When the queue is
+    /// full and holds no frame of this vehicle, `frame` itself is dropped and counted.
+    pub fn submit_latest(&self, frame: Frame) -> Result<oneshot::Receiver<Outcome>, Refused> {
+        let mut state = self.shared.lock();
+        if state.closed {
+            return Err(Refused::ShuttingDown);
+        }
+        let vehicle = frame.vehicle.clone();
+        let (reply, receiver) = oneshot::channel();
+        let job = Job {
+            frame,
+            latest_of: Some(vehicle.clone()),
+            reply,
+            enqueued: Instant::now(),
+        };
+        let older = state
+            .queue
+            .iter_mut()
+            .find(|queued| queued.latest_of.as_deref() == Some(vehicle.as_str()));
+        if let Some(older) = older {
+            // Keeps the older frame's place in the queue, so a busy vehicle is not
+            // starved by quieter ones.
+            let enqueued = older.enqueued;
+            *older = Job { enqueued, ..job };
+            *state.skipped.entry(vehicle).or_default() += 1;
+            drop(state);
+            self.shared.metrics.dropped(DropReason::Superseded);
+            return Ok(receiver);
+        }
+        if state.queue.len() >= self.shared.capacity {
+            *state.skipped.entry(vehicle).or_default() += 1;
+            drop(state);
+            self.shared.metrics.dropped(DropReason::QueueFull);
+            return Err(Refused::QueueFull);
+        }
+        state.queue.push_back(job);
+        drop(state);
+        self.shared.work.notify_one();
+        Ok(receiver)
+    }
+
+    /// Refuses new frames, waits until every queued and in-flight frame is answered,
+    /// and joins the workers. Blocking: call it from a blocking context.
+    pub fn shutdown(&self) {
+        self.shared.lock().closed = true;
+        self.shared.work.notify_all();
+        let threads = std::mem::take(&mut *self.threads.lock().unwrap_or_else(|e| e.into_inner()));
+        for thread in threads {
+            // Workers catch frame panics, so a join error cannot carry one; nothing to do.
+            let _ = thread.join();
+        }
+    }
+}
+
+impl Drop for WorkerPool {
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}
+
+fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    if let Some(s) = payload.downcast_ref::<&str>() {
+        (*s).to_owned()
+    } else if let Some(s) = payload.downcast_ref::<String>() {
+        s.clone()
+    } else {
+        "panic with a non-text payload".to_owned()
+    }
+}
+
+fn work(shared: &Shared, factory: &ProcessorFactory) {
+    let mut processor = factory();
+    loop {
+        let (job, skipped) = {
+            let mut state = shared.lock();
+            let job = loop {
+                if let Some(job) = state.queue.pop_front() {
+                    break job;
+                }
+                if state.closed {
+                    return;
+                }
+                state = shared.work.wait(state).unwrap_or_else(|e| e.into_inner());
+            };
+            if job.reply.is_closed() {
+                // Nobody waits for this answer any more (the request timed out).
+                continue;
+            }
+            state.in_flight += 1;
+            let skipped = job
+                .latest_of
+                .as_ref()
+                .and_then(|v| state.skipped.remove(v))
+                .unwrap_or(0);
+            (job, skipped)
+        };
+        let queue_seconds = job.enqueued.elapsed().as_secs_f64();
+        let outcome = match catch_unwind(AssertUnwindSafe(|| {
+            processor(&job.frame, &shared.params)
+        })) {
+            Ok(Ok(mut result)) => {
+                result.skipped_frames = skipped;
+                Ok(Processed {
+                    result,
+                    queue_seconds,
+                })
+            }
+            Ok(Err(e)) => Err(ProcessError::Frame(e)),
+            Err(payload) => {
+                shared.metrics.panicked();
+                // The processor's scratch state may be half-written: start afresh.
+                processor = factory();
+                Err(ProcessError::Panicked(panic_message(payload.as_ref())))
+            }
+        };
+        // The receiver may be gone (timed out); the answer is then dropped.
+        let _ = job.reply.send(outcome);
+        shared.lock().in_flight -= 1;
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    use std::time::Duration;
+
+    use farsight_proto::{Camera, FrameImages, ImageData, LabelCounts, Status, Timings};
+
+    use super::*;
+
+    /// A frame with a 1x1 grey image and `seq`.
+    pub(crate) fn tiny_frame(vehicle: &str, seq: u64) -> Frame {
+        let pixel = ImageData::Gray8 {
+            width: 1,
+            height: 1,
+            data: vec![0],
+        };
+        Frame {
+            vehicle: vehicle.into(),
+            seq,
+            timestamp_ns: 0,
+            camera: Camera {
+                focal_px: 500.0,
+                baseline_m: 0.1,
+            },
+            images: FrameImages::Disparity {
+                image: pixel.clone(),
+                disparity: farsight_proto::pixels::disparity_f32_le(1, 1, &[1.0]),
+            },
+            overrides: Default::default(),
+        }
+    }
+
+    /// An empty ok result for `frame`.
+    pub(crate) fn echo(frame: &Frame) -> FrameResult {
+        FrameResult {
+            vehicle: frame.vehicle.clone(),
+            seq: frame.seq,
+            status: Status::Ok,
+            degenerate: None,
+            width: 1,
+            height: 1,
+            patch_size: 10,
+            patches_x: 1,
+            patches_y: 1,
+            mask: vec![0],
+            decision_values: vec![-1.0],
+            support_vectors: 1,
+            feature_names: vec![],
+            feature_weights: vec![],
+            ground_plane: None,
+            label_counts: LabelCounts::default(),
+            timings_ms: Timings::default(),
+            skipped_frames: 0,
+        }
+    }
+
+    /// A processor that sleeps `delay`, panics on `seq == 666`, and echoes the frame.
+    pub(crate) fn fake(delay: Duration) -> ProcessorFactory {
+        Arc::new(move || -> Processor {
+            Box::new(move |frame: &Frame, _: &Params| {
+                std::thread::sleep(delay);
+                if frame.seq == 666 {
+                    panic!("injected panic");
+                }
+                Ok(echo(frame))
+            })
+        })
+    }
+
+    fn pool(workers: usize, capacity: usize, delay: Duration) -> WorkerPool {
+        WorkerPool::new(
+            workers,
+            capacity,
+            Params::default(),
+            fake(delay),
+            Arc::new(Metrics::default()),
+        )
+        .unwrap()
+    }
+
+    fn wait(rx: oneshot::Receiver<Outcome>) -> Option<Outcome> {
+        rx.blocking_recv().ok()
+    }
+
+    #[test]
+    fn full_queue_refuses_and_accepted_frames_are_answered() {
+        let pool = pool(1, 1, Duration::from_millis(100));
+        let first = pool.submit(tiny_frame("a", 1)).unwrap();
+        // Let the worker take the first frame so the queue is empty again.
+        while pool.in_flight() == 0 {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let second = pool.submit(tiny_frame("a", 2)).unwrap();
+        assert_eq!(pool.submit(tiny_frame("a", 3)).unwrap_err(), Refused::QueueFull);
+        assert_eq!(wait(first).unwrap().unwrap().result.seq, 1);
+        assert_eq!(wait(second).unwrap().unwrap().result.seq, 2);
+    }
+
+    #[test]
+    fn latest_frame_wins_per_vehicle_and_counts_the_skipped() {
+        let metrics = Arc::new(Metrics::default());
+        let pool = WorkerPool::new(
+            1,
+            4,
+            Params::default(),
+            fake(Duration::from_millis(100)),
+            Arc::clone(&metrics),
+        )
+        .unwrap();
+        let busy = pool.submit(tiny_frame("other", 0)).unwrap();
+        while pool.in_flight() == 0 {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let receivers: Vec<_> = (1..=4)
+            .map(|seq| pool.submit_latest(tiny_frame("ugv", seq)).unwrap())
+            .collect();
+        assert_eq!(pool.queue_depth(), 1);
+        let outcomes: Vec<_> = receivers.into_iter().map(wait).collect();
+        assert!(outcomes[..3].iter().all(Option::is_none), "superseded frames close");
+        let last = outcomes[3].clone().unwrap().unwrap().result;
+        assert_eq!((last.seq, last.skipped_frames), (4, 3));
+        assert!(wait(busy).is_some());
+        assert!(metrics.render(0, 0, 1).contains("reason=\"superseded\"} 3"));
+    }
+
+    #[test]
+    fn a_panicking_frame_is_reported_and_the_pool_keeps_serving() {
+        let pool = pool(1, 4, Duration::ZERO);
+        let bad = pool.submit(tiny_frame("a", 666)).unwrap();
+        let good = pool.submit(tiny_frame("a", 7)).unwrap();
+        assert!(matches!(wait(bad), Some(Err(ProcessError::Panicked(m))) if m.contains("injected")));
+        assert_eq!(wait(good).unwrap().unwrap().result.seq, 7);
+    }
+
+    #[test]
+    fn shutdown_finishes_queued_frames_then_refuses() {
+        let pool = pool(2, 8, Duration::from_millis(20));
+        let receivers: Vec<_> = (0..6).map(|i| pool.submit(tiny_frame("a", i)).unwrap()).collect();
+        pool.shutdown();
+        assert!(receivers.into_iter().all(|rx| wait(rx).is_some_and(|o| o.is_ok())));
+        assert_eq!(pool.submit(tiny_frame("a", 9)).unwrap_err(), Refused::ShuttingDown);
+    }
+
+    #[test]
+    fn each_worker_gets_its_own_processor() {
+        let made = Arc::new(AtomicUsize::new(0));
+        let counter = Arc::clone(&made);
+        let factory: ProcessorFactory = Arc::new(move || -> Processor {
+            counter.fetch_add(1, Ordering::SeqCst);
+            Box::new(|frame: &Frame, _: &Params| Ok(echo(frame)))
+        });
+        let pool = WorkerPool::new(3, 1, Params::default(), factory, Arc::new(Metrics::default()))
+            .unwrap();
+        pool.shutdown();
+        assert_eq!(made.load(Ordering::SeqCst), 3);
+    }
+}

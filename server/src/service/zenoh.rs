@@ -1,0 +1,239 @@
+//! The Zenoh front end: a subscriber on `farsight/*/frame` that publishes each result on
+//! `farsight/<vehicle>/traversability`, and a queryable on `farsight/*/process` that
+//! answers request/reply. Payloads are CBOR (`proto/README.md`).
+//!
+//! - Pub/sub frames go latest-wins per vehicle ([`WorkerPool::submit_latest`]); a dropped
+//!   frame is counted in the metrics and in the next result's `skipped_frames`. A frame
+//!   that cannot be processed is logged with its error code (there is nobody to answer).
+//! - Queries are queued or refused at once with an error reply (`{"error": {"code",
+//!   "message"}}` in CBOR), never left unanswered.
+//! - The vehicle of the key expression is authoritative: a frame whose `vehicle` differs
+//!   is refused as `unprocessable`.
+//!
+//! [`WorkerPool::submit_latest`]: super::workers::WorkerPool::submit_latest
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use farsight_proto::Frame;
+use tokio::sync::watch;
+use tokio::task::JoinSet;
+use zenoh::Session;
+use zenoh::bytes::Encoding;
+use zenoh::query::Query;
+use zenoh::sample::Sample;
+
+use super::codec::{check_pixels, frame_from_cbor, result_to_cbor};
+use super::error::{ApiError, ErrorCode};
+use super::metrics::Transport;
+use super::state::{ServiceState, processing_error, refused};
+
+/// Key expression of incoming pub/sub frames.
+pub const FRAME_KEYS: &str = "farsight/*/frame";
+/// Key expression of request/reply frames.
+pub const PROCESS_KEYS: &str = "farsight/*/process";
+
+/// The results key of `vehicle`.
+pub fn results_key(vehicle: &str) -> String {
+    format!("farsight/{vehicle}/traversability")
+}
+
+/// The `<vehicle>` chunk of `farsight/<vehicle>/...`.
+fn vehicle_of(key: &str) -> Option<&str> {
+    key.strip_prefix("farsight/")?.split('/').next()
+}
+
+/// Decodes a CBOR frame and checks it against its key expression and the limits.
+fn decode(state: &ServiceState, key: &str, payload: &[u8]) -> Result<Frame, ApiError> {
+    let frame = frame_from_cbor(payload)?;
+    let vehicle = vehicle_of(key).unwrap_or_default();
+    if frame.vehicle != vehicle {
+        return Err(ApiError::new(
+            ErrorCode::Unprocessable,
+            format!("frame of vehicle `{}` sent on `{key}`", frame.vehicle),
+        ));
+    }
+    check_pixels(&frame, state.config.max_pixels)?;
+    Ok(frame)
+}
+
+/// The running subscriber and queryable loops.
+pub struct ZenohFrontEnd {
+    session: Session,
+    loops: JoinSet<()>,
+}
+
+impl std::fmt::Debug for ZenohFrontEnd {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ZenohFrontEnd")
+            .field("zid", &self.session.zid())
+            .finish_non_exhaustive()
+    }
+}
+
+impl ZenohFrontEnd {
+    /// Declares the subscriber and the queryable on `session` and starts their loops;
+    /// they stop taking new frames when `stop` turns true.
+    pub async fn start(
+        session: Session,
+        state: Arc<ServiceState>,
+        stop: watch::Receiver<bool>,
+    ) -> zenoh::Result<Self> {
+        let subscriber = session.declare_subscriber(FRAME_KEYS).await?;
+        let queryable = session.declare_queryable(PROCESS_KEYS).await?;
+        let mut loops = JoinSet::new();
+        {
+            let state = Arc::clone(&state);
+            let session = session.clone();
+            let mut stop = stop.clone();
+            loops.spawn(async move {
+                let mut publishing = JoinSet::new();
+                loop {
+                    tokio::select! {
+                        _ = stop.wait_for(|s| *s) => break,
+                        sample = subscriber.recv_async() => match sample {
+                            Ok(sample) => on_frame(&state, &session, sample, &mut publishing),
+                            Err(_) => break,
+                        },
+                    }
+                }
+                // Frames already queued are still processed and published.
+                while publishing.join_next().await.is_some() {}
+            });
+        }
+        {
+            let mut stop = stop;
+            loops.spawn(async move {
+                let mut replying = JoinSet::new();
+                loop {
+                    tokio::select! {
+                        _ = stop.wait_for(|s| *s) => break,
+                        query = queryable.recv_async() => match query {
+                            Ok(query) => {
+                                let state = Arc::clone(&state);
+                                replying.spawn(on_query(state, query));
+                            }
+                            Err(_) => break,
+                        },
+                    }
+                    // Reap finished replies so the set stays small.
+                    while replying.try_join_next().is_some() {}
+                }
+                while replying.join_next().await.is_some() {}
+            });
+        }
+        Ok(ZenohFrontEnd { session, loops })
+    }
+
+    /// Waits for the loops (after `stop`) and their pending answers, then closes the
+    /// session.
+    pub async fn close(mut self) -> zenoh::Result<()> {
+        while self.loops.join_next().await.is_some() {}
+        self.session.close().await
+    }
+}
+
+fn on_frame(
+    state: &Arc<ServiceState>,
+    session: &Session,
+    sample: Sample,
+    publishing: &mut JoinSet<()>,
+) {
+    let arrived = Instant::now();
+    let key = sample.key_expr().as_str().to_owned();
+    let frame = match decode(state, &key, &sample.payload().to_bytes()) {
+        Ok(frame) => frame,
+        Err(e) => {
+            state.metrics.error(Transport::ZenohPubSub, e.code);
+            tracing::warn!(key, code = e.code.as_str(), "frame refused: {}", e.message);
+            return;
+        }
+    };
+    let vehicle = frame.vehicle.clone();
+    let receiver = match state.pool.submit_latest(frame) {
+        Ok(receiver) => receiver,
+        Err(e) => {
+            let e = refused(e);
+            state.metrics.error(Transport::ZenohPubSub, e.code);
+            tracing::warn!(key, code = e.code.as_str(), "frame dropped: {}", e.message);
+            return;
+        }
+    };
+    let state = Arc::clone(state);
+    let session = session.clone();
+    publishing.spawn(async move {
+        // A closed channel means a newer frame of the vehicle replaced this one.
+        let Ok(outcome) = receiver.await else { return };
+        match outcome {
+            Ok(processed) => {
+                state.metrics.frame_done(
+                    Transport::ZenohPubSub,
+                    &processed.result,
+                    processed.queue_seconds,
+                );
+                let put = session
+                    .put(results_key(&vehicle), result_to_cbor(&processed.result))
+                    .encoding(Encoding::APPLICATION_CBOR)
+                    .await;
+                match put {
+                    Ok(()) => state
+                        .metrics
+                        .request_seconds(Transport::ZenohPubSub, arrived.elapsed().as_secs_f64()),
+                    Err(e) => tracing::error!(vehicle, "publishing a result failed: {e}"),
+                }
+            }
+            Err(e) => {
+                let e = processing_error(e);
+                state.metrics.error(Transport::ZenohPubSub, e.code);
+                tracing::warn!(vehicle, code = e.code.as_str(), "frame failed: {}", e.message);
+            }
+        }
+    });
+}
+
+async fn on_query(state: Arc<ServiceState>, query: Query) {
+    let arrived = Instant::now();
+    let key = query.key_expr().as_str().to_owned();
+    let answer = match query.payload() {
+        None => Err(ApiError::new(ErrorCode::Unprocessable, "query without a frame payload")),
+        Some(payload) => decode(&state, &key, &payload.to_bytes()),
+    };
+    let answer = match answer {
+        Ok(frame) => state.process(frame, Transport::ZenohQuery, arrived).await,
+        Err(e) => {
+            state.metrics.error(Transport::ZenohQuery, e.code);
+            Err(e)
+        }
+    };
+    let sent = match answer {
+        Ok(result) => {
+            query
+                .reply(query.key_expr().clone(), result_to_cbor(&result))
+                .encoding(Encoding::APPLICATION_CBOR)
+                .await
+        }
+        Err(e) => {
+            tracing::warn!(key, code = e.code.as_str(), "query refused: {}", e.message);
+            query
+                .reply_err(e.to_cbor())
+                .encoding(Encoding::APPLICATION_CBOR)
+                .await
+        }
+    };
+    if let Err(e) = sent {
+        tracing::error!(key, "replying failed: {e}");
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn vehicles_come_from_the_second_chunk() {
+        assert_eq!(vehicle_of("farsight/ugv1/frame"), Some("ugv1"));
+        assert_eq!(vehicle_of("farsight/ugv1/process"), Some("ugv1"));
+        assert_eq!(vehicle_of("other/ugv1/frame"), None);
+        assert_eq!(results_key("ugv1"), "farsight/ugv1/traversability");
+    }
+}

@@ -1,0 +1,121 @@
+//! Transport overhead and worker scaling of the farsight service, on loopback.
+//!
+//! `cargo bench -p farsight-tests --bench transport`
+//!
+//! - Overhead: for 640x480 image + disparity frames (PNG-encoded), the round trip seen by
+//!   the client minus the pipeline's own `timings_ms.total`, for CBOR over HTTP and for
+//!   Zenoh request/reply. Median and p90 of `ROUNDS` frames after a warm-up.
+//! - Scaling: frames per second through HTTP with 1 and with 2 workers, `CONCURRENCY`
+//!   requests in flight, and their ratio.
+//!
+//! The machine is shared: run it several times and take the medians.
+
+use std::time::{Duration, Instant};
+
+use farsight_proto::Frame;
+use farsight_server::service::workers::pipeline_factory;
+use farsight_tests::{png_frame, start, start_with, test_config, zenoh_client};
+
+const ROUNDS: usize = 30;
+const SCALING_FRAMES: usize = 24;
+const CONCURRENCY: usize = 4;
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
+    sorted[i]
+}
+
+fn report(name: &str, mut overheads_ms: Vec<f64>, mut round_trips_ms: Vec<f64>) {
+    overheads_ms.sort_by(f64::total_cmp);
+    round_trips_ms.sort_by(f64::total_cmp);
+    println!(
+        "{name:<22} overhead median {:6.2} ms  p90 {:6.2} ms   (round trip median {:7.2} ms)",
+        percentile(&overheads_ms, 0.5),
+        percentile(&overheads_ms, 0.9),
+        percentile(&round_trips_ms, 0.5),
+    );
+}
+
+async fn overhead() {
+    let server = start(1).await;
+    let frame = png_frame("bench", 1, 640, 480);
+    let http = farsight_client::http::HttpClient::new(&server.url()).expect("url");
+    let zenoh = zenoh_client(server.zenoh_endpoint.as_deref().expect("zenoh"), Duration::from_secs(60)).await;
+    for _ in 0..3 {
+        http.process(&frame).await.expect("warm-up over HTTP");
+        zenoh.process(&frame).await.expect("warm-up over Zenoh");
+    }
+    let mut http_over = Vec::new();
+    let mut http_rtt = Vec::new();
+    let mut zenoh_over = Vec::new();
+    let mut zenoh_rtt = Vec::new();
+    for _ in 0..ROUNDS {
+        let t = Instant::now();
+        let result = http.process(&frame).await.expect("HTTP frame");
+        let rtt = t.elapsed().as_secs_f64() * 1e3;
+        http_rtt.push(rtt);
+        http_over.push(rtt - result.timings_ms.total);
+        let t = Instant::now();
+        let result = zenoh.process(&frame).await.expect("Zenoh frame");
+        let rtt = t.elapsed().as_secs_f64() * 1e3;
+        zenoh_rtt.push(rtt);
+        zenoh_over.push(rtt - result.timings_ms.total);
+    }
+    println!("640x480 image + disparity PNG frames, {ROUNDS} rounds, 1 worker");
+    report("CBOR over HTTP", http_over, http_rtt);
+    report("Zenoh request/reply", zenoh_over, zenoh_rtt);
+    zenoh.close().await.expect("close");
+    server.service.shutdown().await.expect("shutdown");
+}
+
+async fn frames_per_second(workers: usize, frame: &Frame) -> f64 {
+    let mut config = test_config(workers);
+    config.queue_capacity = CONCURRENCY;
+    let server = start_with(config, pipeline_factory(), None).await;
+    let client = farsight_client::http::HttpClient::new(&server.url())
+        .expect("url")
+        .with_retries(100)
+        .with_max_retry_delay(Duration::from_millis(5));
+    client.process(frame).await.expect("warm-up");
+    let started = Instant::now();
+    let per_task = SCALING_FRAMES / CONCURRENCY;
+    let tasks: Vec<_> = (0..CONCURRENCY)
+        .map(|_| {
+            let client = client.clone();
+            let frame = frame.clone();
+            tokio::spawn(async move {
+                for _ in 0..per_task {
+                    client.process(&frame).await.expect("frame");
+                }
+            })
+        })
+        .collect();
+    for task in tasks {
+        task.await.expect("task");
+    }
+    let fps = (per_task * CONCURRENCY) as f64 / started.elapsed().as_secs_f64();
+    server.service.shutdown().await.expect("shutdown");
+    fps
+}
+
+async fn scaling() {
+    let frame = png_frame("bench", 1, 640, 480);
+    let one = frames_per_second(1, &frame).await;
+    let two = frames_per_second(2, &frame).await;
+    println!(
+        "throughput over HTTP, {SCALING_FRAMES} frames, {CONCURRENCY} in flight: \
+         1 worker {one:.1} frames/s, 2 workers {two:.1} frames/s, ratio {:.2}x",
+        two / one
+    );
+}
+
+fn main() {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .expect("tokio runtime");
+    runtime.block_on(async {
+        overhead().await;
+        scaling().await;
+    });
+}

@@ -1,0 +1,339 @@
+//! The real server in-process on 127.0.0.1:0, driven over HTTP.
+
+use std::time::Duration;
+
+use base64::Engine as _;
+use farsight_client::http::{HttpClient, HttpError};
+use farsight_proto::{FrameImages, FrameResult, ImageData, ParamValue, Params, pixels};
+use farsight_server::service::workers::pipeline_factory;
+use farsight_tests::*;
+use reqwest::multipart::{Form, Part};
+
+const W: usize = 320;
+const H: usize = 240;
+
+fn multipart_form(frame: &farsight_proto::Frame) -> Form {
+    let meta = serde_json::json!({
+        "vehicle": frame.vehicle, "seq": frame.seq,
+        "camera": { "focal_px": frame.camera.focal_px, "baseline_m": frame.camera.baseline_m },
+    });
+    let file = |image: &ImageData| match image {
+        ImageData::Png { data } => data.clone(),
+        other => panic!("multipart needs PNG parts, not {}", other.format_name()),
+    };
+    let mut form = Form::new().text("meta", meta.to_string());
+    match &frame.images {
+        FrameImages::Disparity { image, disparity } => {
+            form = form
+                .part("image", Part::bytes(file(image)).file_name("image.png"))
+                .part("disparity", Part::bytes(file(disparity)).file_name("disp.png"));
+        }
+        FrameImages::Stereo { left, right } => {
+            form = form
+                .part("left", Part::bytes(file(left)).file_name("left.png"))
+                .part("right", Part::bytes(file(right)).file_name("right.png"));
+        }
+    }
+    form
+}
+
+/// Decodes a JSON answer back into a `FrameResult` (mask from its base64 PNG).
+fn from_json(mut value: serde_json::Value) -> FrameResult {
+    let object = value.as_object_mut().unwrap();
+    let png = base64::engine::general_purpose::STANDARD
+        .decode(object.remove("mask_png_base64").unwrap().as_str().unwrap())
+        .unwrap();
+    let mask = pixels::decode_labels(&png, u64::MAX).unwrap().data;
+    object.insert("mask".into(), serde_json::to_value(&mask).unwrap());
+    serde_json::from_value(value).unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn multipart_and_cbor_give_the_in_process_result() {
+    let server = start_with(test_config(2), pipeline_factory(), None).await;
+    let frame = png_frame("ugv1", 3, W, H);
+    let expected = in_process(&frame);
+    assert!(expected.width == W as u32 && expected.mask.len() == W * H);
+
+    let http = reqwest::Client::new();
+    let answer = within(
+        "multipart frame",
+        http.post(format!("{}/v1/frames", server.url()))
+            .multipart(multipart_form(&frame))
+            .send(),
+    )
+    .await
+    .unwrap();
+    assert_eq!(answer.status(), 200);
+    let json: serde_json::Value = within("json body", answer.json()).await.unwrap();
+    assert_eq!(untimed(from_json(json)), expected, "multipart + JSON");
+
+    let client = HttpClient::new(&server.url()).unwrap();
+    let cbor = within("cbor frame", client.process(&frame)).await.unwrap();
+    assert_eq!(untimed(cbor), expected, "CBOR, encoded images");
+    let raw = within("raw frame", client.process(&raw_frame("ugv1", 3, W, H)))
+        .await
+        .unwrap();
+    assert_eq!(untimed(raw), expected, "CBOR, raw buffers");
+    server.shutdown().await;
+}
+
+struct Case {
+    name: &'static str,
+    content_type: &'static str,
+    body: Vec<u8>,
+    status: u16,
+    code: &'static str,
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn each_bad_input_gets_its_status_and_code() {
+    let mut config = test_config(1);
+    config.max_body_bytes = 1 << 20;
+    config.max_pixels = (W * H) as u64;
+    let server = start_with(config, pipeline_factory(), None).await;
+
+    let mut mismatched = png_frame("ugv1", 1, W, H);
+    if let FrameImages::Disparity { disparity, .. } = &mut mismatched.images {
+        *disparity = png_frame("ugv1", 1, W / 2, H).images_disparity();
+    }
+    let mut bad_param = raw_frame("ugv1", 1, W, H);
+    bad_param.overrides.insert("svm_c".into(), ParamValue::Float(-1.0));
+    let mut broken_png = raw_frame("ugv1", 1, W, H);
+    if let FrameImages::Disparity { image, .. } = &mut broken_png.images {
+        *image = ImageData::Png { data: b"\x89PNG\r\n\x1a\n-not-really".to_vec() };
+    }
+    let cases = [
+        Case { name: "garbage CBOR", content_type: "application/cbor", body: b"\xff\xfe".to_vec(), status: 400, code: "undecodable" },
+        Case { name: "broken PNG", content_type: "application/cbor", body: cbor(&broken_png), status: 400, code: "undecodable" },
+        Case { name: "text body", content_type: "text/plain", body: b"hello".to_vec(), status: 415, code: "unsupported_media_type" },
+        Case { name: "body over the limit", content_type: "application/cbor", body: vec![0; 2 << 20], status: 413, code: "payload_too_large" },
+        Case { name: "image over the pixel limit", content_type: "application/cbor", body: cbor(&raw_frame("ugv1", 1, W + 10, H)), status: 413, code: "payload_too_large" },
+        Case { name: "mismatched sizes", content_type: "application/cbor", body: cbor(&mismatched), status: 422, code: "unprocessable" },
+        Case { name: "bad override", content_type: "application/cbor", body: cbor(&bad_param), status: 422, code: "unprocessable" },
+    ];
+    let http = reqwest::Client::new();
+    for case in cases {
+        let answer = within(
+            case.name,
+            http.post(format!("{}/v1/frames", server.url()))
+                .header("content-type", case.content_type)
+                .body(case.body)
+                .send(),
+        )
+        .await
+        .unwrap();
+        assert_eq!(answer.status().as_u16(), case.status, "{}", case.name);
+        let body: serde_json::Value = answer.json().await.unwrap();
+        assert_eq!(body["error"]["code"], case.code, "{}: {body}", case.name);
+        assert!(body["error"]["message"].as_str().is_some_and(|m| !m.is_empty()));
+    }
+
+    // Multipart: a missing part, an undecodable part.
+    let meta = r#"{"camera": {"focal_px": 500, "baseline_m": 0.12}}"#;
+    let image = png_frame("ugv1", 1, W, H).images_image();
+    let forms = [
+        ("missing disparity", Form::new().text("meta", meta).part("image", Part::bytes(image.clone())), 422, "unprocessable"),
+        ("missing meta", Form::new().part("image", Part::bytes(image.clone())), 422, "unprocessable"),
+        ("not an image", Form::new().text("meta", meta).part("image", Part::bytes(image)).part("disparity", Part::bytes(b"hello".to_vec())), 400, "undecodable"),
+        ("bad meta", Form::new().text("meta", "{").part("left", Part::bytes(vec![1])), 400, "undecodable"),
+    ];
+    for (name, form, status, code) in forms {
+        let answer = within(name, http.post(format!("{}/v1/frames", server.url())).multipart(form).send())
+            .await
+            .unwrap();
+        assert_eq!(answer.status().as_u16(), status, "{name}");
+        let body: serde_json::Value = answer.json().await.unwrap();
+        assert_eq!(body["error"]["code"], code, "{name}: {body}");
+    }
+
+    let missing = within("404", http.get(format!("{}/v2/nothing", server.url())).send()).await.unwrap();
+    assert_eq!(missing.status(), 404);
+    let metrics = within("metrics", http.get(format!("{}/metrics", server.url())).send())
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(metrics.contains("farsight_errors_total{transport=\"http\",code=\"payload_too_large\"} 2"), "{metrics}");
+    server.shutdown().await;
+}
+
+/// Helpers to pull one image out of a disparity frame.
+trait Parts {
+    fn images_image(&self) -> Vec<u8>;
+    fn images_disparity(&self) -> ImageData;
+}
+
+impl Parts for farsight_proto::Frame {
+    fn images_image(&self) -> Vec<u8> {
+        match &self.images {
+            FrameImages::Disparity { image: ImageData::Png { data }, .. } => data.clone(),
+            _ => panic!("a PNG disparity frame"),
+        }
+    }
+    fn images_disparity(&self) -> ImageData {
+        match &self.images {
+            FrameImages::Disparity { disparity, .. } => disparity.clone(),
+            _ => panic!("a disparity frame"),
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn bearer_tokens_are_accepted_and_refused() {
+    let mut config = test_config(1);
+    config.api_tokens = vec!["s3cret".into()];
+    let server = start_with(config, fake_processor(Duration::ZERO), None).await;
+    let http = reqwest::Client::new();
+    let get = |path: &str, token: Option<&str>| {
+        let mut request = http.get(format!("{}{path}", server.url()));
+        if let Some(token) = token {
+            request = request.bearer_auth(token);
+        }
+        request.send()
+    };
+    for (path, token, status) in [
+        ("/v1/params", None, 401),
+        ("/v1/params", Some("wrong"), 401),
+        ("/v1/params", Some("s3cret"), 200),
+        ("/metrics", None, 401),
+        ("/healthz", None, 200),
+        ("/readyz", None, 200),
+    ] {
+        let answer = within(path, get(path, token)).await.unwrap();
+        assert_eq!(answer.status().as_u16(), status, "{path} with {token:?}");
+    }
+    let refused = HttpClient::new(&server.url()).unwrap();
+    let err = within("no token", refused.process(&raw_frame("a", 1, 4, 4))).await.unwrap_err();
+    assert_eq!(err.code(), Some("unauthorized"));
+    let accepted = HttpClient::new(&server.url()).unwrap().with_token("s3cret");
+    assert_eq!(within("token", accepted.params()).await.unwrap(), Params::default());
+    assert_eq!(within("token frame", accepted.process(&raw_frame("a", 1, 4, 4))).await.unwrap().seq, 1);
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_flood_on_a_queue_of_one_gets_503_with_retry_after() {
+    let mut config = test_config(1);
+    config.queue_capacity = 1;
+    let server = start_with(config, fake_processor(Duration::from_millis(300)), None).await;
+    let http = reqwest::Client::new();
+    let body = cbor(&raw_frame("a", 1, 4, 4));
+    let requests = (0..6).map(|_| {
+        http.post(format!("{}/v1/frames", server.url()))
+            .header("content-type", "application/cbor")
+            .body(body.clone())
+            .send()
+    });
+    let answers = within("flood", futures_join_all(requests)).await;
+    let mut ok = 0;
+    let mut refused = 0;
+    for answer in answers {
+        let answer = answer.unwrap();
+        match answer.status().as_u16() {
+            200 => ok += 1,
+            503 => {
+                refused += 1;
+                assert_eq!(answer.headers()["retry-after"], "1");
+                let body: serde_json::Value = answer.json().await.unwrap();
+                assert_eq!(body["error"]["code"], "overloaded");
+            }
+            other => panic!("unexpected status {other}"),
+        }
+    }
+    assert!(ok >= 1 && refused >= 1, "{ok} ok, {refused} refused");
+    assert_eq!(ok + refused, 6);
+
+    // The client retries on 503; without retries it reports the overload.
+    let client = HttpClient::new(&server.url()).unwrap().with_retries(0);
+    let clients = (0..4).map(|i| {
+        let client = client.clone();
+        async move { client.process(&raw_frame("a", i, 4, 4)).await }
+    });
+    let outcomes = within("flood without retries", futures_join_all(clients)).await;
+    assert!(outcomes.iter().any(|o| matches!(o, Err(HttpError::Overloaded { attempts: 1 }))));
+    let patient = HttpClient::new(&server.url())
+        .unwrap()
+        .with_retries(20)
+        .with_max_retry_delay(Duration::from_millis(100));
+    let clients = (0..4).map(|i| {
+        let client = patient.clone();
+        async move { client.process(&raw_frame("a", i, 4, 4)).await }
+    });
+    let outcomes = within("flood with retries", futures_join_all(clients)).await;
+    assert!(outcomes.iter().all(Result::is_ok), "{outcomes:?}");
+    server.shutdown().await;
+}
+
+/// Awaits every future, concurrently, in order (tokio tasks; no extra dependency).
+async fn futures_join_all<F, T>(futures: impl IntoIterator<Item = F>) -> Vec<T>
+where
+    F: std::future::Future<Output = T> + Send + 'static,
+    T: Send + 'static,
+{
+    let handles: Vec<_> = futures.into_iter().map(tokio::spawn).collect();
+    let mut out = Vec::with_capacity(handles.len());
+    for handle in handles {
+        out.push(handle.await.expect("task"));
+    }
+    out
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_panicking_frame_is_a_500_and_the_server_keeps_serving() {
+    let server = start_with(test_config(1), fake_processor(Duration::ZERO), None).await;
+    let client = HttpClient::new(&server.url()).unwrap();
+    let err = within("panic", client.process(&raw_frame("a", 666, 4, 4))).await.unwrap_err();
+    assert!(matches!(&err, HttpError::Api { status: 500, code, .. } if code == "internal"), "{err}");
+    let ok = within("after panic", client.process(&raw_frame("a", 7, 4, 4))).await.unwrap();
+    assert_eq!(ok.seq, 7);
+    assert!(server.service.state().metrics.render(0, 0, 1).contains("farsight_panics_total 1"));
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn probes_params_openapi_and_metrics() {
+    let server = start_with(test_config(1), fake_processor(Duration::ZERO), None).await;
+    let http = reqwest::Client::new();
+    let get = |path: &str| http.get(format!("{}{path}", server.url())).send();
+    assert_eq!(within("healthz", get("/healthz")).await.unwrap().status(), 200);
+    assert_eq!(within("readyz", get("/readyz")).await.unwrap().status(), 200);
+    let params: Params = within("params", get("/v1/params")).await.unwrap().json().await.unwrap();
+    assert_eq!(params, Params::default());
+    let openapi: serde_json::Value = within("openapi", get("/v1/openapi.json")).await.unwrap().json().await.unwrap();
+    assert_eq!(openapi["openapi"], "3.1.0");
+    assert!(openapi["paths"]["/v1/frames"]["post"]["responses"]["413"].is_object());
+    let client = HttpClient::new(&server.url()).unwrap();
+    within("one frame", client.process(&raw_frame("a", 1, 4, 4))).await.unwrap();
+    let metrics = within("metrics", get("/metrics")).await.unwrap().text().await.unwrap();
+    for line in [
+        "farsight_frames_total{transport=\"http\"} 1",
+        "farsight_queue_depth 0",
+        "farsight_stage_duration_seconds_count{stage=\"queue\"} 1",
+        "farsight_request_duration_seconds_count{transport=\"http\"} 1",
+    ] {
+        assert!(metrics.lines().any(|l| l == line), "missing `{line}` in\n{metrics}");
+    }
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn graceful_shutdown_finishes_frames_in_flight() {
+    let server = start_with(test_config(1), fake_processor(Duration::from_millis(500)), None).await;
+    let url = server.url();
+    let client = HttpClient::new(&url).unwrap();
+    let in_flight = tokio::spawn(async move { client.process(&raw_frame("a", 5, 4, 4)).await });
+    let state = std::sync::Arc::clone(server.service.state());
+    within("frame in flight", async {
+        while state.pool.in_flight() == 0 {
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+    })
+    .await;
+    server.shutdown().await;
+    let answered = within("in-flight answer", in_flight).await.unwrap().unwrap();
+    assert_eq!(answered.seq, 5);
+    let after = HttpClient::new(&url).unwrap().with_timeout(Duration::from_secs(2));
+    assert!(matches!(within("after shutdown", after.ready()).await, Err(HttpError::Transport(_))));
+}

@@ -1,0 +1,170 @@
+//! The real server in-process, driven over Zenoh on loopback (scouting off).
+
+use std::time::Duration;
+
+use farsight_client::zenoh::ZenohError;
+use farsight_proto::ErrorBody;
+use farsight_proto::zenoh_config::{ZenohArgs, ZenohMode};
+use farsight_server::service::workers::pipeline_factory;
+use farsight_tests::*;
+
+const W: usize = 320;
+const H: usize = 240;
+
+/// Waits until a subscriber declared by `client` is known to the server's side, by
+/// publishing probe frames until one result arrives (pub/sub has no delivery guarantee
+/// before the routes are set up).
+async fn first_result(
+    client: &farsight_client::zenoh::ZenohClient,
+    results: &farsight_client::zenoh::ResultSubscriber,
+    frame: &farsight_proto::Frame,
+) -> farsight_proto::FrameResult {
+    within("first published result", async {
+        loop {
+            client.publish(frame).await.unwrap();
+            if let Ok(Ok(result)) =
+                tokio::time::timeout(Duration::from_secs(3), results.recv()).await
+            {
+                return result;
+            }
+        }
+    })
+    .await
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn pubsub_and_query_give_the_in_process_result() {
+    let server = start(2).await;
+    let endpoint = server.zenoh_endpoint.clone().unwrap();
+    let client = zenoh_client(&endpoint, Duration::from_secs(20)).await;
+    let frame = png_frame("ugv1", 9, W, H);
+    let expected = in_process(&frame);
+
+    let replied = within("query", client.process(&frame)).await.unwrap();
+    assert_eq!(untimed(replied), expected, "request/reply");
+
+    let results = client.subscribe("ugv1").await.unwrap();
+    let published = first_result(&client, &results, &frame).await;
+    assert_eq!(untimed(published), expected, "pub/sub");
+
+    within("client close", client.close()).await.unwrap();
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn query_errors_come_back_as_error_replies() {
+    let (mut config, endpoint) = with_zenoh_listener(test_config(1));
+    config.max_pixels = 100;
+    let server = start_with(config, pipeline_factory(), Some(endpoint.clone())).await;
+    let client = zenoh_client(&endpoint, Duration::from_secs(20)).await;
+
+    let mut wrong_vehicle = raw_frame("ugv2", 1, 4, 4);
+    wrong_vehicle.vehicle = "someone-else".into();
+    let cases: [(&str, &str, Vec<u8>, &str); 3] = [
+        ("garbage", "farsight/ugv1/process", b"\xff\xfe".to_vec(), "undecodable"),
+        ("vehicle mismatch", "farsight/ugv2/process", cbor(&wrong_vehicle), "unprocessable"),
+        ("over the pixel limit", "farsight/ugv1/process", cbor(&raw_frame("ugv1", 1, 20, 20)), "payload_too_large"),
+    ];
+    for (name, key, payload, code) in cases {
+        let replies = within(name, client.session().get(key).payload(payload).timeout(Duration::from_secs(20)))
+            .await
+            .unwrap();
+        let reply = within(name, replies.recv_async()).await.unwrap();
+        let error = reply.into_result().expect_err(name);
+        let body: ErrorBody = ciborium::from_reader(error.payload().to_bytes().as_ref()).unwrap();
+        assert_eq!(body.error.code, code, "{name}: {}", body.error.message);
+    }
+    within("client close", client.close()).await.unwrap();
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn pubsub_latest_frame_wins_and_results_count_the_skipped() {
+    let (config, endpoint) = with_zenoh_listener(test_config(1));
+    let server = start_with(config, fake_processor(Duration::from_millis(400)), Some(endpoint.clone())).await;
+    let client = zenoh_client(&endpoint, Duration::from_secs(10)).await;
+    let results = client.subscribe("ugv1").await.unwrap();
+    first_result(&client, &results, &raw_frame("ugv1", 0, 4, 4)).await;
+    // Drain answers to the probes, then flood: frame 1 is taken at once, 2..=5 queue up
+    // and all but the last are superseded.
+    let state = std::sync::Arc::clone(server.service.state());
+    within("idle", async {
+        while state.pool.in_flight() + state.pool.queue_depth() > 0 {
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+    })
+    .await;
+    while tokio::time::timeout(Duration::from_millis(200), results.recv()).await.is_ok() {}
+    for seq in 1..=5 {
+        client.publish(&raw_frame("ugv1", seq, 4, 4)).await.unwrap();
+    }
+    let mut got = Vec::new();
+    while got.last().is_none_or(|r: &farsight_proto::FrameResult| r.seq != 5) {
+        got.push(within("flooded results", results.recv()).await.unwrap());
+    }
+    let processed = got.len() as u32;
+    let skipped: u32 = got.iter().map(|r| r.skipped_frames).sum();
+    assert_eq!(processed + skipped, 5, "{got:?}");
+    assert!(skipped >= 1, "frames must have been superseded: {got:?}");
+    let metrics = state.metrics.render(0, 0, 1);
+    assert!(metrics.contains(&format!("farsight_dropped_frames_total{{reason=\"superseded\"}} {skipped}")), "{metrics}");
+    within("client close", client.close()).await.unwrap();
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn queries_beyond_the_queue_are_refused_not_lost() {
+    let (mut config, endpoint) = with_zenoh_listener(test_config(1));
+    config.queue_capacity = 1;
+    let server = start_with(config, fake_processor(Duration::from_millis(300)), Some(endpoint.clone())).await;
+    let client = zenoh_client(&endpoint, Duration::from_secs(20)).await.with_retries(0);
+    let handles: Vec<_> = (0..5)
+        .map(|seq| {
+            let client = client.clone();
+            tokio::spawn(async move { client.process(&raw_frame("ugv1", seq, 4, 4)).await })
+        })
+        .collect();
+    let mut ok = 0;
+    let mut refused = 0;
+    for handle in handles {
+        match within("query", handle).await.unwrap() {
+            Ok(_) => ok += 1,
+            Err(ZenohError::Overloaded { .. }) => refused += 1,
+            Err(e) => panic!("unexpected {e}"),
+        }
+    }
+    assert!(ok >= 1 && refused >= 1 && ok + refused == 5, "{ok} ok, {refused} refused");
+    within("client close", client.close()).await.unwrap();
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn server_and_client_meet_through_a_router() {
+    let router_endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let router = zenoh_router(&router_endpoint).await;
+    let mut config = test_config(1);
+    config.zenoh = Some(ZenohArgs {
+        mode: Some(ZenohMode::Client),
+        connect: vec![router_endpoint.clone()],
+        ..ZenohArgs::default()
+    });
+    let server = start_with(config, fake_processor(Duration::ZERO), None).await;
+    let client = zenoh_client(&router_endpoint, Duration::from_secs(10)).await;
+    let result = within("query through the router", async {
+        loop {
+            // The queryable's declaration reaches the router asynchronously.
+            match client.process(&raw_frame("ugv1", 4, 4, 4)).await {
+                Ok(result) => return result,
+                Err(_) => tokio::time::sleep(Duration::from_millis(100)).await,
+            }
+        }
+    })
+    .await;
+    assert_eq!(result.seq, 4);
+    let results = client.subscribe("ugv1").await.unwrap();
+    let published = first_result(&client, &results, &raw_frame("ugv1", 8, 4, 4)).await;
+    assert_eq!(published.vehicle, "ugv1");
+    within("client close", client.close()).await.unwrap();
+    server.shutdown().await;
+    within("router close", router.close()).await.unwrap();
+}
