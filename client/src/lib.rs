@@ -26,3 +26,5 @@ pub mod datasets;
 pub mod metrics;
 pub mod replay;
 pub mod report;
+pub mod http;
+pub mod zenoh;

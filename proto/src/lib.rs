@@ -11,6 +11,8 @@
 //! - [`Params`]: every parameter of the learning cycle with its documented default.
 //! - Label codes [`GROUND`], [`OBSTACLE`], [`UNKNOWN`] and the [`FEATURE_NAMES`].
 //! - [`score`]: confusion counts and G-means of a mask against hand labels (eq. 7-8).
+//! - [`ErrorBody`]: the `{"error": {"code", "message"}}` body of every refused request.
+//! - `zenoh_config` (feature `zenoh`): the one builder of every Zenoh configuration.
 //! - [`pixels`]: decoding [`ImageData`] to buffers, and PNG encodings of masks and
 //!   disparity maps.
 //!
@@ -37,13 +39,17 @@
 //! ```
 #![deny(missing_docs)]
 
+mod api_error;
 mod frame;
 mod labels;
 mod params;
 pub mod pixels;
 mod result;
 pub mod score;
+#[cfg(feature = "zenoh")]
+pub mod zenoh_config;
 
+pub use api_error::{ErrorBody, ErrorDetail};
 pub use frame::{Camera, Frame, FrameImages, ImageData};
 pub use labels::{
     FEATURE_COUNT, FEATURE_NAMES, GABOR_ORIENTATIONS, GABOR_SCALES, GROUND, OBSTACLE, UNKNOWN,

@@ -10,23 +10,30 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 /// Far-field traversability from stereo, one self-supervised learning cycle per frame.
-#[derive(Debug, Parser)]
-#[command(name = "farsight-server", version, about)]
+#[derive(Parser)]
+#[command(name = "farsight-server", version, about, args_conflicts_with_subcommands = true)]
 struct Cli {
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
+    /// `serve` flags, for running without naming the subcommand.
+    #[command(flatten)]
+    serve: cli::serve::ServeArgs,
 }
 
-#[derive(Debug, Subcommand)]
+#[derive(Subcommand)]
 enum Command {
+    /// HTTP and Zenoh service (the default command).
+    Serve(cli::serve::ServeArgs),
     /// Run one learning cycle on an image and its disparity map.
     RunFrame(cli::run_frame::RunFrameArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let outcome = match &cli.command {
-        Command::RunFrame(args) => cli::run_frame::run(args),
+    let outcome = match cli.command {
+        Some(Command::Serve(args)) => cli::serve::run(args),
+        Some(Command::RunFrame(args)) => cli::run_frame::run(&args),
+        None => cli::serve::run(cli.serve),
     };
     match outcome {
         Ok(()) => ExitCode::SUCCESS,

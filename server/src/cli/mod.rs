@@ -4,6 +4,7 @@
 //! (subcommand files by their owners: `disparity.rs` stereo, `serve.rs` service).
 
 pub mod run_frame;
+pub mod serve;
 
 use clap::Args;
 use farsight_proto::Params;
