@@ -3,6 +3,8 @@
 //! Parsing only validates; each subcommand's `run` does the work. OWNED BY THE LEAD
 //! (subcommand files by their owners: `disparity.rs` stereo, `serve.rs` service).
 
+pub mod disparity;
+
 use clap::Args;
 use farsight_proto::Params;
 

@@ -1,0 +1,114 @@
+//! `farsight-server disparity LEFT RIGHT -o OUT.png`: one rectified pair through the matcher.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::Args;
+use farsight_server::stereo::aggregate::Isa;
+use farsight_server::stereo::{SgmMatcher, SgmParams, rgb_to_grey};
+
+use super::ParamArgs;
+
+/// Arguments of `disparity`.
+#[derive(Debug, Clone, Args)]
+pub struct DisparityArgs {
+    /// Left (reference) image, any PNG or JPEG; colour is converted to grey.
+    pub left: PathBuf,
+    /// Right image, same size.
+    pub right: PathBuf,
+    /// Output: 16-bit grey PNG, value = disparity x 256, 0 = invalid.
+    #[arg(short = 'o', long = "output")]
+    pub output: PathBuf,
+    /// Disparities searched, 0..N (a multiple of 32 up to 256; default: the `max_disparity`
+    /// parameter).
+    #[arg(long = "max-disp")]
+    pub max_disp: Option<u32>,
+    /// Print timing and density as JSON on standard output.
+    #[arg(long)]
+    pub json: bool,
+    /// Run the matcher this many times and report the median time.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
+    pub repeat: u32,
+    /// Threads (bands); 0 = every core.
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Use the scalar reference kernels instead of SIMD.
+    #[arg(long)]
+    pub scalar: bool,
+    /// Matcher parameters (`--set sgm_p2=96` ...).
+    #[command(flatten)]
+    pub params: ParamArgs,
+}
+
+/// Reads both images, matches them and writes the disparity PNG.
+pub fn run(args: &DisparityArgs) -> anyhow::Result<()> {
+    let mut params = args.params.params()?;
+    if let Some(max_disp) = args.max_disp {
+        params.set("max_disparity", &max_disp.to_string())?;
+    }
+    let sgm = SgmParams::from_params(&params);
+    let (width, height, left) = read_grey(&args.left)?;
+    let (rw, rh, right) = read_grey(&args.right)?;
+    anyhow::ensure!(
+        (rw, rh) == (width, height),
+        "{} is {rw}x{rh} but {} is {width}x{height}",
+        args.right.display(),
+        args.left.display()
+    );
+
+    let mut matcher = SgmMatcher::with_isa(if args.scalar {
+        Isa::Scalar
+    } else {
+        Isa::detect()
+    });
+    let threads = if args.threads == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        args.threads
+    };
+    matcher.set_threads(threads);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .context("starting threads")?;
+    let mut disparity = Vec::new();
+    let mut times_ms = Vec::with_capacity(args.repeat as usize);
+    for _ in 0..args.repeat {
+        let start = Instant::now();
+        pool.install(|| matcher.compute(&sgm, &left, &right, width, height, &mut disparity))?;
+        times_ms.push(start.elapsed().as_secs_f64() * 1e3);
+    }
+    times_ms.sort_by(f64::total_cmp);
+
+    let png = farsight_proto::pixels::encode_disparity_png(width, height, &disparity);
+    std::fs::write(&args.output, png)
+        .with_context(|| format!("writing {}", args.output.display()))?;
+    if args.json {
+        let valid = disparity.iter().filter(|d| d.is_finite()).count();
+        let report = serde_json::json!({
+            "width": width,
+            "height": height,
+            "max_disparity": sgm.max_disparity,
+            "threads": threads,
+            "isa": format!("{:?}", matcher.isa()),
+            "runs": args.repeat,
+            "median_ms": times_ms[times_ms.len() / 2],
+            "min_ms": times_ms[0],
+            "density": valid as f64 / disparity.len() as f64,
+            "buffer_bytes": matcher.buffer_bytes(),
+        });
+        println!("{report}");
+    }
+    Ok(())
+}
+
+/// An image file as 8-bit grey.
+fn read_grey(path: &Path) -> anyhow::Result<(usize, usize, Vec<u8>)> {
+    let image = image::open(path).with_context(|| format!("reading {}", path.display()))?;
+    let rgb = image.to_rgb8();
+    let (width, height) = (rgb.width() as usize, rgb.height() as usize);
+    let mut grey = Vec::new();
+    rgb_to_grey(rgb.as_raw(), &mut grey);
+    Ok((width, height, grey))
+}

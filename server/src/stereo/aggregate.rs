@@ -1,0 +1,236 @@
+//! One step of SGM path aggregation, with a scalar reference and an AVX2 kernel.
+//!
+//! Along a path r, `L(p, d) = C(p, d) + min(L(p-r, d), L(p-r, d±1) + P1, min_k L(p-r, k) + P2)
+//! - min_k L(p-r, k)` (Hirschmüller 2008, eq. 13). Subtracting the previous minimum first
+//! keeps every value in `0..=C_max + P2`, so with census costs and `P2 <= super::MAX_P2` the
+//! recursion runs exactly in saturating `u8` arithmetic: 32 disparities per AVX2 operation.
+//! The step also adds `L` into the pixel's `u16` sum over paths (at most 8 x 255), or
+//! starts that sum (`ADD = false`), which spares clearing the sum volume.
+
+/// Which kernels run: the plain reference or the AVX2 one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Isa {
+    /// Plain Rust, the reference every fast kernel must match bit for bit.
+    Scalar,
+    /// AVX2 + SSE4.1 (`std::arch`), chosen only when the CPU reports both.
+    Avx2,
+}
+
+impl Isa {
+    /// The fastest kernels this CPU runs.
+    pub fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("sse4.1") {
+                return Isa::Avx2;
+            }
+        }
+        Isa::Scalar
+    }
+
+    /// `isa` if this CPU supports it, else [`Isa::Scalar`].
+    pub fn supported_or_scalar(isa: Isa) -> Self {
+        if isa == Isa::Avx2 && Isa::detect() == Isa::Avx2 {
+            Isa::Avx2
+        } else {
+            Isa::Scalar
+        }
+    }
+}
+
+/// One path step for one pixel: `prev` is `L(p - r, ·)` with minimum `prev_min` (all zeros
+/// with minimum 0 starts a path: `L = C`), `p2` the penalty already adapted to this step.
+/// Writes `L(p, ·)` to `out`, adds it into `sum` (with `ADD`, else stores it there), and
+/// returns its minimum.
+/// All slices have the disparity count as length; [`Isa::Avx2`] needs a multiple of 32.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+pub fn step<const ADD: bool>(
+    isa: Isa,
+    prev: &[u8],
+    prev_min: u8,
+    cost: &[u8],
+    p1: u8,
+    p2: u8,
+    out: &mut [u8],
+    sum: &mut [u16],
+) -> u8 {
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => {
+            // Safety: `Isa::Avx2` is only constructed after `is_x86_feature_detected!` reported
+            // AVX2 and SSE4.1 (see `Isa::supported_or_scalar`); the kernel checks slice lengths.
+            unsafe { avx2::step::<ADD>(prev, prev_min, cost, p1, p2, out, sum) }
+        }
+        _ => step_scalar::<ADD>(prev, prev_min, cost, p1, p2, out, sum),
+    }
+}
+
+/// The reference step (see [`step`]).
+pub fn step_scalar<const ADD: bool>(
+    prev: &[u8],
+    prev_min: u8,
+    cost: &[u8],
+    p1: u8,
+    p2: u8,
+    out: &mut [u8],
+    sum: &mut [u16],
+) -> u8 {
+    let n = cost.len();
+    assert!(
+        prev.len() == n && out.len() == n && sum.len() == n,
+        "step slices differ in length"
+    );
+    let q = |d: usize| prev[d] - prev_min;
+    let mut min = u8::MAX;
+    for d in 0..n {
+        let below = if d > 0 { q(d - 1) } else { u8::MAX };
+        let above = if d + 1 < n { q(d + 1) } else { u8::MAX };
+        let best = q(d).min(below.min(above).saturating_add(p1)).min(p2);
+        let l = best.saturating_add(cost[d]);
+        out[d] = l;
+        sum[d] = if ADD {
+            sum[d] + u16::from(l)
+        } else {
+            u16::from(l)
+        };
+        min = min.min(l);
+    }
+    min
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    /// AVX2 version of [`super::step_scalar`], same results.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2 and SSE4.1.
+    #[target_feature(enable = "avx2,sse4.1")]
+    pub unsafe fn step<const ADD: bool>(
+        prev: &[u8],
+        prev_min: u8,
+        cost: &[u8],
+        p1: u8,
+        p2: u8,
+        out: &mut [u8],
+        sum: &mut [u16],
+    ) -> u8 {
+        let n = cost.len();
+        assert!(
+            n % 32 == 0 && prev.len() == n && out.len() == n && sum.len() == n,
+            "step slices differ in length or are not a multiple of 32"
+        );
+        let chunks = n / 32;
+        let vmin = _mm256_set1_epi8(prev_min as i8);
+        let vp1 = _mm256_set1_epi8(p1 as i8);
+        let vp2 = _mm256_set1_epi8(p2 as i8);
+        let ones = _mm256_set1_epi8(-1);
+        let load = |k: usize| {
+            // Safety: k < chunks, so bytes 32k..32k+32 lie inside `prev`.
+            unsafe { _mm256_subs_epu8(_mm256_loadu_si256(prev.as_ptr().add(32 * k).cast()), vmin) }
+        };
+        let mut acc_min = ones;
+        let mut q_before = ones;
+        let mut q = load(0);
+        for k in 0..chunks {
+            let q_after = if k + 1 < chunks { load(k + 1) } else { ones };
+            // Lane-crossing shifts by one byte: element i of `minus` is q[i - 1], of `plus` q[i + 1].
+            let minus = _mm256_alignr_epi8(q, _mm256_permute2x128_si256(q_before, q, 0x21), 15);
+            let plus = _mm256_alignr_epi8(_mm256_permute2x128_si256(q, q_after, 0x21), q, 1);
+            let near = _mm256_adds_epu8(_mm256_min_epu8(minus, plus), vp1);
+            let best = _mm256_min_epu8(_mm256_min_epu8(q, near), vp2);
+            // Safety: as for `load`, 32k..32k+32 lies inside `cost`, `out` and `sum` (n = 32 chunks).
+            unsafe {
+                let l =
+                    _mm256_adds_epu8(best, _mm256_loadu_si256(cost.as_ptr().add(32 * k).cast()));
+                _mm256_storeu_si256(out.as_mut_ptr().add(32 * k).cast(), l);
+                acc_min = _mm256_min_epu8(acc_min, l);
+                let s = sum.as_mut_ptr().add(32 * k);
+                let lo = _mm256_cvtepu8_epi16(_mm256_castsi256_si128(l));
+                let hi = _mm256_cvtepu8_epi16(_mm256_extracti128_si256(l, 1));
+                let s_hi = s.add(16);
+                if ADD {
+                    _mm256_storeu_si256(
+                        s.cast(),
+                        _mm256_add_epi16(_mm256_loadu_si256(s.cast()), lo),
+                    );
+                    _mm256_storeu_si256(
+                        s_hi.cast(),
+                        _mm256_add_epi16(_mm256_loadu_si256(s_hi.cast()), hi),
+                    );
+                } else {
+                    _mm256_storeu_si256(s.cast(), lo);
+                    _mm256_storeu_si256(s_hi.cast(), hi);
+                }
+            }
+            q_before = q;
+            q = q_after;
+        }
+        let m = _mm_min_epu8(
+            _mm256_castsi256_si128(acc_min),
+            _mm256_extracti128_si256(acc_min, 1),
+        );
+        let m = _mm_min_epu8(m, _mm_srli_epi16(m, 8));
+        let m = _mm_and_si128(m, _mm_set1_epi16(0xff));
+        _mm_cvtsi128_si32(_mm_minpos_epu16(m)) as u8
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pseudo_random(seed: u32, n: usize, max: u8) -> Vec<u8> {
+        let mut s = seed;
+        (0..n)
+            .map(|_| {
+                s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                ((s >> 24) % (max as u32 + 1)) as u8
+            })
+            .collect()
+    }
+
+    #[test]
+    fn step_follows_the_recursion() {
+        let prev = [10u8, 4, 9, 30];
+        let cost = [1u8, 2, 3, 4];
+        let (mut out, mut sum) = ([0u8; 4], [5u16; 4]);
+        let min = step_scalar::<true>(&prev, 4, &cost, 2, 7, &mut out, &mut sum);
+        // q = [6, 0, 5, 26]; best = [min(6, 0+2, 7), 0, min(5, 0+2), min(26, 5+2, 7)].
+        assert_eq!(out, [3, 2, 5, 11]);
+        assert_eq!(sum, [8, 7, 10, 16]);
+        assert_eq!(min, 2);
+    }
+
+    #[test]
+    fn avx2_matches_scalar() {
+        let isa = Isa::supported_or_scalar(Isa::Avx2);
+        for (seed, n) in [(1u32, 32usize), (2, 64), (3, 128), (4, 256)] {
+            for (p1, p2) in [(8u8, 96u8), (3, 224), (0, 0), (40, 200)] {
+                let prev = pseudo_random(seed, n, 255);
+                let cost = pseudo_random(seed + 100, n, 31);
+                let prev_min = *prev.iter().min().unwrap();
+                let (mut out_a, mut out_b) = (vec![0u8; n], vec![0u8; n]);
+                let (mut sum_a, mut sum_b) = (vec![3u16; n], vec![3u16; n]);
+                let min_a =
+                    step_scalar::<true>(&prev, prev_min, &cost, p1, p2, &mut out_a, &mut sum_a);
+                let min_b =
+                    step::<true>(isa, &prev, prev_min, &cost, p1, p2, &mut out_b, &mut sum_b);
+                assert_eq!(
+                    (min_a, &out_a, &sum_a),
+                    (min_b, &out_b, &sum_b),
+                    "n {n} p1 {p1} p2 {p2}"
+                );
+                let min_c =
+                    step::<false>(isa, &prev, prev_min, &cost, p1, p2, &mut out_b, &mut sum_b);
+                assert_eq!((min_c, &out_b), (min_a, &out_a));
+                assert!(
+                    sum_b.iter().zip(&out_a).all(|(&s, &l)| s == u16::from(l)),
+                    "stored sum"
+                );
+            }
+        }
+    }
+}
