@@ -7,13 +7,16 @@
 //! The step also adds `L` into the pixel's `u16` sum over paths (at most 8 x 255), or
 //! starts that sum (`ADD = false`), which spares clearing the sum volume.
 
-/// Which kernels run: the plain reference or the AVX2 one.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// Which kernels run: the plain reference or a SIMD set, ordered from slowest.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub enum Isa {
     /// Plain Rust, the reference every fast kernel must match bit for bit.
     Scalar,
     /// AVX2 + SSE4.1 (`std::arch`), chosen only when the CPU reports both.
     Avx2,
+    /// AVX-512 BW + VBMI + BITALG on top of AVX2 (64 disparities per operation; disparity
+    /// counts that are not a multiple of 64 use the AVX2 kernels).
+    Avx512,
 }
 
 impl Isa {
@@ -22,19 +25,19 @@ impl Isa {
         #[cfg(target_arch = "x86_64")]
         {
             if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("sse4.1") {
-                return Isa::Avx2;
+                let avx512 = is_x86_feature_detected!("avx512f")
+                    && is_x86_feature_detected!("avx512bw")
+                    && is_x86_feature_detected!("avx512vbmi")
+                    && is_x86_feature_detected!("avx512bitalg");
+                return if avx512 { Isa::Avx512 } else { Isa::Avx2 };
             }
         }
         Isa::Scalar
     }
 
-    /// `isa` if this CPU supports it, else [`Isa::Scalar`].
+    /// `isa` if this CPU supports it, else the best it supports below `isa`.
     pub fn supported_or_scalar(isa: Isa) -> Self {
-        if isa == Isa::Avx2 && Isa::detect() == Isa::Avx2 {
-            Isa::Avx2
-        } else {
-            Isa::Scalar
-        }
+        isa.min(Isa::detect())
     }
 }
 
@@ -42,7 +45,7 @@ impl Isa {
 /// with minimum 0 starts a path: `L = C`), `p2` the penalty already adapted to this step.
 /// Writes `L(p, ·)` to `out`, adds it into `sum` (with `ADD`, else stores it there), and
 /// returns its minimum.
-/// All slices have the disparity count as length; [`Isa::Avx2`] needs a multiple of 32.
+/// All slices have the disparity count as length; SIMD needs a multiple of 32.
 #[allow(clippy::too_many_arguments)]
 #[inline]
 pub fn step<const ADD: bool>(
@@ -57,9 +60,15 @@ pub fn step<const ADD: bool>(
 ) -> u8 {
     match isa {
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => {
-            // Safety: `Isa::Avx2` is only constructed after `is_x86_feature_detected!` reported
-            // AVX2 and SSE4.1 (see `Isa::supported_or_scalar`); the kernel checks slice lengths.
+        Isa::Avx512 if cost.len() % 64 == 0 => {
+            // Safety: `Isa::Avx512` is only in use after `is_x86_feature_detected!` reported
+            // AVX-512 F/BW/VBMI (see `Isa::supported_or_scalar`); the kernel checks lengths.
+            unsafe { avx512::step::<ADD>(prev, prev_min, cost, p1, p2, out, sum) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 | Isa::Avx512 => {
+            // Safety: `Isa::Avx2` and above are only in use after `is_x86_feature_detected!`
+            // reported AVX2 and SSE4.1 (see `Isa::supported_or_scalar`); the kernel checks lengths.
             unsafe { avx2::step::<ADD>(prev, prev_min, cost, p1, p2, out, sum) }
         }
         _ => step_scalar::<ADD>(prev, prev_min, cost, p1, p2, out, sum),
@@ -178,6 +187,98 @@ mod avx2 {
     }
 }
 
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use std::arch::x86_64::*;
+
+    /// `MINUS[i]` picks element `i - 1` of (before, q); `PLUS[i]` element `i + 1` of (q, after).
+    const MINUS: [u8; 64] = {
+        let mut t = [0u8; 64];
+        let mut i = 0;
+        while i < 64 {
+            t[i] = 63 + i as u8;
+            i += 1;
+        }
+        t
+    };
+    const PLUS: [u8; 64] = {
+        let mut t = [0u8; 64];
+        let mut i = 0;
+        while i < 64 {
+            t[i] = 1 + i as u8;
+            i += 1;
+        }
+        t
+    };
+
+    /// AVX-512 version of [`super::step_scalar`], same results, for multiples of 64.
+    ///
+    /// # Safety
+    /// The CPU must support AVX-512 F, BW and VBMI and AVX2 with SSE4.1.
+    #[target_feature(enable = "avx512f,avx512bw,avx512vbmi,avx2,sse4.1")]
+    pub unsafe fn step<const ADD: bool>(
+        prev: &[u8],
+        prev_min: u8,
+        cost: &[u8],
+        p1: u8,
+        p2: u8,
+        out: &mut [u8],
+        sum: &mut [u16],
+    ) -> u8 {
+        let n = cost.len();
+        assert!(
+            n % 64 == 0 && prev.len() == n && out.len() == n && sum.len() == n,
+            "step slices differ in length or are not a multiple of 64"
+        );
+        let chunks = n / 64;
+        let vmin = _mm512_set1_epi8(prev_min as i8);
+        let vp1 = _mm512_set1_epi8(p1 as i8);
+        let vp2 = _mm512_set1_epi8(p2 as i8);
+        let ones = _mm512_set1_epi8(-1);
+        // Safety: the tables are 64 bytes.
+        let (minus_idx, plus_idx) =
+            unsafe { (_mm512_loadu_si512(MINUS.as_ptr().cast()), _mm512_loadu_si512(PLUS.as_ptr().cast())) };
+        let load = |k: usize| {
+            // Safety: k < chunks, so bytes 64k..64k+64 lie inside `prev`.
+            unsafe { _mm512_subs_epu8(_mm512_loadu_si512(prev.as_ptr().add(64 * k).cast()), vmin) }
+        };
+        let mut acc_min = ones;
+        let mut q_before = ones;
+        let mut q = load(0);
+        for k in 0..chunks {
+            let q_after = if k + 1 < chunks { load(k + 1) } else { ones };
+            let minus = _mm512_permutex2var_epi8(q_before, minus_idx, q);
+            let plus = _mm512_permutex2var_epi8(q, plus_idx, q_after);
+            let near = _mm512_adds_epu8(_mm512_min_epu8(minus, plus), vp1);
+            let best = _mm512_min_epu8(_mm512_min_epu8(q, near), vp2);
+            // Safety: 64k..64k+64 lies inside `cost`, `out` and `sum` (n = 64 chunks).
+            unsafe {
+                let l = _mm512_adds_epu8(best, _mm512_loadu_si512(cost.as_ptr().add(64 * k).cast()));
+                _mm512_storeu_si512(out.as_mut_ptr().add(64 * k).cast(), l);
+                acc_min = _mm512_min_epu8(acc_min, l);
+                let s = sum.as_mut_ptr().add(64 * k);
+                let s_hi = s.add(32);
+                let lo = _mm512_cvtepu8_epi16(_mm512_castsi512_si256(l));
+                let hi = _mm512_cvtepu8_epi16(_mm512_extracti64x4_epi64(l, 1));
+                if ADD {
+                    _mm512_storeu_si512(s.cast(), _mm512_add_epi16(_mm512_loadu_si512(s.cast()), lo));
+                    _mm512_storeu_si512(s_hi.cast(), _mm512_add_epi16(_mm512_loadu_si512(s_hi.cast()), hi));
+                } else {
+                    _mm512_storeu_si512(s.cast(), lo);
+                    _mm512_storeu_si512(s_hi.cast(), hi);
+                }
+            }
+            q_before = q;
+            q = q_after;
+        }
+        let m = _mm256_min_epu8(_mm512_castsi512_si256(acc_min), _mm512_extracti64x4_epi64(acc_min, 1));
+        let m = _mm_min_epu8(_mm256_castsi256_si128(m), _mm256_extracti128_si256(m, 1));
+        let m = _mm_min_epu8(m, _mm_srli_epi16(m, 8));
+        let m = _mm_and_si128(m, _mm_set1_epi16(0xff));
+        _mm_cvtsi128_si32(_mm_minpos_epu16(m)) as u8
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -205,9 +306,18 @@ mod tests {
     }
 
     #[test]
-    fn avx2_matches_scalar() {
-        let isa = Isa::supported_or_scalar(Isa::Avx2);
-        for (seed, n) in [(1u32, 32usize), (2, 64), (3, 128), (4, 256)] {
+    fn simd_matches_scalar() {
+        for (seed, n, isa) in [
+            (1u32, 32usize, Isa::Avx2),
+            (2, 64, Isa::Avx2),
+            (3, 128, Isa::Avx2),
+            (4, 256, Isa::Avx2),
+            (5, 32, Isa::Avx512),
+            (6, 64, Isa::Avx512),
+            (7, 128, Isa::Avx512),
+            (8, 256, Isa::Avx512),
+        ] {
+            let isa = Isa::supported_or_scalar(isa);
             for (p1, p2) in [(8u8, 96u8), (3, 224), (0, 0), (40, 200)] {
                 let prev = pseudo_random(seed, n, 255);
                 let cost = pseudo_random(seed + 100, n, 31);

@@ -91,8 +91,13 @@ pub fn right_planes(codes: &[u32], d_max: usize, planes: &mut [u8]) {
 pub fn cost_row(isa: Isa, left: &[u32], right: &[u8], d_max: usize, cost: &mut [u8]) {
     match isa {
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => {
-            // Safety: `Isa::Avx2` exists only where the CPU reported AVX2 (see `Isa`).
+        Isa::Avx512 if d_max % 64 == 0 => {
+            // Safety: `Isa::Avx512` is in use only where the CPU reported AVX-512 F/BW/BITALG.
+            unsafe { avx512::cost_row(left, right, d_max, cost) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 | Isa::Avx512 => {
+            // Safety: `Isa::Avx2` and above are in use only where the CPU reported AVX2 (see `Isa`).
             unsafe { avx2::cost_row(left, right, d_max, cost) }
         }
         _ => cost_row_scalar(left, right, d_max, cost),
@@ -168,6 +173,42 @@ mod avx2 {
                 }
                 // Safety: 32 * chunk + 32 <= d_max = costs.len().
                 unsafe { _mm256_storeu_si256(costs.as_mut_ptr().add(32 * chunk).cast(), acc) };
+            }
+            let inside = (x + 1).min(d_max);
+            costs[inside..].fill(CENSUS_BITS);
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use super::{CENSUS_BITS, PLANES};
+    use std::arch::x86_64::*;
+
+    /// AVX-512 [`super::cost_row_scalar`] for multiples of 64 disparities (`vpopcntb`).
+    ///
+    /// # Safety
+    /// The CPU must support AVX-512 F, BW and BITALG.
+    #[target_feature(enable = "avx512f,avx512bw,avx512bitalg")]
+    pub unsafe fn cost_row(left: &[u32], right: &[u8], d_max: usize, cost: &mut [u8]) {
+        let width = left.len();
+        let stride = width + d_max;
+        assert!(
+            d_max % 64 == 0 && right.len() == PLANES * stride && cost.len() == width * d_max,
+            "cost row sizes"
+        );
+        for (x, (&code, costs)) in left.iter().zip(cost.chunks_exact_mut(d_max)).enumerate() {
+            let base = width - 1 - x;
+            let bytes: [__m512i; PLANES] = std::array::from_fn(|k| _mm512_set1_epi8((code >> (8 * k)) as i8));
+            for chunk in 0..d_max / 64 {
+                let mut acc = _mm512_setzero_si512();
+                for (k, &b) in bytes.iter().enumerate() {
+                    // Safety: base + 64 * chunk + 64 <= width + d_max = stride, inside plane k.
+                    let r = unsafe { _mm512_loadu_si512(right.as_ptr().add(k * stride + base + 64 * chunk).cast()) };
+                    acc = _mm512_add_epi8(acc, _mm512_popcnt_epi8(_mm512_xor_si512(r, b)));
+                }
+                // Safety: 64 * chunk + 64 <= d_max = costs.len().
+                unsafe { _mm512_storeu_si512(costs.as_mut_ptr().add(64 * chunk).cast(), acc) };
             }
             let inside = (x + 1).min(d_max);
             costs[inside..].fill(CENSUS_BITS);

@@ -704,34 +704,23 @@ mod tests {
     }
 
     #[test]
-    fn band_split_and_kernels_agree_with_the_reference() {
-        let (w, h) = (128, 120);
+    fn simd_kernels_match_the_scalar_reference() {
+        let (w, h) = (200, 120);
         let (left, right) = shifted_pair(w, h, 5);
-        let p = params();
-        let mut reference = Vec::new();
-        SgmMatcher::with_isa(Isa::Scalar)
-            .compute(&p, &left, &right, w, h, &mut reference)
-            .unwrap();
-        let mut fast = SgmMatcher::with_isa(Isa::Avx2);
-        let mut out = Vec::new();
-        fast.compute(&p, &left, &right, w, h, &mut out).unwrap();
-        let same = |a: &[f32], b: &[f32]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
-        // Whatever band count rayon chose, a single band on each ISA must be bit-identical.
-        let mut single_scalar = SgmMatcher::with_isa(Isa::Scalar);
-        single_scalar.set_threads(1);
-        let mut single_fast = SgmMatcher::with_isa(Isa::Avx2);
-        single_fast.set_threads(1);
-        let (mut a, mut b) = (Vec::new(), Vec::new());
-        single_scalar
-            .compute(&p, &left, &right, w, h, &mut a)
-            .unwrap();
-        single_fast
-            .compute(&p, &left, &right, w, h, &mut b)
-            .unwrap();
-        assert!(same(&a, &b), "scalar and fast kernels differ");
-        assert!(
-            same(&reference, &out),
-            "scalar and fast kernels differ with bands"
-        );
+        let same = |a: &[f32], b: &[f32]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+        for (max_disparity, directions, uniqueness, threads) in [(32, 8, 10, 1), (64, 4, 0, 1), (128, 8, 5, 2), (64, 8, 0, 3)] {
+            let p = SgmParams { max_disparity, directions, uniqueness, lr_max_diff: 1, ..params() };
+            let mut reference = SgmMatcher::with_isa(Isa::Scalar);
+            reference.set_threads(threads);
+            let mut want = Vec::new();
+            reference.compute(&p, &left, &right, w, h, &mut want).unwrap();
+            for isa in [Isa::Avx2, Isa::Avx512] {
+                let mut fast = SgmMatcher::with_isa(isa);
+                fast.set_threads(threads);
+                let mut got = Vec::new();
+                fast.compute(&p, &left, &right, w, h, &mut got).unwrap();
+                assert!(same(&want, &got), "{:?} differs from scalar: {p:?}, {threads} threads", fast.isa());
+            }
+        }
     }
 }

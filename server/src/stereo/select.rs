@@ -103,8 +103,8 @@ fn unique(isa: Isa, uniqueness: u32, costs: &mut [u16], best: u16, d: usize) -> 
 fn argmin(isa: Isa, costs: &[u16]) -> (u16, usize) {
     match isa {
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => {
-            // Safety: `Isa::Avx2` exists only where the CPU reported AVX2 and SSE4.1.
+        Isa::Avx2 | Isa::Avx512 => {
+            // Safety: `Isa::Avx2` and above exist only where the CPU reported AVX2 and SSE4.1.
             unsafe { avx2::argmin(costs) }
         }
         _ => argmin_scalar(costs),
