@@ -236,8 +236,12 @@ mod avx512 {
         let vp2 = _mm512_set1_epi8(p2 as i8);
         let ones = _mm512_set1_epi8(-1);
         // Safety: the tables are 64 bytes.
-        let (minus_idx, plus_idx) =
-            unsafe { (_mm512_loadu_si512(MINUS.as_ptr().cast()), _mm512_loadu_si512(PLUS.as_ptr().cast())) };
+        let (minus_idx, plus_idx) = unsafe {
+            (
+                _mm512_loadu_si512(MINUS.as_ptr().cast()),
+                _mm512_loadu_si512(PLUS.as_ptr().cast()),
+            )
+        };
         let load = |k: usize| {
             // Safety: k < chunks, so bytes 64k..64k+64 lie inside `prev`.
             unsafe { _mm512_subs_epu8(_mm512_loadu_si512(prev.as_ptr().add(64 * k).cast()), vmin) }
@@ -253,7 +257,8 @@ mod avx512 {
             let best = _mm512_min_epu8(_mm512_min_epu8(q, near), vp2);
             // Safety: 64k..64k+64 lies inside `cost`, `out` and `sum` (n = 64 chunks).
             unsafe {
-                let l = _mm512_adds_epu8(best, _mm512_loadu_si512(cost.as_ptr().add(64 * k).cast()));
+                let l =
+                    _mm512_adds_epu8(best, _mm512_loadu_si512(cost.as_ptr().add(64 * k).cast()));
                 _mm512_storeu_si512(out.as_mut_ptr().add(64 * k).cast(), l);
                 acc_min = _mm512_min_epu8(acc_min, l);
                 let s = sum.as_mut_ptr().add(64 * k);
@@ -261,8 +266,14 @@ mod avx512 {
                 let lo = _mm512_cvtepu8_epi16(_mm512_castsi512_si256(l));
                 let hi = _mm512_cvtepu8_epi16(_mm512_extracti64x4_epi64(l, 1));
                 if ADD {
-                    _mm512_storeu_si512(s.cast(), _mm512_add_epi16(_mm512_loadu_si512(s.cast()), lo));
-                    _mm512_storeu_si512(s_hi.cast(), _mm512_add_epi16(_mm512_loadu_si512(s_hi.cast()), hi));
+                    _mm512_storeu_si512(
+                        s.cast(),
+                        _mm512_add_epi16(_mm512_loadu_si512(s.cast()), lo),
+                    );
+                    _mm512_storeu_si512(
+                        s_hi.cast(),
+                        _mm512_add_epi16(_mm512_loadu_si512(s_hi.cast()), hi),
+                    );
                 } else {
                     _mm512_storeu_si512(s.cast(), lo);
                     _mm512_storeu_si512(s_hi.cast(), hi);
@@ -271,7 +282,10 @@ mod avx512 {
             q_before = q;
             q = q_after;
         }
-        let m = _mm256_min_epu8(_mm512_castsi512_si256(acc_min), _mm512_extracti64x4_epi64(acc_min, 1));
+        let m = _mm256_min_epu8(
+            _mm512_castsi512_si256(acc_min),
+            _mm512_extracti64x4_epi64(acc_min, 1),
+        );
         let m = _mm_min_epu8(_mm256_castsi256_si128(m), _mm256_extracti128_si256(m, 1));
         let m = _mm_min_epu8(m, _mm_srli_epi16(m, 8));
         let m = _mm_and_si128(m, _mm_set1_epi16(0xff));

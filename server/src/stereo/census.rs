@@ -199,12 +199,17 @@ mod avx512 {
         );
         for (x, (&code, costs)) in left.iter().zip(cost.chunks_exact_mut(d_max)).enumerate() {
             let base = width - 1 - x;
-            let bytes: [__m512i; PLANES] = std::array::from_fn(|k| _mm512_set1_epi8((code >> (8 * k)) as i8));
+            let bytes: [__m512i; PLANES] =
+                std::array::from_fn(|k| _mm512_set1_epi8((code >> (8 * k)) as i8));
             for chunk in 0..d_max / 64 {
                 let mut acc = _mm512_setzero_si512();
                 for (k, &b) in bytes.iter().enumerate() {
                     // Safety: base + 64 * chunk + 64 <= width + d_max = stride, inside plane k.
-                    let r = unsafe { _mm512_loadu_si512(right.as_ptr().add(k * stride + base + 64 * chunk).cast()) };
+                    let r = unsafe {
+                        _mm512_loadu_si512(
+                            right.as_ptr().add(k * stride + base + 64 * chunk).cast(),
+                        )
+                    };
                     acc = _mm512_add_epi8(acc, _mm512_popcnt_epi8(_mm512_xor_si512(r, b)));
                 }
                 // Safety: 64 * chunk + 64 <= d_max = costs.len().

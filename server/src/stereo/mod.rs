@@ -10,9 +10,9 @@
 //!    image's winners of the same costs, parabola sub-pixel refinement ([`select`]).
 //! 4. An optional **speckle filter** ([`speckle`]). Rejected pixels are NaN.
 //!
-//! Memory stays bounded by streaming: a bottom-up sweep writes the upward paths' sums into
-//! one `u16` volume, then a top-down sweep adds the other paths row by row and decides each
-//! row at once. Every buffer lives in the matcher and is reused; nothing is allocated per
+//! Memory stays bounded by streaming: a bottom-up sweep writes the upward path's costs
+//! (4 paths: one `u8` volume) or the upward paths' sums (8 paths: one `u16` volume), then a
+//! top-down sweep adds the other paths row by row and decides each row at once. Every buffer lives in the matcher and is reused; nothing is allocated per
 //! pixel, and nothing per frame once the buffers have grown to the frame size.
 //!
 //! Threads: the frame is cut into horizontal bands, one per thread of rayon's current pool
@@ -324,7 +324,7 @@ impl PathRows {
 }
 
 /// One band's buffers: census codes of its rows, the cost and path rows, the volume of
-/// upward path sums.
+/// upward path costs or sums, and one row of summed costs.
 #[derive(Debug, Default)]
 struct BandWorker {
     census_left: Vec<u32>,
@@ -335,6 +335,8 @@ struct BandWorker {
     paths: [PathRows; 3],
     line: [Vec<u8>; 2],
     volume: Vec<u16>,
+    volume_costs: Vec<u8>,
+    sum: Vec<u16>,
     winners: Vec<(u16, u16)>,
     right_best: Vec<(u16, u16)>,
 }
@@ -351,7 +353,8 @@ impl BandWorker {
                 .map(PathRows::capacity_bytes)
                 .sum::<usize>()
             + self.line.iter().map(Vec::capacity).sum::<usize>()
-            + 2 * self.volume.capacity()
+            + 2 * (self.volume.capacity() + self.sum.capacity())
+            + self.volume_costs.capacity()
             + 4 * (self.winners.capacity() + self.right_best.capacity())
     }
 
@@ -393,29 +396,49 @@ impl BandWorker {
             line.clear();
             line.resize(d_max, 0);
         }
-        // Not cleared: the first upward path stores its costs, the others add.
-        self.volume.resize(swept.len() * row_len, 0);
+        // With 4 paths the volume keeps the one upward path's `u8` costs (half the memory
+        // traffic of sums); with 8 it keeps the three upward paths' `u16` sums. Neither is
+        // cleared: every entry is stored before it is read.
+        let four = frame.params.directions == 4;
+        if four {
+            self.volume_costs.resize(swept.len() * row_len, 0);
+        } else {
+            self.volume.resize(swept.len() * row_len, 0);
+        }
+        self.sum.resize(row_len, 0);
         for buf in [&mut self.winners, &mut self.right_best] {
             buf.clear();
             buf.resize(width, (0, 0));
         }
         // Column offset of the previous pixel along each vertical or diagonal path.
-        let offsets: &[isize] = if frame.params.directions == 8 {
-            &[0, -1, 1]
-        } else {
-            &[0]
-        };
+        let offsets: &[isize] = if four { &[0] } else { &[0, -1, 1] };
         for p in &mut self.paths[..offsets.len()] {
             p.resize(width, d_max);
         }
 
-        // Bottom-up sweep: upward paths, summed into the volume.
+        // Bottom-up sweep: upward paths into the volume.
         for (i, y) in swept.clone().enumerate().rev() {
             self.cost_row(frame, i);
+            let grey = &frame.left[y * width..][..width];
             let grey_prev = (y + 1 < swept.end).then(|| &frame.left[(y + 1) * width..][..width]);
+            if four {
+                // The sum goes to the row scratch; the path's own costs are kept.
+                let path = &mut self.paths[0];
+                path_row::<false>(
+                    frame,
+                    path,
+                    0,
+                    &self.cost,
+                    grey,
+                    grey_prev,
+                    &self.zeros,
+                    &mut self.sum,
+                );
+                self.volume_costs[i * row_len..][..row_len].copy_from_slice(&path.prev);
+                continue;
+            }
             let sum = &mut self.volume[i * row_len..][..row_len];
             for (k, (path, &dx)) in self.paths.iter_mut().zip(offsets).enumerate() {
-                let grey = &frame.left[y * width..][..width];
                 if k == 0 {
                     path_row::<false>(
                         frame,
@@ -451,7 +474,17 @@ impl BandWorker {
             self.cost_row(frame, i);
             let grey = &frame.left[y * width..][..width];
             let grey_prev = (y > swept.start).then(|| &frame.left[(y - 1) * width..][..width]);
-            let sum = &mut self.volume[i * row_len..][..row_len];
+            let sum = &mut self.sum;
+            if four {
+                for (s, &c) in sum
+                    .iter_mut()
+                    .zip(&self.volume_costs[i * row_len..][..row_len])
+                {
+                    *s = u16::from(c);
+                }
+            } else {
+                sum.copy_from_slice(&self.volume[i * row_len..][..row_len]);
+            }
             for (path, &dx) in self.paths.iter_mut().zip(offsets) {
                 path_row::<true>(
                     frame,
@@ -707,19 +740,35 @@ mod tests {
     fn simd_kernels_match_the_scalar_reference() {
         let (w, h) = (200, 120);
         let (left, right) = shifted_pair(w, h, 5);
-        let same = |a: &[f32], b: &[f32]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
-        for (max_disparity, directions, uniqueness, threads) in [(32, 8, 10, 1), (64, 4, 0, 1), (128, 8, 5, 2), (64, 8, 0, 3)] {
-            let p = SgmParams { max_disparity, directions, uniqueness, lr_max_diff: 1, ..params() };
+        let same = |a: &[f32], b: &[f32]| {
+            a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+        };
+        for (max_disparity, directions, uniqueness, threads) in
+            [(32, 8, 10, 1), (64, 4, 0, 1), (128, 8, 5, 2), (64, 8, 0, 3)]
+        {
+            let p = SgmParams {
+                max_disparity,
+                directions,
+                uniqueness,
+                lr_max_diff: 1,
+                ..params()
+            };
             let mut reference = SgmMatcher::with_isa(Isa::Scalar);
             reference.set_threads(threads);
             let mut want = Vec::new();
-            reference.compute(&p, &left, &right, w, h, &mut want).unwrap();
+            reference
+                .compute(&p, &left, &right, w, h, &mut want)
+                .unwrap();
             for isa in [Isa::Avx2, Isa::Avx512] {
                 let mut fast = SgmMatcher::with_isa(isa);
                 fast.set_threads(threads);
                 let mut got = Vec::new();
                 fast.compute(&p, &left, &right, w, h, &mut got).unwrap();
-                assert!(same(&want, &got), "{:?} differs from scalar: {p:?}, {threads} threads", fast.isa());
+                assert!(
+                    same(&want, &got),
+                    "{:?} differs from scalar: {p:?}, {threads} threads",
+                    fast.isa()
+                );
             }
         }
     }
