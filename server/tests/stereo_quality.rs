@@ -174,7 +174,8 @@ fn score(disp: &[f32], truth: &[f32], width: usize, from_x: usize) -> (f64, f64)
         dense += usize::from(d.is_finite());
         if t.is_finite() {
             gt += 1;
-            bad += usize::from(!((d - t).abs() <= 2.0));
+            // A NaN estimate (missing) is bad.
+            bad += usize::from(d.is_nan() || (d - t).abs() > 2.0);
         }
     }
     (bad as f64 / gt as f64, dense as f64 / cols as f64)

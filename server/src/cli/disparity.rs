@@ -81,6 +81,13 @@ pub fn run(args: &DisparityArgs) -> anyhow::Result<()> {
     }
     times_ms.sort_by(f64::total_cmp);
 
+    // The PNG's 0 means invalid, so a valid zero disparity (a point at infinity) is written
+    // as the smallest step instead, 1/256 px.
+    for d in &mut disparity {
+        if *d == 0.0 {
+            *d = 1.0 / farsight_proto::pixels::DISPARITY_PNG_SCALE;
+        }
+    }
     let png = farsight_proto::pixels::encode_disparity_png(width, height, &disparity);
     std::fs::write(&args.output, png)
         .with_context(|| format!("writing {}", args.output.display()))?;

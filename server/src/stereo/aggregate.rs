@@ -60,7 +60,7 @@ pub fn step<const ADD: bool>(
 ) -> u8 {
     match isa {
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 if cost.len() % 64 == 0 => {
+        Isa::Avx512 if cost.len().is_multiple_of(64) => {
             // Safety: `Isa::Avx512` is only in use after `is_x86_feature_detected!` reported
             // AVX-512 F/BW/VBMI (see `Isa::supported_or_scalar`); the kernel checks lengths.
             unsafe { avx512::step::<ADD>(prev, prev_min, cost, p1, p2, out, sum) }
@@ -128,7 +128,7 @@ mod avx2 {
     ) -> u8 {
         let n = cost.len();
         assert!(
-            n % 32 == 0 && prev.len() == n && out.len() == n && sum.len() == n,
+            n.is_multiple_of(32) && prev.len() == n && out.len() == n && sum.len() == n,
             "step slices differ in length or are not a multiple of 32"
         );
         let chunks = n / 32;
@@ -227,7 +227,7 @@ mod avx512 {
     ) -> u8 {
         let n = cost.len();
         assert!(
-            n % 64 == 0 && prev.len() == n && out.len() == n && sum.len() == n,
+            n.is_multiple_of(64) && prev.len() == n && out.len() == n && sum.len() == n,
             "step slices differ in length or are not a multiple of 64"
         );
         let chunks = n / 64;

@@ -91,7 +91,7 @@ pub fn right_planes(codes: &[u32], d_max: usize, planes: &mut [u8]) {
 pub fn cost_row(isa: Isa, left: &[u32], right: &[u8], d_max: usize, cost: &mut [u8]) {
     match isa {
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 if d_max % 64 == 0 => {
+        Isa::Avx512 if d_max.is_multiple_of(64) => {
             // Safety: `Isa::Avx512` is in use only where the CPU reported AVX-512 F/BW/BITALG.
             unsafe { avx512::cost_row(left, right, d_max, cost) }
         }
@@ -141,7 +141,9 @@ mod avx2 {
         let width = left.len();
         let stride = width + d_max;
         assert!(
-            d_max % 32 == 0 && right.len() == PLANES * stride && cost.len() == width * d_max,
+            d_max.is_multiple_of(32)
+                && right.len() == PLANES * stride
+                && cost.len() == width * d_max,
             "cost row sizes"
         );
         let table = _mm256_setr_epi8(
@@ -194,7 +196,9 @@ mod avx512 {
         let width = left.len();
         let stride = width + d_max;
         assert!(
-            d_max % 64 == 0 && right.len() == PLANES * stride && cost.len() == width * d_max,
+            d_max.is_multiple_of(64)
+                && right.len() == PLANES * stride
+                && cost.len() == width * d_max,
             "cost row sizes"
         );
         for (x, (&code, costs)) in left.iter().zip(cost.chunks_exact_mut(d_max)).enumerate() {

@@ -80,7 +80,7 @@ impl SgmParams {
     /// Checks the ranges the matcher relies on.
     pub fn validate(&self) -> Result<(), StereoError> {
         let bad = |reason: String| Err(StereoError::Params(reason));
-        if !(32..=256).contains(&self.max_disparity) || self.max_disparity % 32 != 0 {
+        if !(32..=256).contains(&self.max_disparity) || !self.max_disparity.is_multiple_of(32) {
             return bad(format!(
                 "max_disparity {} must be a multiple of 32 in 32..=256",
                 self.max_disparity
@@ -101,7 +101,7 @@ impl SgmParams {
                 self.uniqueness
             ));
         }
-        if !(self.speckle_range >= 0.0) {
+        if self.speckle_range.is_nan() || self.speckle_range < 0.0 {
             return bad(format!("speckle_range {} must be >= 0", self.speckle_range));
         }
         Ok(())
@@ -543,13 +543,13 @@ fn path_row<const ADD: bool>(
     let d_max = frame.params.max_disparity;
     let p1 = frame.params.p1 as u8;
     let width = frame.width;
-    for x in 0..width {
+    for (x, &level) in grey.iter().enumerate() {
         let px = x as isize + dx;
         let cell = x * d_max..(x + 1) * d_max;
         let (prev, prev_min, p2) = match grey_prev {
             Some(g) if px >= 0 && (px as usize) < width => {
                 let px = px as usize;
-                let step = grey[x].abs_diff(g[px]);
+                let step = level.abs_diff(g[px]);
                 (
                     &path.prev[px * d_max..(px + 1) * d_max],
                     path.prev_min[px],

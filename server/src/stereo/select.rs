@@ -133,7 +133,10 @@ mod avx2 {
     /// The CPU must support AVX2 and SSE4.1.
     #[target_feature(enable = "avx2,sse4.1")]
     pub unsafe fn argmin(costs: &[u16]) -> (u16, usize) {
-        assert!(costs.len() % 16 == 0 && !costs.is_empty(), "argmin length");
+        assert!(
+            costs.len().is_multiple_of(16) && !costs.is_empty(),
+            "argmin length"
+        );
         let chunks = costs.len() / 16;
         // Safety: chunk k covers elements 16k..16k+16 < costs.len().
         let load = |k: usize| unsafe { _mm256_loadu_si256(costs.as_ptr().add(16 * k).cast()) };
