@@ -119,3 +119,69 @@ fn read_grey(path: &Path) -> anyhow::Result<(usize, usize, Vec<u8>)> {
     rgb_to_grey(rgb.as_raw(), &mut grey);
     Ok((width, height, grey))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TSUKUBA: &str = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../shared/fixtures/stereo/middlebury/tsukuba/"
+    );
+
+    fn args(left: &str, right: &str, output: PathBuf) -> DisparityArgs {
+        DisparityArgs {
+            left: left.into(),
+            right: right.into(),
+            output,
+            max_disp: Some(64),
+            json: false,
+            repeat: 1,
+            threads: 1,
+            scalar: false,
+            params: ParamArgs::default(),
+        }
+    }
+
+    #[test]
+    fn writes_a_16_bit_disparity_png() {
+        let out =
+            std::env::temp_dir().join(format!("farsight-disparity-{}.png", std::process::id()));
+        run(&args(
+            &format!("{TSUKUBA}im3.png"),
+            &format!("{TSUKUBA}im4.png"),
+            out.clone(),
+        ))
+        .unwrap();
+        let png = image::open(&out).unwrap().to_luma16();
+        std::fs::remove_file(&out).unwrap();
+        assert_eq!((png.width(), png.height()), (384, 288));
+        // Tsukuba's disparities lie in 0..16 px: the centre is valid and in range.
+        let centre = f32::from(png.get_pixel(192, 144)[0]) / 256.0;
+        assert!(centre > 0.0 && centre < 16.0, "{centre}");
+    }
+
+    #[test]
+    fn a_missing_file_is_named_in_the_error() {
+        let err = run(&args(
+            "/nonexistent/left.png",
+            &format!("{TSUKUBA}im4.png"),
+            "/tmp/unused.png".into(),
+        ))
+        .unwrap_err();
+        assert!(
+            format!("{err:#}").contains("/nonexistent/left.png"),
+            "{err:#}"
+        );
+        let err = run(&DisparityArgs {
+            max_disp: Some(48),
+            ..args(
+                &format!("{TSUKUBA}im3.png"),
+                &format!("{TSUKUBA}im4.png"),
+                "/tmp/unused.png".into(),
+            )
+        })
+        .unwrap_err();
+        assert!(format!("{err:#}").contains("max_disparity"), "{err:#}");
+    }
+}
