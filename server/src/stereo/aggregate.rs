@@ -5,7 +5,7 @@
 //! keeps every value in `0..=C_max + P2`, so with census costs and `P2 <= super::MAX_P2` the
 //! recursion runs exactly in saturating `u8` arithmetic: 32 disparities per AVX2 operation.
 //! The step also adds `L` into the pixel's `u16` sum over paths (at most 8 x 255), or
-//! starts that sum (`ADD = false`), which spares clearing the sum volume.
+//! starts it ([`STORE`], [`BASE`]), which spares clearing buffers, or leaves it ([`NONE`]).
 
 /// Which kernels run: the plain reference or a SIMD set, ordered from slowest.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
@@ -41,14 +41,24 @@ impl Isa {
     }
 }
 
+/// Step mode: no sum.
+pub const NONE: u8 = 0;
+/// Step mode: `sum = L`.
+pub const STORE: u8 = 1;
+/// Step mode: `sum += L`.
+pub const ADD: u8 = 2;
+/// Step mode: `sum = base + L` (`base` holds another path's `u8` costs).
+pub const BASE: u8 = 3;
+
 /// One path step for one pixel: `prev` is `L(p - r, ·)` with minimum `prev_min` (all zeros
 /// with minimum 0 starts a path: `L = C`), `p2` the penalty already adapted to this step.
-/// Writes `L(p, ·)` to `out`, adds it into `sum` (with `ADD`, else stores it there), and
-/// returns its minimum.
-/// All slices have the disparity count as length; SIMD needs a multiple of 32.
+/// Writes `L(p, ·)` to `out`, updates `sum` as `MODE` says ([`NONE`], [`STORE`], [`ADD`],
+/// [`BASE`]), and returns its minimum. All slices have the disparity count as length, except
+/// that `sum` may be empty for [`NONE`] and `base` is read only for [`BASE`]; SIMD needs a
+/// multiple of 32.
 #[allow(clippy::too_many_arguments)]
 #[inline]
-pub fn step<const ADD: bool>(
+pub fn step<const MODE: u8>(
     isa: Isa,
     prev: &[u8],
     prev_min: u8,
@@ -57,26 +67,28 @@ pub fn step<const ADD: bool>(
     p2: u8,
     out: &mut [u8],
     sum: &mut [u16],
+    base: &[u8],
 ) -> u8 {
     match isa {
         #[cfg(target_arch = "x86_64")]
         Isa::Avx512 if cost.len().is_multiple_of(64) => {
             // Safety: `Isa::Avx512` is only in use after `is_x86_feature_detected!` reported
             // AVX-512 F/BW/VBMI (see `Isa::supported_or_scalar`); the kernel checks lengths.
-            unsafe { avx512::step::<ADD>(prev, prev_min, cost, p1, p2, out, sum) }
+            unsafe { avx512::step::<MODE>(prev, prev_min, cost, p1, p2, out, sum, base) }
         }
         #[cfg(target_arch = "x86_64")]
         Isa::Avx2 | Isa::Avx512 => {
             // Safety: `Isa::Avx2` and above are only in use after `is_x86_feature_detected!`
             // reported AVX2 and SSE4.1 (see `Isa::supported_or_scalar`); the kernel checks lengths.
-            unsafe { avx2::step::<ADD>(prev, prev_min, cost, p1, p2, out, sum) }
+            unsafe { avx2::step::<MODE>(prev, prev_min, cost, p1, p2, out, sum, base) }
         }
-        _ => step_scalar::<ADD>(prev, prev_min, cost, p1, p2, out, sum),
+        _ => step_scalar::<MODE>(prev, prev_min, cost, p1, p2, out, sum, base),
     }
 }
 
 /// The reference step (see [`step`]).
-pub fn step_scalar<const ADD: bool>(
+#[allow(clippy::too_many_arguments)]
+pub fn step_scalar<const MODE: u8>(
     prev: &[u8],
     prev_min: u8,
     cost: &[u8],
@@ -84,10 +96,11 @@ pub fn step_scalar<const ADD: bool>(
     p2: u8,
     out: &mut [u8],
     sum: &mut [u16],
+    base: &[u8],
 ) -> u8 {
     let n = cost.len();
     assert!(
-        prev.len() == n && out.len() == n && sum.len() == n,
+        lengths_fit::<MODE>(n, prev, out, sum, base),
         "step slices differ in length"
     );
     let q = |d: usize| prev[d] - prev_min;
@@ -98,14 +111,29 @@ pub fn step_scalar<const ADD: bool>(
         let best = q(d).min(below.min(above).saturating_add(p1)).min(p2);
         let l = best.saturating_add(cost[d]);
         out[d] = l;
-        sum[d] = if ADD {
-            sum[d] + u16::from(l)
-        } else {
-            u16::from(l)
-        };
+        match MODE {
+            STORE => sum[d] = u16::from(l),
+            ADD => sum[d] += u16::from(l),
+            BASE => sum[d] = u16::from(base[d]) + u16::from(l),
+            _ => {}
+        }
         min = min.min(l);
     }
     min
+}
+
+/// Whether the slices of a step in `MODE` have the lengths it reads and writes.
+fn lengths_fit<const MODE: u8>(
+    n: usize,
+    prev: &[u8],
+    out: &[u8],
+    sum: &[u16],
+    base: &[u8],
+) -> bool {
+    prev.len() == n
+        && out.len() == n
+        && (MODE == NONE || sum.len() == n)
+        && (MODE != BASE || base.len() == n)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -117,7 +145,8 @@ mod avx2 {
     /// # Safety
     /// The CPU must support AVX2 and SSE4.1.
     #[target_feature(enable = "avx2,sse4.1")]
-    pub unsafe fn step<const ADD: bool>(
+    #[allow(clippy::too_many_arguments)]
+    pub unsafe fn step<const MODE: u8>(
         prev: &[u8],
         prev_min: u8,
         cost: &[u8],
@@ -125,10 +154,11 @@ mod avx2 {
         p2: u8,
         out: &mut [u8],
         sum: &mut [u16],
+        base: &[u8],
     ) -> u8 {
         let n = cost.len();
         assert!(
-            n.is_multiple_of(32) && prev.len() == n && out.len() == n && sum.len() == n,
+            n.is_multiple_of(32) && super::lengths_fit::<MODE>(n, prev, out, sum, base),
             "step slices differ in length or are not a multiple of 32"
         );
         let chunks = n / 32;
@@ -150,26 +180,29 @@ mod avx2 {
             let plus = _mm256_alignr_epi8(_mm256_permute2x128_si256(q, q_after, 0x21), q, 1);
             let near = _mm256_adds_epu8(_mm256_min_epu8(minus, plus), vp1);
             let best = _mm256_min_epu8(_mm256_min_epu8(q, near), vp2);
-            // Safety: as for `load`, 32k..32k+32 lies inside `cost`, `out` and `sum` (n = 32 chunks).
+            // Safety: as for `load`, 32k..32k+32 lies inside `cost`, `out`, and `sum` or `base`
+            // where `MODE` uses them (lengths checked above).
             unsafe {
                 let l =
                     _mm256_adds_epu8(best, _mm256_loadu_si256(cost.as_ptr().add(32 * k).cast()));
                 _mm256_storeu_si256(out.as_mut_ptr().add(32 * k).cast(), l);
                 acc_min = _mm256_min_epu8(acc_min, l);
-                let s = sum.as_mut_ptr().add(32 * k);
-                let lo = _mm256_cvtepu8_epi16(_mm256_castsi256_si128(l));
-                let hi = _mm256_cvtepu8_epi16(_mm256_extracti128_si256(l, 1));
-                let s_hi = s.add(16);
-                if ADD {
-                    _mm256_storeu_si256(
-                        s.cast(),
-                        _mm256_add_epi16(_mm256_loadu_si256(s.cast()), lo),
-                    );
-                    _mm256_storeu_si256(
-                        s_hi.cast(),
-                        _mm256_add_epi16(_mm256_loadu_si256(s_hi.cast()), hi),
-                    );
-                } else {
+                if MODE != super::NONE {
+                    let s = sum.as_mut_ptr().add(32 * k);
+                    let s_hi = s.add(16);
+                    let mut lo = _mm256_cvtepu8_epi16(_mm256_castsi256_si128(l));
+                    let mut hi = _mm256_cvtepu8_epi16(_mm256_extracti128_si256(l, 1));
+                    if MODE == super::ADD {
+                        lo = _mm256_add_epi16(_mm256_loadu_si256(s.cast()), lo);
+                        hi = _mm256_add_epi16(_mm256_loadu_si256(s_hi.cast()), hi);
+                    } else if MODE == super::BASE {
+                        let b = _mm256_loadu_si256(base.as_ptr().add(32 * k).cast());
+                        lo = _mm256_add_epi16(_mm256_cvtepu8_epi16(_mm256_castsi256_si128(b)), lo);
+                        hi = _mm256_add_epi16(
+                            _mm256_cvtepu8_epi16(_mm256_extracti128_si256(b, 1)),
+                            hi,
+                        );
+                    }
                     _mm256_storeu_si256(s.cast(), lo);
                     _mm256_storeu_si256(s_hi.cast(), hi);
                 }
@@ -216,7 +249,8 @@ mod avx512 {
     /// # Safety
     /// The CPU must support AVX-512 F, BW and VBMI and AVX2 with SSE4.1.
     #[target_feature(enable = "avx512f,avx512bw,avx512vbmi,avx2,sse4.1")]
-    pub unsafe fn step<const ADD: bool>(
+    #[allow(clippy::too_many_arguments)]
+    pub unsafe fn step<const MODE: u8>(
         prev: &[u8],
         prev_min: u8,
         cost: &[u8],
@@ -224,10 +258,11 @@ mod avx512 {
         p2: u8,
         out: &mut [u8],
         sum: &mut [u16],
+        base: &[u8],
     ) -> u8 {
         let n = cost.len();
         assert!(
-            n.is_multiple_of(64) && prev.len() == n && out.len() == n && sum.len() == n,
+            n.is_multiple_of(64) && super::lengths_fit::<MODE>(n, prev, out, sum, base),
             "step slices differ in length or are not a multiple of 64"
         );
         let chunks = n / 64;
@@ -255,26 +290,29 @@ mod avx512 {
             let plus = _mm512_permutex2var_epi8(q, plus_idx, q_after);
             let near = _mm512_adds_epu8(_mm512_min_epu8(minus, plus), vp1);
             let best = _mm512_min_epu8(_mm512_min_epu8(q, near), vp2);
-            // Safety: 64k..64k+64 lies inside `cost`, `out` and `sum` (n = 64 chunks).
+            // Safety: 64k..64k+64 lies inside `cost`, `out`, and `sum` or `base` where `MODE`
+            // uses them (lengths checked above).
             unsafe {
                 let l =
                     _mm512_adds_epu8(best, _mm512_loadu_si512(cost.as_ptr().add(64 * k).cast()));
                 _mm512_storeu_si512(out.as_mut_ptr().add(64 * k).cast(), l);
                 acc_min = _mm512_min_epu8(acc_min, l);
-                let s = sum.as_mut_ptr().add(64 * k);
-                let s_hi = s.add(32);
-                let lo = _mm512_cvtepu8_epi16(_mm512_castsi512_si256(l));
-                let hi = _mm512_cvtepu8_epi16(_mm512_extracti64x4_epi64(l, 1));
-                if ADD {
-                    _mm512_storeu_si512(
-                        s.cast(),
-                        _mm512_add_epi16(_mm512_loadu_si512(s.cast()), lo),
-                    );
-                    _mm512_storeu_si512(
-                        s_hi.cast(),
-                        _mm512_add_epi16(_mm512_loadu_si512(s_hi.cast()), hi),
-                    );
-                } else {
+                if MODE != super::NONE {
+                    let s = sum.as_mut_ptr().add(64 * k);
+                    let s_hi = s.add(32);
+                    let mut lo = _mm512_cvtepu8_epi16(_mm512_castsi512_si256(l));
+                    let mut hi = _mm512_cvtepu8_epi16(_mm512_extracti64x4_epi64(l, 1));
+                    if MODE == super::ADD {
+                        lo = _mm512_add_epi16(_mm512_loadu_si512(s.cast()), lo);
+                        hi = _mm512_add_epi16(_mm512_loadu_si512(s_hi.cast()), hi);
+                    } else if MODE == super::BASE {
+                        let b = _mm512_loadu_si512(base.as_ptr().add(64 * k).cast());
+                        lo = _mm512_add_epi16(_mm512_cvtepu8_epi16(_mm512_castsi512_si256(b)), lo);
+                        hi = _mm512_add_epi16(
+                            _mm512_cvtepu8_epi16(_mm512_extracti64x4_epi64(b, 1)),
+                            hi,
+                        );
+                    }
                     _mm512_storeu_si512(s.cast(), lo);
                     _mm512_storeu_si512(s_hi.cast(), hi);
                 }
@@ -312,11 +350,46 @@ mod tests {
         let prev = [10u8, 4, 9, 30];
         let cost = [1u8, 2, 3, 4];
         let (mut out, mut sum) = ([0u8; 4], [5u16; 4]);
-        let min = step_scalar::<true>(&prev, 4, &cost, 2, 7, &mut out, &mut sum);
+        let min = step_scalar::<ADD>(&prev, 4, &cost, 2, 7, &mut out, &mut sum, &[]);
         // q = [6, 0, 5, 26]; best = [min(6, 0+2, 7), 0, min(5, 0+2), min(26, 5+2, 7)].
         assert_eq!(out, [3, 2, 5, 11]);
         assert_eq!(sum, [8, 7, 10, 16]);
         assert_eq!(min, 2);
+        step_scalar::<BASE>(&prev, 4, &cost, 2, 7, &mut out, &mut sum, &[1, 1, 2, 2]);
+        assert_eq!(sum, [4, 3, 7, 13]);
+        step_scalar::<STORE>(&prev, 4, &cost, 2, 7, &mut out, &mut sum, &[]);
+        assert_eq!(sum, [3, 2, 5, 11]);
+    }
+
+    /// One step in `MODE` on `isa` and on the reference, from the same inputs.
+    #[allow(clippy::type_complexity)]
+    fn both<const MODE: u8>(
+        isa: Isa,
+        prev: &[u8],
+        cost: &[u8],
+        p1: u8,
+        p2: u8,
+        base: &[u8],
+    ) -> [(u8, Vec<u8>, Vec<u16>); 2] {
+        let n = cost.len();
+        let prev_min = *prev.iter().min().unwrap();
+        let run = |fast: bool| {
+            let (mut out, mut sum) = (
+                vec![0u8; n],
+                if MODE == NONE {
+                    Vec::new()
+                } else {
+                    vec![3u16; n]
+                },
+            );
+            let min = if fast {
+                step::<MODE>(isa, prev, prev_min, cost, p1, p2, &mut out, &mut sum, base)
+            } else {
+                step_scalar::<MODE>(prev, prev_min, cost, p1, p2, &mut out, &mut sum, base)
+            };
+            (min, out, sum)
+        };
+        [run(false), run(true)]
     }
 
     #[test]
@@ -335,25 +408,16 @@ mod tests {
             for (p1, p2) in [(8u8, 96u8), (3, 224), (0, 0), (40, 200)] {
                 let prev = pseudo_random(seed, n, 255);
                 let cost = pseudo_random(seed + 100, n, 31);
-                let prev_min = *prev.iter().min().unwrap();
-                let (mut out_a, mut out_b) = (vec![0u8; n], vec![0u8; n]);
-                let (mut sum_a, mut sum_b) = (vec![3u16; n], vec![3u16; n]);
-                let min_a =
-                    step_scalar::<true>(&prev, prev_min, &cost, p1, p2, &mut out_a, &mut sum_a);
-                let min_b =
-                    step::<true>(isa, &prev, prev_min, &cost, p1, p2, &mut out_b, &mut sum_b);
-                assert_eq!(
-                    (min_a, &out_a, &sum_a),
-                    (min_b, &out_b, &sum_b),
-                    "n {n} p1 {p1} p2 {p2}"
-                );
-                let min_c =
-                    step::<false>(isa, &prev, prev_min, &cost, p1, p2, &mut out_b, &mut sum_b);
-                assert_eq!((min_c, &out_b), (min_a, &out_a));
-                assert!(
-                    sum_b.iter().zip(&out_a).all(|(&s, &l)| s == u16::from(l)),
-                    "stored sum"
-                );
+                let base = pseudo_random(seed + 200, n, 255);
+                let label = format!("{isa:?} n {n} p1 {p1} p2 {p2}");
+                let [a, b] = both::<NONE>(isa, &prev, &cost, p1, p2, &[]);
+                assert_eq!(a, b, "none {label}");
+                let [a, b] = both::<STORE>(isa, &prev, &cost, p1, p2, &[]);
+                assert_eq!(a, b, "store {label}");
+                let [a, b] = both::<ADD>(isa, &prev, &cost, p1, p2, &[]);
+                assert_eq!(a, b, "add {label}");
+                let [a, b] = both::<BASE>(isa, &prev, &cost, p1, p2, &base);
+                assert_eq!(a, b, "base {label}");
             }
         }
     }

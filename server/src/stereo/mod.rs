@@ -358,11 +358,11 @@ impl BandWorker {
             + 4 * (self.winners.capacity() + self.right_best.capacity())
     }
 
-    /// Matches output rows `rows` into `out` (those rows only).
-    fn run(&mut self, frame: &Frame, rows: std::ops::Range<usize>, out: &mut [f32]) {
+    /// Matches output rows `out_rows` into `out` (those rows only).
+    fn run(&mut self, frame: &Frame, out_rows: std::ops::Range<usize>, out: &mut [f32]) {
         let (width, d_max) = (frame.width, frame.params.max_disparity);
-        let swept =
-            rows.start.saturating_sub(BAND_OVERLAP)..(rows.end + BAND_OVERLAP).min(frame.height);
+        let swept = out_rows.start.saturating_sub(BAND_OVERLAP)
+            ..(out_rows.end + BAND_OVERLAP).min(frame.height);
         let row_len = width * d_max;
         census::census_rows(
             frame.left,
@@ -421,46 +421,42 @@ impl BandWorker {
             self.cost_row(frame, i);
             let grey = &frame.left[y * width..][..width];
             let grey_prev = (y + 1 < swept.end).then(|| &frame.left[(y + 1) * width..][..width]);
+            let rows = Rows {
+                cost: &self.cost,
+                grey,
+                grey_prev,
+                zeros: &self.zeros,
+            };
             if four {
-                // The sum goes to the row scratch; the path's own costs are kept.
+                // The path's costs go straight into the volume, computed from the row below.
                 let path = &mut self.paths[0];
-                path_row::<false>(
+                let (head, below) = self.volume_costs.split_at_mut((i + 1) * row_len);
+                let prev: &[u8] = if grey_prev.is_some() {
+                    &below[..row_len]
+                } else {
+                    &[]
+                };
+                let cur = &mut head[i * row_len..];
+                path_row::<{ aggregate::NONE }>(
                     frame,
-                    path,
+                    &rows,
                     0,
-                    &self.cost,
-                    grey,
-                    grey_prev,
-                    &self.zeros,
-                    &mut self.sum,
+                    prev,
+                    &path.prev_min,
+                    cur,
+                    &mut path.cur_min,
+                    &mut [],
+                    &[],
                 );
-                self.volume_costs[i * row_len..][..row_len].copy_from_slice(&path.prev);
+                std::mem::swap(&mut path.prev_min, &mut path.cur_min);
                 continue;
             }
             let sum = &mut self.volume[i * row_len..][..row_len];
             for (k, (path, &dx)) in self.paths.iter_mut().zip(offsets).enumerate() {
                 if k == 0 {
-                    path_row::<false>(
-                        frame,
-                        path,
-                        dx,
-                        &self.cost,
-                        grey,
-                        grey_prev,
-                        &self.zeros,
-                        sum,
-                    );
+                    path.advance::<{ aggregate::STORE }>(frame, &rows, dx, sum, &[]);
                 } else {
-                    path_row::<true>(
-                        frame,
-                        path,
-                        dx,
-                        &self.cost,
-                        grey,
-                        grey_prev,
-                        &self.zeros,
-                        sum,
-                    );
+                    path.advance::<{ aggregate::ADD }>(frame, &rows, dx, sum, &[]);
                 }
             }
         }
@@ -474,32 +470,26 @@ impl BandWorker {
             self.cost_row(frame, i);
             let grey = &frame.left[y * width..][..width];
             let grey_prev = (y > swept.start).then(|| &frame.left[(y - 1) * width..][..width]);
+            let rows = Rows {
+                cost: &self.cost,
+                grey,
+                grey_prev,
+                zeros: &self.zeros,
+            };
             let sum = &mut self.sum;
             if four {
-                for (s, &c) in sum
-                    .iter_mut()
-                    .zip(&self.volume_costs[i * row_len..][..row_len])
-                {
-                    *s = u16::from(c);
-                }
+                // The sum starts as the upward path's costs plus the downward path's.
+                let upward = &self.volume_costs[i * row_len..][..row_len];
+                self.paths[0].advance::<{ aggregate::BASE }>(frame, &rows, 0, sum, upward);
             } else {
                 sum.copy_from_slice(&self.volume[i * row_len..][..row_len]);
-            }
-            for (path, &dx) in self.paths.iter_mut().zip(offsets) {
-                path_row::<true>(
-                    frame,
-                    path,
-                    dx,
-                    &self.cost,
-                    grey,
-                    grey_prev,
-                    &self.zeros,
-                    sum,
-                );
+                for (path, &dx) in self.paths.iter_mut().zip(offsets) {
+                    path.advance::<{ aggregate::ADD }>(frame, &rows, dx, sum, &[]);
+                }
             }
             horizontal_paths(frame, &mut self.line, &self.cost, grey, &self.zeros, sum);
-            if rows.contains(&y) {
-                let out_row = &mut out[(y - rows.start) * width..][..width];
+            if out_rows.contains(&y) {
+                let out_row = &mut out[(y - out_rows.start) * width..][..width];
                 select::select_row(
                     frame.isa,
                     &sel,
@@ -526,51 +516,97 @@ impl BandWorker {
     }
 }
 
+/// The rows a path step reads: costs and grey levels of the current row, grey levels of the
+/// previous row along the sweep (`None` on the sweep's first row), and a zero path start.
+struct Rows<'a> {
+    cost: &'a [u8],
+    grey: &'a [u8],
+    grey_prev: Option<&'a [u8]>,
+    zeros: &'a [u8],
+}
+
+impl PathRows {
+    /// Advances the path by a row (see [`path_row`]) and makes the new row the previous one.
+    fn advance<const MODE: u8>(
+        &mut self,
+        frame: &Frame,
+        rows: &Rows,
+        dx: isize,
+        sum: &mut [u16],
+        base: &[u8],
+    ) {
+        path_row::<MODE>(
+            frame,
+            rows,
+            dx,
+            &self.prev,
+            &self.prev_min,
+            &mut self.cur,
+            &mut self.cur_min,
+            sum,
+            base,
+        );
+        std::mem::swap(&mut self.prev, &mut self.cur);
+        std::mem::swap(&mut self.prev_min, &mut self.cur_min);
+    }
+}
+
 /// Advances one vertical or diagonal path by a row: the previous pixel of column `x` is
-/// column `x + dx` of the previous row (`grey_prev`, `None` on the sweep's first row).
-/// Without `ADD` the path's costs are stored into `sum` instead of added.
+/// column `x + dx` of the previous row (`prev`, `prev_min`; unread on the sweep's first
+/// row). Writes the row's path costs to `cur` and `cur_min`, and updates `sum` as `MODE`
+/// says (see [`aggregate::step`]).
 #[allow(clippy::too_many_arguments)]
-fn path_row<const ADD: bool>(
+fn path_row<const MODE: u8>(
     frame: &Frame,
-    path: &mut PathRows,
+    rows: &Rows,
     dx: isize,
-    cost: &[u8],
-    grey: &[u8],
-    grey_prev: Option<&[u8]>,
-    zeros: &[u8],
+    prev: &[u8],
+    prev_min: &[u8],
+    cur: &mut [u8],
+    cur_min: &mut [u8],
     sum: &mut [u16],
+    base: &[u8],
 ) {
     let d_max = frame.params.max_disparity;
     let p1 = frame.params.p1 as u8;
     let width = frame.width;
-    for (x, &level) in grey.iter().enumerate() {
+    for (x, &level) in rows.grey.iter().enumerate() {
         let px = x as isize + dx;
         let cell = x * d_max..(x + 1) * d_max;
-        let (prev, prev_min, p2) = match grey_prev {
+        let (prev, prev_min, p2) = match rows.grey_prev {
             Some(g) if px >= 0 && (px as usize) < width => {
                 let px = px as usize;
                 let step = level.abs_diff(g[px]);
                 (
-                    &path.prev[px * d_max..(px + 1) * d_max],
-                    path.prev_min[px],
+                    &prev[px * d_max..(px + 1) * d_max],
+                    prev_min[px],
                     frame.p2_by_step[usize::from(step)],
                 )
             }
-            _ => (zeros, 0, 0),
+            _ => (rows.zeros, 0, 0),
         };
-        path.cur_min[x] = aggregate::step::<ADD>(
+        let sum = if MODE == aggregate::NONE {
+            &mut [][..]
+        } else {
+            &mut sum[cell.clone()]
+        };
+        let base = if MODE == aggregate::BASE {
+            &base[cell.clone()]
+        } else {
+            &[][..]
+        };
+        cur_min[x] = aggregate::step::<MODE>(
             frame.isa,
             prev,
             prev_min,
-            &cost[cell.clone()],
+            &rows.cost[cell.clone()],
             p1,
             p2,
-            &mut path.cur[cell.clone()],
-            &mut sum[cell],
+            &mut cur[cell],
+            sum,
+            base,
         );
     }
-    std::mem::swap(&mut path.prev, &mut path.cur);
-    std::mem::swap(&mut path.prev_min, &mut path.cur_min);
 }
 
 /// The left-to-right and right-to-left paths of one row, added into `sum`.
@@ -603,7 +639,7 @@ fn horizontal_paths(
                 ),
                 None => (zeros, 0, 0),
             };
-            let m = aggregate::step::<true>(
+            let m = aggregate::step::<{ aggregate::ADD }>(
                 frame.isa,
                 prev,
                 min,
@@ -612,6 +648,7 @@ fn horizontal_paths(
                 p2,
                 b,
                 &mut sum[cell],
+                &[],
             );
             prev_min = Some(m);
             std::mem::swap(a, b);
