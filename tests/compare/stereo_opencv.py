@@ -16,12 +16,16 @@ colour images (cn = 3) as OpenCV users would call it; farsight converts colour t
 Speed: single thread, median of --runs runs of the matcher alone (farsight times itself with
 `--repeat`, excluding PNG I/O), OpenCV on grey images (cn = 1) with cv2.setNumThreads(1), at
 640x480 (KITTI 000000_10 resized) with 64 and 128 disparities and 1242x375 with 128.
-The machine may be shared: read the ratios, not the absolute times.
+The machine may be shared: read the ratios, not the absolute times. On a loaded machine wall
+time mostly measures the scheduler, so CPU time is printed too: OpenCV's per call
+(time.thread_time, median), farsight's as the child CPU time of a `--repeat N+1` run minus
+that of a `--repeat 1` run, divided by N (a mean; it includes no I/O).
 """
 
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -69,6 +73,19 @@ def farsight(binary, left_path, right_path, max_disp, repeat=1, threads=1):
     return disp, timing
 
 
+def child_cpu_ms(fn):
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    result = fn()
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return result, 1e3 * ((after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime))
+
+
+def farsight_cpu_ms(binary, lp, rp, max_disp, runs):
+    _, once = child_cpu_ms(lambda: farsight(binary, lp, rp, max_disp, repeat=1))
+    _, many = child_cpu_ms(lambda: farsight(binary, lp, rp, max_disp, repeat=runs + 1))
+    return (many - once) / runs
+
+
 def scores(disp, gt, valid, max_disp):
     cols = np.zeros_like(valid)
     cols[:, max_disp:] = True
@@ -99,8 +116,9 @@ def quality(binary):
 
 def speed(binary, runs):
     print(f"## Speed (single thread, median of {runs} runs, ms)\n")
-    print("| size | max disp | OpenCV 3WAY grey | farsight | farsight 2 threads | ratio 1 thread | speed-up 2 threads |")
-    print("|---|---|---|---|---|---|---|")
+    print("| size | max disp | OpenCV 3WAY grey | farsight | farsight 2 threads | ratio 1 thread | speed-up 2 threads "
+          "| OpenCV CPU | farsight CPU | CPU ratio |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     left = cv2.imread(os.path.join(FIX, "kitti2015/image_2/000000_10.png"), cv2.IMREAD_GRAYSCALE)
     right = cv2.imread(os.path.join(FIX, "kitti2015/image_3/000000_10.png"), cv2.IMREAD_GRAYSCALE)
     cases = [((640, 480), 64), ((640, 480), 128), ((1242, 375), 128)]
@@ -112,16 +130,19 @@ def speed(binary, runs):
             lp, rp = os.path.join(tmp, "l.png"), os.path.join(tmp, "r.png")
             cv2.imwrite(lp, l)
             cv2.imwrite(rp, r)
-            times = []
+            times, cpu = [], []
             for _ in range(runs):
-                t = time.perf_counter()
+                t, c = time.perf_counter(), time.thread_time()
                 opencv_sgbm(l, r, max_disp)
                 times.append((time.perf_counter() - t) * 1e3)
-            cv_ms = float(np.median(times))
+                cpu.append((time.thread_time() - c) * 1e3)
+            cv_ms, cv_cpu = float(np.median(times)), float(np.median(cpu))
             _, t1 = farsight(binary, lp, rp, max_disp, repeat=runs, threads=1)
             _, t2 = farsight(binary, lp, rp, max_disp, repeat=runs, threads=2)
+            fs_cpu = farsight_cpu_ms(binary, lp, rp, max_disp, runs)
             fs1, fs2 = t1["median_ms"], t2["median_ms"]
-            print(f"| {w}x{h} | {max_disp} | {cv_ms:.1f} | {fs1:.1f} | {fs2:.1f} | {fs1 / cv_ms:.2f}x | {fs1 / fs2:.2f}x |")
+            print(f"| {w}x{h} | {max_disp} | {cv_ms:.1f} | {fs1:.1f} | {fs2:.1f} | {fs1 / cv_ms:.2f}x | {fs1 / fs2:.2f}x "
+                  f"| {cv_cpu:.1f} | {fs_cpu:.1f} | {fs_cpu / cv_cpu:.2f}x |")
     print()
 
 
