@@ -1,6 +1,6 @@
 //! Median matcher times at the sizes of issue 3: 640x480 with 64 and 128 disparities and
-//! 1242x375 with 128 (KITTI 2015 000000_10; resized to 640x480 for that size), SIMD vs scalar
-//! kernels, 1 vs 2 threads, and the matcher's buffer memory.
+//! 1242x375 with 128 (KITTI 2015 000000_10; resized to 640x480 for that size), scalar vs AVX2
+//! vs the best SIMD this CPU has, 1 vs 2 threads, and the matcher's buffer memory.
 //!
 //! `cargo bench -p farsight-server --bench stereo`. OpenCV's times come from
 //! `tests/compare/stereo_opencv.py` (same images, run it right after for ratios).
@@ -80,9 +80,9 @@ fn main() {
         Isa::detect()
     );
     println!(
-        "| size | max disp | scalar 1 thread | SIMD 1 thread | SIMD 2 threads | SIMD speed-up | 2-thread speed-up | buffers MiB |"
+        "| size | max disp | scalar 1 thread | AVX2 1 thread | SIMD 1 thread | SIMD 2 threads | SIMD speed-up | 2-thread speed-up | buffers MiB |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|");
     for (size, max_disparity) in [(Some((640, 480)), 64), (Some((640, 480)), 128), (None, 128)] {
         let (width, height, left) = grey("image_2/000000_10.png", size);
         let (_, _, right) = grey("image_3/000000_10.png", size);
@@ -101,6 +101,9 @@ fn main() {
         let mut scalar = SgmMatcher::with_isa(Isa::Scalar);
         scalar.set_threads(1);
         let scalar_ms = median_ms(&mut scalar, &pools[0], 3, &frame);
+        let mut avx2 = SgmMatcher::with_isa(Isa::Avx2);
+        avx2.set_threads(1);
+        let avx2_ms = median_ms(&mut avx2, &pools[0], RUNS, &frame);
         let mut simd = SgmMatcher::default();
         simd.set_threads(1);
         let one_ms = median_ms(&mut simd, &pools[0], RUNS, &frame);
@@ -109,7 +112,7 @@ fn main() {
         two.set_threads(2);
         let two_ms = median_ms(&mut two, &pools[1], RUNS, &frame);
         println!(
-            "| {width}x{height} | {max_disparity} | {scalar_ms:.1} | {one_ms:.1} | {two_ms:.1} | {:.2}x | {:.2}x | {:.1} (2 threads {:.1}) |",
+            "| {width}x{height} | {max_disparity} | {scalar_ms:.1} | {avx2_ms:.1} | {one_ms:.1} | {two_ms:.1} | {:.2}x | {:.2}x | {:.1} (2 threads {:.1}) |",
             scalar_ms / one_ms,
             one_ms / two_ms,
             one_bytes as f64 / (1 << 20) as f64,

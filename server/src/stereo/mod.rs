@@ -2,7 +2,7 @@
 //!
 //! The matcher works on 8-bit grey images (colour goes through [`rgb_to_grey`] first):
 //!
-//! 1. **Cost**: Hamming distance of 9x7 centre-symmetric census codes ([`census`]).
+//! 1. **Cost**: Hamming distance of 7x5 centre-symmetric census codes ([`census`]).
 //! 2. **Aggregation** along 4 paths (left, right, up, down) or 8 (plus the diagonals), in
 //!    saturating `u8` arithmetic ([`aggregate`]), P2 shrinking where the grey level jumps
 //!    between neighbours along the path (an edge is where disparity may jump).
@@ -10,10 +10,14 @@
 //!    image's winners of the same costs, parabola sub-pixel refinement ([`select`]).
 //! 4. An optional **speckle filter** ([`speckle`]). Rejected pixels are NaN.
 //!
+//! Kernels: every hot loop has a plain scalar reference and AVX2 / AVX-512 versions picked
+//! at run time ([`aggregate::Isa`]); tests check that all give bit-identical disparities.
+//!
 //! Memory stays bounded by streaming: a bottom-up sweep writes the upward path's costs
 //! (4 paths: one `u8` volume) or the upward paths' sums (8 paths: one `u16` volume), then a
-//! top-down sweep adds the other paths row by row and decides each row at once. Every buffer lives in the matcher and is reused; nothing is allocated per
-//! pixel, and nothing per frame once the buffers have grown to the frame size.
+//! top-down sweep adds the other paths row by row and decides each row at once. Every
+//! buffer lives in the matcher and is reused; nothing is allocated per pixel, and nothing
+//! per frame once the buffers have grown to the frame size ([`SgmMatcher::buffer_bytes`]).
 //!
 //! Threads: the frame is cut into horizontal bands, one per thread of rayon's current pool
 //! (or [`SgmMatcher::set_threads`]), each band swept on its own with [`BAND_OVERLAP`] extra
@@ -186,6 +190,8 @@ impl SgmMatcher {
     }
 
     /// Computes the disparity of the left grey image into `out` (`width * height`, NaN invalid).
+    /// Both images are `width * height` grey bytes, row after row; a size mismatch or a
+    /// parameter outside the matcher's range is an error, and `out` is then left unchanged.
     pub fn compute(
         &mut self,
         params: &SgmParams,
