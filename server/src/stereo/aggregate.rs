@@ -86,6 +86,162 @@ pub fn step<const MODE: u8>(
     }
 }
 
+/// What advancing a path by one row reads and writes (see [`vertical_row`]).
+pub struct PathRow<'a> {
+    /// Disparities per pixel.
+    pub d_max: usize,
+    /// Small-change penalty.
+    pub p1: u8,
+    /// P2 by the grey-level step `|ΔI|` along the path.
+    pub p2_by_step: &'a [u8; 256],
+    /// This row's matching costs, `width * d_max`.
+    pub cost: &'a [u8],
+    /// This row's grey levels.
+    pub grey: &'a [u8],
+    /// A path start: `d_max` zeros.
+    pub zeros: &'a [u8],
+    /// The pixels' sums over paths, updated as the step mode says (empty for [`NONE`]).
+    pub sum: &'a mut [u16],
+    /// Another path's costs for [`BASE`] (else empty).
+    pub base: &'a [u8],
+}
+
+/// Advances a vertical or diagonal path by one row. Pixel `x` continues from column
+/// `x + dx` of the previous row along the sweep, whose costs, minima and grey levels are
+/// `prev` (`None` on the sweep's first row, or where `x + dx` is outside: the path starts).
+/// Writes the row's path costs to `cur` and minima to `cur_min`.
+#[allow(clippy::too_many_arguments)]
+pub fn vertical_row<const MODE: u8>(
+    isa: Isa,
+    row: PathRow,
+    dx: isize,
+    prev: Option<(&[u8], &[u8], &[u8])>,
+    cur: &mut [u8],
+    cur_min: &mut [u8],
+) {
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 if row.d_max.is_multiple_of(64) => {
+            // Safety: `Isa::Avx512` is only in use where the CPU reported its features.
+            unsafe { avx512::vertical_row::<MODE>(row, dx, prev, cur, cur_min) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 | Isa::Avx512 => {
+            // Safety: `Isa::Avx2` and above are only in use where the CPU reported AVX2, SSE4.1.
+            unsafe { avx2::vertical_row::<MODE>(row, dx, prev, cur, cur_min) }
+        }
+        _ => vertical_body::<MODE>(row, dx, prev, cur, cur_min, step_scalar::<MODE>),
+    }
+}
+
+/// Runs the left-to-right and then the right-to-left path over one row, each step adding
+/// into `row.sum` ([`ADD`]); `line` is scratch for two pixels' costs.
+pub fn horizontal_row(isa: Isa, row: PathRow, line: &mut [Vec<u8>; 2]) {
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 if row.d_max.is_multiple_of(64) => {
+            // Safety: `Isa::Avx512` is only in use where the CPU reported its features.
+            unsafe { avx512::horizontal_row(row, line) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 | Isa::Avx512 => {
+            // Safety: `Isa::Avx2` and above are only in use where the CPU reported AVX2, SSE4.1.
+            unsafe { avx2::horizontal_row(row, line) }
+        }
+        _ => horizontal_body(row, line, step_scalar::<ADD>),
+    }
+}
+
+/// The pixel loop of [`vertical_row`], shared by every ISA (inlined into each kernel set so
+/// the steps inline too).
+#[inline(always)]
+fn vertical_body<const MODE: u8>(
+    row: PathRow,
+    dx: isize,
+    prev: Option<(&[u8], &[u8], &[u8])>,
+    cur: &mut [u8],
+    cur_min: &mut [u8],
+    step: impl Fn(&[u8], u8, &[u8], u8, u8, &mut [u8], &mut [u16], &[u8]) -> u8,
+) {
+    let d = row.d_max;
+    let width = row.grey.len();
+    for (x, &level) in row.grey.iter().enumerate() {
+        let px = x as isize + dx;
+        let cell = x * d..(x + 1) * d;
+        let (from, from_min, p2) = match prev {
+            Some((costs, mins, grey)) if px >= 0 && (px as usize) < width => {
+                let px = px as usize;
+                let p2 = row.p2_by_step[usize::from(level.abs_diff(grey[px]))];
+                (&costs[px * d..(px + 1) * d], mins[px], p2)
+            }
+            _ => (row.zeros, 0, 0),
+        };
+        let sum = if MODE == NONE {
+            &mut [][..]
+        } else {
+            &mut row.sum[cell.clone()]
+        };
+        let base = if MODE == BASE {
+            &row.base[cell.clone()]
+        } else {
+            &[][..]
+        };
+        cur_min[x] = step(
+            from,
+            from_min,
+            &row.cost[cell.clone()],
+            row.p1,
+            p2,
+            &mut cur[cell],
+            sum,
+            base,
+        );
+    }
+}
+
+/// The pixel loop of [`horizontal_row`], shared by every ISA.
+#[inline(always)]
+fn horizontal_body(
+    row: PathRow,
+    line: &mut [Vec<u8>; 2],
+    step: impl Fn(&[u8], u8, &[u8], u8, u8, &mut [u8], &mut [u16], &[u8]) -> u8,
+) {
+    let d = row.d_max;
+    let width = row.grey.len();
+    for forward in [true, false] {
+        let mut prev_min = None;
+        for i in 0..width {
+            let (x, before) = if forward {
+                (i, i.wrapping_sub(1))
+            } else {
+                (width - 1 - i, width - i)
+            };
+            let cell = x * d..(x + 1) * d;
+            let [a, b] = line;
+            let (from, min, p2) = match prev_min {
+                Some(m) => (
+                    &a[..],
+                    m,
+                    row.p2_by_step[usize::from(row.grey[x].abs_diff(row.grey[before]))],
+                ),
+                None => (row.zeros, 0, 0),
+            };
+            let m = step(
+                from,
+                min,
+                &row.cost[cell.clone()],
+                row.p1,
+                p2,
+                b,
+                &mut row.sum[cell],
+                &[],
+            );
+            prev_min = Some(m);
+            std::mem::swap(a, b);
+        }
+    }
+}
+
 /// The reference step (see [`step`]).
 #[allow(clippy::too_many_arguments)]
 pub fn step_scalar<const MODE: u8>(
@@ -140,11 +296,49 @@ fn lengths_fit<const MODE: u8>(
 mod avx2 {
     use std::arch::x86_64::*;
 
+    use super::{ADD, PathRow};
+
+    /// [`super::vertical_row`] with this module's step.
+    ///
+    /// # Safety
+    /// The CPU must support this module's features.
+    #[target_feature(enable = "avx2,sse4.1")]
+    pub unsafe fn vertical_row<const MODE: u8>(
+        row: PathRow,
+        dx: isize,
+        prev: Option<(&[u8], &[u8], &[u8])>,
+        cur: &mut [u8],
+        cur_min: &mut [u8],
+    ) {
+        // Safety (of each step): this function has the step's target features.
+        super::vertical_body::<MODE>(
+            row,
+            dx,
+            prev,
+            cur,
+            cur_min,
+            |a, b, c, d, e, f, g, h| unsafe { step::<MODE>(a, b, c, d, e, f, g, h) },
+        );
+    }
+
+    /// [`super::horizontal_row`] with this module's step.
+    ///
+    /// # Safety
+    /// The CPU must support this module's features.
+    #[target_feature(enable = "avx2,sse4.1")]
+    pub unsafe fn horizontal_row(row: PathRow, line: &mut [Vec<u8>; 2]) {
+        // Safety (of each step): this function has the step's target features.
+        super::horizontal_body(row, line, |a, b, c, d, e, f, g, h| unsafe {
+            step::<ADD>(a, b, c, d, e, f, g, h)
+        });
+    }
+
     /// AVX2 version of [`super::step_scalar`], same results.
     ///
     /// # Safety
     /// The CPU must support AVX2 and SSE4.1.
     #[target_feature(enable = "avx2,sse4.1")]
+    #[inline]
     #[allow(clippy::too_many_arguments)]
     pub unsafe fn step<const MODE: u8>(
         prev: &[u8],
@@ -224,6 +418,43 @@ mod avx2 {
 mod avx512 {
     use std::arch::x86_64::*;
 
+    use super::{ADD, PathRow};
+
+    /// [`super::vertical_row`] with this module's step.
+    ///
+    /// # Safety
+    /// The CPU must support this module's features.
+    #[target_feature(enable = "avx512f,avx512bw,avx512vbmi,avx2,sse4.1")]
+    pub unsafe fn vertical_row<const MODE: u8>(
+        row: PathRow,
+        dx: isize,
+        prev: Option<(&[u8], &[u8], &[u8])>,
+        cur: &mut [u8],
+        cur_min: &mut [u8],
+    ) {
+        // Safety (of each step): this function has the step's target features.
+        super::vertical_body::<MODE>(
+            row,
+            dx,
+            prev,
+            cur,
+            cur_min,
+            |a, b, c, d, e, f, g, h| unsafe { step::<MODE>(a, b, c, d, e, f, g, h) },
+        );
+    }
+
+    /// [`super::horizontal_row`] with this module's step.
+    ///
+    /// # Safety
+    /// The CPU must support this module's features.
+    #[target_feature(enable = "avx512f,avx512bw,avx512vbmi,avx2,sse4.1")]
+    pub unsafe fn horizontal_row(row: PathRow, line: &mut [Vec<u8>; 2]) {
+        // Safety (of each step): this function has the step's target features.
+        super::horizontal_body(row, line, |a, b, c, d, e, f, g, h| unsafe {
+            step::<ADD>(a, b, c, d, e, f, g, h)
+        });
+    }
+
     /// `MINUS[i]` picks element `i - 1` of (before, q); `PLUS[i]` element `i + 1` of (q, after).
     const MINUS: [u8; 64] = {
         let mut t = [0u8; 64];
@@ -249,6 +480,7 @@ mod avx512 {
     /// # Safety
     /// The CPU must support AVX-512 F, BW and VBMI and AVX2 with SSE4.1.
     #[target_feature(enable = "avx512f,avx512bw,avx512vbmi,avx2,sse4.1")]
+    #[inline]
     #[allow(clippy::too_many_arguments)]
     pub unsafe fn step<const MODE: u8>(
         prev: &[u8],

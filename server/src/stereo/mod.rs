@@ -443,16 +443,15 @@ impl BandWorker {
                     &[]
                 };
                 let cur = &mut head[i * row_len..];
-                path_row::<{ aggregate::NONE }>(
-                    frame,
-                    &rows,
+                let prev = rows.grey_prev.map(|g| (prev, &path.prev_min[..], g));
+                let row = rows.path_row(frame, &mut [], &[]);
+                aggregate::vertical_row::<{ aggregate::NONE }>(
+                    frame.isa,
+                    row,
                     0,
                     prev,
-                    &path.prev_min,
                     cur,
                     &mut path.cur_min,
-                    &mut [],
-                    &[],
                 );
                 std::mem::swap(&mut path.prev_min, &mut path.cur_min);
                 continue;
@@ -493,7 +492,7 @@ impl BandWorker {
                     path.advance::<{ aggregate::ADD }>(frame, &rows, dx, sum, &[]);
                 }
             }
-            horizontal_paths(frame, &mut self.line, &self.cost, grey, &self.zeros, sum);
+            aggregate::horizontal_row(frame.isa, rows.path_row(frame, sum, &[]), &mut self.line);
             if out_rows.contains(&y) {
                 let out_row = &mut out[(y - out_rows.start) * width..][..width];
                 select::select_row(
@@ -531,8 +530,30 @@ struct Rows<'a> {
     zeros: &'a [u8],
 }
 
+impl Rows<'_> {
+    /// The step inputs for `frame`, with `sum` and `base` as the step mode needs them.
+    fn path_row<'a>(
+        &'a self,
+        frame: &'a Frame,
+        sum: &'a mut [u16],
+        base: &'a [u8],
+    ) -> aggregate::PathRow<'a> {
+        aggregate::PathRow {
+            d_max: frame.params.max_disparity,
+            p1: frame.params.p1 as u8,
+            p2_by_step: &frame.p2_by_step,
+            cost: self.cost,
+            grey: self.grey,
+            zeros: self.zeros,
+            sum,
+            base,
+        }
+    }
+}
+
 impl PathRows {
-    /// Advances the path by a row (see [`path_row`]) and makes the new row the previous one.
+    /// Advances the path by a row (see [`aggregate::vertical_row`]) and makes the new row
+    /// the previous one.
     fn advance<const MODE: u8>(
         &mut self,
         frame: &Frame,
@@ -541,124 +562,19 @@ impl PathRows {
         sum: &mut [u16],
         base: &[u8],
     ) {
-        path_row::<MODE>(
-            frame,
-            rows,
+        let prev = rows
+            .grey_prev
+            .map(|g| (&self.prev[..], &self.prev_min[..], g));
+        aggregate::vertical_row::<MODE>(
+            frame.isa,
+            rows.path_row(frame, sum, base),
             dx,
-            &self.prev,
-            &self.prev_min,
+            prev,
             &mut self.cur,
             &mut self.cur_min,
-            sum,
-            base,
         );
         std::mem::swap(&mut self.prev, &mut self.cur);
         std::mem::swap(&mut self.prev_min, &mut self.cur_min);
-    }
-}
-
-/// Advances one vertical or diagonal path by a row: the previous pixel of column `x` is
-/// column `x + dx` of the previous row (`prev`, `prev_min`; unread on the sweep's first
-/// row). Writes the row's path costs to `cur` and `cur_min`, and updates `sum` as `MODE`
-/// says (see [`aggregate::step`]).
-#[allow(clippy::too_many_arguments)]
-fn path_row<const MODE: u8>(
-    frame: &Frame,
-    rows: &Rows,
-    dx: isize,
-    prev: &[u8],
-    prev_min: &[u8],
-    cur: &mut [u8],
-    cur_min: &mut [u8],
-    sum: &mut [u16],
-    base: &[u8],
-) {
-    let d_max = frame.params.max_disparity;
-    let p1 = frame.params.p1 as u8;
-    let width = frame.width;
-    for (x, &level) in rows.grey.iter().enumerate() {
-        let px = x as isize + dx;
-        let cell = x * d_max..(x + 1) * d_max;
-        let (prev, prev_min, p2) = match rows.grey_prev {
-            Some(g) if px >= 0 && (px as usize) < width => {
-                let px = px as usize;
-                let step = level.abs_diff(g[px]);
-                (
-                    &prev[px * d_max..(px + 1) * d_max],
-                    prev_min[px],
-                    frame.p2_by_step[usize::from(step)],
-                )
-            }
-            _ => (rows.zeros, 0, 0),
-        };
-        let sum = if MODE == aggregate::NONE {
-            &mut [][..]
-        } else {
-            &mut sum[cell.clone()]
-        };
-        let base = if MODE == aggregate::BASE {
-            &base[cell.clone()]
-        } else {
-            &[][..]
-        };
-        cur_min[x] = aggregate::step::<MODE>(
-            frame.isa,
-            prev,
-            prev_min,
-            &rows.cost[cell.clone()],
-            p1,
-            p2,
-            &mut cur[cell],
-            sum,
-            base,
-        );
-    }
-}
-
-/// The left-to-right and right-to-left paths of one row, added into `sum`.
-fn horizontal_paths(
-    frame: &Frame,
-    line: &mut [Vec<u8>; 2],
-    cost: &[u8],
-    grey: &[u8],
-    zeros: &[u8],
-    sum: &mut [u16],
-) {
-    let d_max = frame.params.max_disparity;
-    let p1 = frame.params.p1 as u8;
-    let width = frame.width;
-    for forward in [true, false] {
-        let mut prev_min = None;
-        for i in 0..width {
-            let (x, before) = if forward {
-                (i, i.wrapping_sub(1))
-            } else {
-                (width - 1 - i, width - i)
-            };
-            let cell = x * d_max..(x + 1) * d_max;
-            let [a, b] = line;
-            let (prev, min, p2) = match prev_min {
-                Some(m) => (
-                    &a[..],
-                    m,
-                    frame.p2_by_step[usize::from(grey[x].abs_diff(grey[before]))],
-                ),
-                None => (zeros, 0, 0),
-            };
-            let m = aggregate::step::<{ aggregate::ADD }>(
-                frame.isa,
-                prev,
-                min,
-                &cost[cell.clone()],
-                p1,
-                p2,
-                b,
-                &mut sum[cell],
-                &[],
-            );
-            prev_min = Some(m);
-            std::mem::swap(a, b);
-        }
     }
 }
 
