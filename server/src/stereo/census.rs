@@ -18,7 +18,68 @@ pub const CENSUS_BITS: u8 = (((2 * HALF_W + 1) * (2 * HALF_H + 1) - 1) / 2) as u
 
 /// Writes the census codes of rows `rows` of `image` (`width` wide) into `out`, one row after
 /// another; coordinates outside the image are clamped to its border.
+///
+/// One plain loop serves every ISA: the SIMD variants are the same code compiled with wider
+/// vector features (the compiler vectorises the per-column comparisons), so they cannot
+/// differ from the scalar build.
 pub fn census_rows(
+    isa: Isa,
+    image: &[u8],
+    width: usize,
+    height: usize,
+    rows: std::ops::Range<usize>,
+    out: &mut Vec<u32>,
+) {
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => {
+            // Safety: `Isa::Avx512` is only in use where the CPU reported AVX-512 F/BW.
+            unsafe { census_rows_avx512(image, width, height, rows, out) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => {
+            // Safety: `Isa::Avx2` is only in use where the CPU reported AVX2.
+            unsafe { census_rows_avx2(image, width, height, rows, out) }
+        }
+        _ => census_body(image, width, height, rows, out),
+    }
+}
+
+/// [`census_body`] compiled for AVX2.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn census_rows_avx2(
+    image: &[u8],
+    width: usize,
+    height: usize,
+    rows: std::ops::Range<usize>,
+    out: &mut Vec<u32>,
+) {
+    census_body(image, width, height, rows, out);
+}
+
+/// [`census_body`] compiled for AVX-512.
+///
+/// # Safety
+/// The CPU must support AVX-512 F and BW.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx2")]
+unsafe fn census_rows_avx512(
+    image: &[u8],
+    width: usize,
+    height: usize,
+    rows: std::ops::Range<usize>,
+    out: &mut Vec<u32>,
+) {
+    census_body(image, width, height, rows, out);
+}
+
+/// The census loop of [`census_rows`].
+#[inline(always)]
+fn census_body(
     image: &[u8],
     width: usize,
     height: usize,
@@ -41,6 +102,7 @@ pub fn census_rows(
 }
 
 /// Shifts one bit into every code of the row: `above[x + dx] > below[x - dx]`.
+#[inline(always)]
 fn add_comparison_bit(above: &[u8], below: &[u8], dx: isize, codes: &mut [u32]) {
     let width = codes.len();
     let last = width as isize - 1;
@@ -233,7 +295,7 @@ mod tests {
     fn flat_image_has_zero_codes_and_costs() {
         let image = vec![7u8; 20 * 9];
         let mut codes = Vec::new();
-        census_rows(&image, 20, 9, 0..9, &mut codes);
+        census_rows(Isa::Scalar, &image, 20, 9, 0..9, &mut codes);
         assert!(codes.iter().all(|&c| c == 0));
         let mut planes = vec![0u8; PLANES * (20 + 32)];
         right_planes(&codes[..20], 32, &mut planes);
@@ -258,8 +320,15 @@ mod tests {
             .flat_map(|y| (0..w).map(move |x| texture(x + shift, y)))
             .collect();
         let (mut cl, mut cr) = (Vec::new(), Vec::new());
-        census_rows(&left, w, h, 4..5, &mut cl);
-        census_rows(&right, w, h, 4..5, &mut cr);
+        census_rows(Isa::Scalar, &left, w, h, 4..5, &mut cl);
+        census_rows(Isa::Scalar, &right, w, h, 4..5, &mut cr);
+        for isa in [Isa::Avx2, Isa::Avx512] {
+            let mut fast = Vec::new();
+            census_rows(Isa::supported_or_scalar(isa), &left, w, h, 0..h, &mut fast);
+            let mut reference = Vec::new();
+            census_rows(Isa::Scalar, &left, w, h, 0..h, &mut reference);
+            assert_eq!(fast, reference, "{isa:?}");
+        }
         let mut planes = vec![0u8; PLANES * (w + 32)];
         right_planes(&cr, 32, &mut planes);
         let mut cost = vec![0u8; w * 32];

@@ -371,6 +371,7 @@ impl BandWorker {
             ..(out_rows.end + BAND_OVERLAP).min(frame.height);
         let row_len = width * d_max;
         census::census_rows(
+            frame.isa,
             frame.left,
             width,
             frame.height,
@@ -378,6 +379,7 @@ impl BandWorker {
             &mut self.census_left,
         );
         census::census_rows(
+            frame.isa,
             frame.right,
             width,
             frame.height,
