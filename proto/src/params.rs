@@ -250,33 +250,21 @@ impl Params {
         }
         check(self.near_range_m > 0.0, "near_range_m", "must be > 0")?;
         check(self.eps_px.is_finite(), "eps_px", "must be finite")?;
-        check(
-            (2..=64).contains(&self.patch_size),
-            "patch_size",
-            "must be in 2..=64",
-        )?;
+        check((2..=64).contains(&self.patch_size), "patch_size", "must be in 2..=64")?;
         check(
             self.min_label_fraction > 0.0 && self.min_label_fraction <= 1.0,
             "min_label_fraction",
             "must be in (0, 1]",
         )?;
         check(self.svm_c > 0.0, "svm_c", "must be > 0")?;
-        check(
-            self.svm_gamma >= 0.0,
-            "svm_gamma",
-            "must be >= 0 (0 = scale rule)",
-        )?;
+        check(self.svm_gamma >= 0.0, "svm_gamma", "must be >= 0 (0 = scale rule)")?;
         check(self.svm_tolerance > 0.0, "svm_tolerance", "must be > 0")?;
         check(
             (1..=100_000).contains(&self.ransac_iterations),
             "ransac_iterations",
             "must be in 1..=100000",
         )?;
-        check(
-            self.ransac_inlier_px > 0.0,
-            "ransac_inlier_px",
-            "must be > 0",
-        )?;
+        check(self.ransac_inlier_px > 0.0, "ransac_inlier_px", "must be > 0")?;
         check(
             (0.0..=90.0).contains(&self.max_plane_tilt_deg),
             "max_plane_tilt_deg",
@@ -292,27 +280,15 @@ impl Params {
             "max_disparity",
             "must be a multiple of 16 in 16..=512",
         )?;
-        check(
-            self.sgm_p1 > 0 && self.sgm_p1 < self.sgm_p2,
-            "sgm_p1",
-            "must be in 1..sgm_p2",
-        )?;
+        check(self.sgm_p1 > 0 && self.sgm_p1 < self.sgm_p2, "sgm_p1", "must be in 1..sgm_p2")?;
         check(self.sgm_p2 <= 4096, "sgm_p2", "must be <= 4096")?;
         check(
             self.sgm_directions == 4 || self.sgm_directions == 8,
             "sgm_directions",
             "must be 4 or 8",
         )?;
-        check(
-            self.sgm_uniqueness <= 100,
-            "sgm_uniqueness",
-            "must be in 0..=100",
-        )?;
-        check(
-            self.sgm_speckle_range >= 0.0,
-            "sgm_speckle_range",
-            "must be >= 0",
-        )?;
+        check(self.sgm_uniqueness <= 100, "sgm_uniqueness", "must be in 0..=100")?;
+        check(self.sgm_speckle_range >= 0.0, "sgm_speckle_range", "must be >= 0")?;
         Ok(())
     }
 
@@ -384,14 +360,8 @@ mod tests {
         assert_eq!(p.svm_c, 2.5);
         assert_eq!(p.kernel, Kernel::Linear);
         assert!(matches!(p.set("nope", "1"), Err(ParamError::Unknown(_))));
-        assert!(matches!(
-            p.set("labeling", "fancy"),
-            Err(ParamError::BadValue { .. })
-        ));
-        assert!(matches!(
-            p.set("svm_c", "-1"),
-            Err(ParamError::OutOfRange { .. })
-        ));
+        assert!(matches!(p.set("labeling", "fancy"), Err(ParamError::BadValue { .. })));
+        assert!(matches!(p.set("svm_c", "-1"), Err(ParamError::OutOfRange { .. })));
         assert!(matches!(
             p.apply_assignments(["svm_c"]),
             Err(ParamError::NotAnAssignment(_))

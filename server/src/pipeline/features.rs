@@ -10,12 +10,7 @@ pub struct FeatureScratch {}
 
 /// Computes the 38 features of every patch of `image` on `grid`, patch-major:
 /// `out[(py * grid.patches_x + px) * 38 + k]`. `out` is cleared and refilled.
-pub fn extract_features(
-    image: Rgb8<'_>,
-    grid: PatchGrid,
-    scratch: &mut FeatureScratch,
-    out: &mut Vec<f32>,
-) {
+pub fn extract_features(image: Rgb8<'_>, grid: PatchGrid, scratch: &mut FeatureScratch, out: &mut Vec<f32>) {
     let _ = (image, grid, scratch, out);
     todo!("features helper")
 }

@@ -135,8 +135,8 @@ pub fn vertical_row<const MODE: u8>(
 }
 
 /// Runs the left-to-right and then the right-to-left path over one row, each step adding
-/// into `row.sum` ([`ADD`]); `line` is scratch for two pixels' costs.
-pub fn horizontal_row(isa: Isa, row: PathRow, line: &mut [Vec<u8>; 2]) {
+/// into `row.sum` ([`ADD`]); `line` is scratch for two pixels' costs per direction.
+pub fn horizontal_row(isa: Isa, row: PathRow, line: &mut [Vec<u8>; 4]) {
     match isa {
         #[cfg(target_arch = "x86_64")]
         Isa::Avx512 if row.d_max.is_multiple_of(64) => {
@@ -203,22 +203,29 @@ fn vertical_body<const MODE: u8>(
 #[inline(always)]
 fn horizontal_body(
     row: PathRow,
-    line: &mut [Vec<u8>; 2],
+    line: &mut [Vec<u8>; 4],
     step: impl Fn(&[u8], u8, &[u8], u8, u8, &mut [u8], &mut [u16], &[u8]) -> u8,
 ) {
     let d = row.d_max;
     let width = row.grey.len();
-    for forward in [true, false] {
-        let mut prev_min = None;
-        for i in 0..width {
-            let (x, before) = if forward {
-                (i, i.wrapping_sub(1))
-            } else {
-                (width - 1 - i, width - i)
-            };
+    // Each step waits for the previous pixel's costs, so the two directions are interleaved:
+    // two independent dependency chains keep the core busy. The sums are exact integers,
+    // so the order of the additions does not change them.
+    let [fa, fb, ba, bb] = line;
+    let (mut forward_min, mut backward_min) = (None, None);
+    for i in 0..width {
+        for (x, before, prev_min, a, b) in [
+            (i, i.wrapping_sub(1), &mut forward_min, &mut *fa, &mut *fb),
+            (
+                width - 1 - i,
+                width - i,
+                &mut backward_min,
+                &mut *ba,
+                &mut *bb,
+            ),
+        ] {
             let cell = x * d..(x + 1) * d;
-            let [a, b] = line;
-            let (from, min, p2) = match prev_min {
+            let (from, min, p2) = match *prev_min {
                 Some(m) => (
                     &a[..],
                     m,
@@ -226,7 +233,7 @@ fn horizontal_body(
                 ),
                 None => (row.zeros, 0, 0),
             };
-            let m = step(
+            *prev_min = Some(step(
                 from,
                 min,
                 &row.cost[cell.clone()],
@@ -235,8 +242,7 @@ fn horizontal_body(
                 b,
                 &mut row.sum[cell],
                 &[],
-            );
-            prev_min = Some(m);
+            ));
             std::mem::swap(a, b);
         }
     }
@@ -326,7 +332,7 @@ mod avx2 {
     /// # Safety
     /// The CPU must support this module's features.
     #[target_feature(enable = "avx2,sse4.1")]
-    pub unsafe fn horizontal_row(row: PathRow, line: &mut [Vec<u8>; 2]) {
+    pub unsafe fn horizontal_row(row: PathRow, line: &mut [Vec<u8>; 4]) {
         // Safety (of each step): this function has the step's target features.
         super::horizontal_body(row, line, |a, b, c, d, e, f, g, h| unsafe {
             step::<ADD>(a, b, c, d, e, f, g, h)
@@ -448,7 +454,7 @@ mod avx512 {
     /// # Safety
     /// The CPU must support this module's features.
     #[target_feature(enable = "avx512f,avx512bw,avx512vbmi,avx2,sse4.1")]
-    pub unsafe fn horizontal_row(row: PathRow, line: &mut [Vec<u8>; 2]) {
+    pub unsafe fn horizontal_row(row: PathRow, line: &mut [Vec<u8>; 4]) {
         // Safety (of each step): this function has the step's target features.
         super::horizontal_body(row, line, |a, b, c, d, e, f, g, h| unsafe {
             step::<ADD>(a, b, c, d, e, f, g, h)

@@ -339,7 +339,7 @@ struct BandWorker {
     cost: Vec<u8>,
     zeros: Vec<u8>,
     paths: [PathRows; 3],
-    line: [Vec<u8>; 2],
+    line: [Vec<u8>; 4],
     volume: Vec<u16>,
     volume_costs: Vec<u8>,
     sum: Vec<u16>,
