@@ -18,14 +18,13 @@ Speed: single thread, median of --runs runs of the matcher alone (farsight times
 640x480 (KITTI 000000_10 resized) with 64 and 128 disparities and 1242x375 with 128.
 The machine may be shared: read the ratios, not the absolute times. On a loaded machine wall
 time mostly measures the scheduler, so CPU time is printed too: OpenCV's per call
-(time.thread_time, median), farsight's as the child CPU time of a `--repeat N+1` run minus
-that of a `--repeat 1` run, divided by N (a mean; it includes no I/O).
+(time.thread_time, median), farsight's the matcher thread's CPU time per run (median,
+`median_cpu_ms` of the CLI's JSON, read from Linux's /proc/thread-self/schedstat).
 """
 
 import argparse
 import json
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -71,19 +70,6 @@ def farsight(binary, left_path, right_path, max_disp, repeat=1, threads=1):
     disp = png / 256.0
     disp[png == 0] = np.nan
     return disp, timing
-
-
-def child_cpu_ms(fn):
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    result = fn()
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return result, 1e3 * ((after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime))
-
-
-def farsight_cpu_ms(binary, lp, rp, max_disp, runs):
-    _, once = child_cpu_ms(lambda: farsight(binary, lp, rp, max_disp, repeat=1))
-    _, many = child_cpu_ms(lambda: farsight(binary, lp, rp, max_disp, repeat=runs + 1))
-    return (many - once) / runs
 
 
 def scores(disp, gt, valid, max_disp):
@@ -139,7 +125,7 @@ def speed(binary, runs):
             cv_ms, cv_cpu = float(np.median(times)), float(np.median(cpu))
             _, t1 = farsight(binary, lp, rp, max_disp, repeat=runs, threads=1)
             _, t2 = farsight(binary, lp, rp, max_disp, repeat=runs, threads=2)
-            fs_cpu = farsight_cpu_ms(binary, lp, rp, max_disp, runs)
+            fs_cpu = t1["median_cpu_ms"]
             fs1, fs2 = t1["median_ms"], t2["median_ms"]
             print(f"| {w}x{h} | {max_disp} | {cv_ms:.1f} | {fs1:.1f} | {fs2:.1f} | {fs1 / cv_ms:.2f}x | {fs1 / fs2:.2f}x "
                   f"| {cv_cpu:.1f} | {fs_cpu:.1f} | {fs_cpu / cv_cpu:.2f}x |")

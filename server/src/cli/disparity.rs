@@ -24,7 +24,8 @@ pub struct DisparityArgs {
     /// parameter).
     #[arg(long = "max-disp")]
     pub max_disp: Option<u32>,
-    /// Print timing and density as JSON on standard output.
+    /// Print timing and density as JSON on standard output (`median_cpu_ms`: the matcher's
+    /// thread CPU time, with one thread on Linux).
     #[arg(long)]
     pub json: bool,
     /// Run the matcher this many times and report the median time.
@@ -74,11 +75,23 @@ pub fn run(args: &DisparityArgs) -> anyhow::Result<()> {
         .context("starting threads")?;
     let mut disparity = Vec::new();
     let mut times_ms = Vec::with_capacity(args.repeat as usize);
+    let mut cpu_ms = Vec::with_capacity(args.repeat as usize);
     for _ in 0..args.repeat {
         let start = Instant::now();
-        pool.install(|| matcher.compute(&sgm, &left, &right, width, height, &mut disparity))?;
+        // Timed on the pool thread that runs the matcher (the only one with one thread).
+        let cpu = pool.install(|| {
+            let before = thread_cpu_ns();
+            matcher.compute(&sgm, &left, &right, width, height, &mut disparity)?;
+            anyhow::Ok(
+                before
+                    .zip(thread_cpu_ns())
+                    .map(|(b, a)| (a - b) as f64 / 1e6),
+            )
+        })?;
         times_ms.push(start.elapsed().as_secs_f64() * 1e3);
+        cpu_ms.extend(cpu);
     }
+    cpu_ms.sort_by(f64::total_cmp);
     times_ms.sort_by(f64::total_cmp);
 
     // The PNG's 0 means invalid, so a valid zero disparity (a point at infinity) is written
@@ -102,12 +115,21 @@ pub fn run(args: &DisparityArgs) -> anyhow::Result<()> {
             "runs": args.repeat,
             "median_ms": times_ms[times_ms.len() / 2],
             "min_ms": times_ms[0],
+            "median_cpu_ms": (threads == 1).then(|| cpu_ms.get(cpu_ms.len() / 2)).flatten(),
             "density": valid as f64 / disparity.len() as f64,
             "buffer_bytes": matcher.buffer_bytes(),
         });
         println!("{report}");
     }
     Ok(())
+}
+
+/// CPU time of the calling thread in nanoseconds, from Linux's `/proc/thread-self/schedstat`
+/// (None elsewhere). On a shared machine this is a steadier speed measure than wall time;
+/// std has no thread CPU clock and one number does not justify a `libc` dependency.
+fn thread_cpu_ns() -> Option<u64> {
+    let stat = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    stat.split_whitespace().next()?.parse().ok()
 }
 
 /// An image file as 8-bit grey.
