@@ -19,7 +19,8 @@ Speed: single thread, median of --runs runs of the matcher alone (farsight times
 The machine may be shared: read the ratios, not the absolute times. On a loaded machine wall
 time mostly measures the scheduler, so CPU time is printed too: OpenCV's per call
 (time.thread_time, median), farsight's the matcher thread's CPU time per run (median,
-`median_cpu_ms` of the CLI's JSON, read from Linux's /proc/thread-self/schedstat).
+`median_cpu_ms` of the CLI's JSON, read from Linux's /proc/thread-self/schedstat), with the
+best kernels this CPU has and with AVX2 ones (for CPUs without AVX-512).
 """
 
 import argparse
@@ -59,11 +60,11 @@ def opencv_sgbm(left, right, max_disp):
     return raw
 
 
-def farsight(binary, left_path, right_path, max_disp, repeat=1, threads=1):
+def farsight(binary, left_path, right_path, max_disp, repeat=1, threads=1, kernels="best"):
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "disp.png")
         cmd = [binary, "disparity", left_path, right_path, "--max-disp", str(max_disp), "-o", out,
-               "--json", "--repeat", str(repeat), "--threads", str(threads)]
+               "--json", "--repeat", str(repeat), "--threads", str(threads), "--kernels", kernels]
         proc = subprocess.run(cmd, check=True, capture_output=True, text=True)
         timing = json.loads(proc.stdout)
         png = cv2.imread(out, cv2.IMREAD_UNCHANGED).astype(np.float32)
@@ -103,8 +104,8 @@ def quality(binary):
 def speed(binary, runs):
     print(f"## Speed (single thread, median of {runs} runs, ms)\n")
     print("| size | max disp | OpenCV 3WAY grey | farsight | farsight 2 threads | ratio 1 thread | speed-up 2 threads "
-          "| OpenCV CPU | farsight CPU | CPU ratio |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "| OpenCV CPU | farsight CPU | CPU ratio | farsight AVX2 CPU | AVX2 CPU ratio |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     left = cv2.imread(os.path.join(FIX, "kitti2015/image_2/000000_10.png"), cv2.IMREAD_GRAYSCALE)
     right = cv2.imread(os.path.join(FIX, "kitti2015/image_3/000000_10.png"), cv2.IMREAD_GRAYSCALE)
     cases = [((640, 480), 64), ((640, 480), 128), ((1242, 375), 128)]
@@ -126,9 +127,11 @@ def speed(binary, runs):
             _, t1 = farsight(binary, lp, rp, max_disp, repeat=runs, threads=1)
             _, t2 = farsight(binary, lp, rp, max_disp, repeat=runs, threads=2)
             fs_cpu = t1["median_cpu_ms"]
+            _, ta = farsight(binary, lp, rp, max_disp, repeat=runs, threads=1, kernels="avx2")
+            avx2_cpu = ta["median_cpu_ms"]
             fs1, fs2 = t1["median_ms"], t2["median_ms"]
             print(f"| {w}x{h} | {max_disp} | {cv_ms:.1f} | {fs1:.1f} | {fs2:.1f} | {fs1 / cv_ms:.2f}x | {fs1 / fs2:.2f}x "
-                  f"| {cv_cpu:.1f} | {fs_cpu:.1f} | {fs_cpu / cv_cpu:.2f}x |")
+                  f"| {cv_cpu:.1f} | {fs_cpu:.1f} | {fs_cpu / cv_cpu:.2f}x | {avx2_cpu:.1f} | {avx2_cpu / cv_cpu:.2f}x |")
     print()
 
 

@@ -34,12 +34,23 @@ pub struct DisparityArgs {
     /// Threads (bands); 0 = every core.
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
-    /// Use the scalar reference kernels instead of SIMD.
-    #[arg(long)]
-    pub scalar: bool,
+    /// Kernels: the best this CPU has, AVX2 at most, or the scalar reference.
+    #[arg(long, value_enum, default_value_t = Kernels::Best)]
+    pub kernels: Kernels,
     /// Matcher parameters (`--set sgm_p2=96` ...).
     #[command(flatten)]
     pub params: ParamArgs,
+}
+
+/// The `--kernels` choices.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Kernels {
+    /// The fastest set the CPU supports.
+    Best,
+    /// AVX2 even where AVX-512 is available.
+    Avx2,
+    /// The plain scalar reference.
+    Scalar,
 }
 
 /// Reads both images, matches them and writes the disparity PNG.
@@ -58,10 +69,10 @@ pub fn run(args: &DisparityArgs) -> anyhow::Result<()> {
         args.left.display()
     );
 
-    let mut matcher = SgmMatcher::with_isa(if args.scalar {
-        Isa::Scalar
-    } else {
-        Isa::detect()
+    let mut matcher = SgmMatcher::with_isa(match args.kernels {
+        Kernels::Best => Isa::detect(),
+        Kernels::Avx2 => Isa::Avx2,
+        Kernels::Scalar => Isa::Scalar,
     });
     let threads = if args.threads == 0 {
         std::thread::available_parallelism().map_or(1, |n| n.get())
@@ -160,7 +171,7 @@ mod tests {
             json: false,
             repeat: 1,
             threads: 1,
-            scalar: false,
+            kernels: Kernels::Best,
             params: ParamArgs::default(),
         }
     }
