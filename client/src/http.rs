@@ -220,7 +220,10 @@ mod tests {
 
     #[test]
     fn urls_are_checked_and_trimmed() {
-        assert!(matches!(HttpClient::new("not a url"), Err(HttpError::BadUrl(_))));
+        assert!(matches!(
+            HttpClient::new("not a url"),
+            Err(HttpError::BadUrl(_))
+        ));
         let client = HttpClient::new("http://127.0.0.1:8080/").unwrap();
         assert_eq!(client.base, "http://127.0.0.1:8080");
     }

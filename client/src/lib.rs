@@ -23,8 +23,8 @@
 #![deny(missing_docs)]
 
 pub mod datasets;
+pub mod http;
 pub mod metrics;
 pub mod replay;
 pub mod report;
-pub mod http;
 pub mod zenoh;

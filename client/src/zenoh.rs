@@ -137,7 +137,10 @@ impl ZenohClient {
     /// `farsight/<vehicle>/traversability` (see [`ZenohClient::subscribe`]).
     pub async fn publish(&self, frame: &Frame) -> Result<(), ZenohError> {
         self.session
-            .put(format!("farsight/{}/frame", frame.vehicle), Self::encode(frame)?)
+            .put(
+                format!("farsight/{}/frame", frame.vehicle),
+                Self::encode(frame)?,
+            )
             .encoding(Encoding::APPLICATION_CBOR)
             .await
             .map_err(session_error)
@@ -164,7 +167,9 @@ impl ZenohClient {
         loop {
             attempts += 1;
             match self.query_once(&key, payload.clone()).await {
-                Err(ZenohError::Api { code, .. }) if code == "overloaded" && attempts <= self.retries => {
+                Err(ZenohError::Api { code, .. })
+                    if code == "overloaded" && attempts <= self.retries =>
+                {
                     tokio::time::sleep(Duration::from_millis(200 * attempts as u64)).await;
                 }
                 Err(ZenohError::Api { code, .. }) if code == "overloaded" => {
@@ -184,10 +189,11 @@ impl ZenohClient {
             .timeout(self.timeout)
             .await
             .map_err(session_error)?;
-        let reply = tokio::time::timeout(self.timeout + Duration::from_secs(1), replies.recv_async())
-            .await
-            .map_err(|_| ZenohError::Timeout(self.timeout))?
-            .map_err(|_| ZenohError::Timeout(self.timeout))?;
+        let reply =
+            tokio::time::timeout(self.timeout + Duration::from_secs(1), replies.recv_async())
+                .await
+                .map_err(|_| ZenohError::Timeout(self.timeout))?
+                .map_err(|_| ZenohError::Timeout(self.timeout))?;
         match reply.into_result() {
             Ok(sample) => decode_result(&sample),
             Err(error) => {

@@ -70,10 +70,20 @@ impl std::str::FromStr for ZenohMode {
 pub struct ZenohArgs {
     /// A zenoh configuration file (JSON5): any zenoh setting, e.g. TLS, user/password,
     /// access control. The flags below are applied on top of it.
-    #[arg(id = "zenoh_config", long = "zenoh-config", env = "FARSIGHT_ZENOH_CONFIG", value_name = "FILE")]
+    #[arg(
+        id = "zenoh_config",
+        long = "zenoh-config",
+        env = "FARSIGHT_ZENOH_CONFIG",
+        value_name = "FILE"
+    )]
     pub config_file: Option<PathBuf>,
     /// Session mode: peer, client or router.
-    #[arg(id = "zenoh_mode", long = "zenoh-mode", env = "FARSIGHT_ZENOH_MODE", value_name = "MODE")]
+    #[arg(
+        id = "zenoh_mode",
+        long = "zenoh-mode",
+        env = "FARSIGHT_ZENOH_MODE",
+        value_name = "MODE"
+    )]
     pub mode: Option<ZenohMode>,
     /// Endpoint to connect to, e.g. a router's `tcp/127.0.0.1:7447` (repeatable,
     /// comma-separated in the environment).
@@ -96,7 +106,11 @@ pub struct ZenohArgs {
     pub listen: Vec<String>,
     /// Turn on multicast and gossip scouting (off by default: no traffic beyond the
     /// named endpoints).
-    #[arg(id = "zenoh_scouting", long = "zenoh-scouting", env = "FARSIGHT_ZENOH_SCOUTING")]
+    #[arg(
+        id = "zenoh_scouting",
+        long = "zenoh-scouting",
+        env = "FARSIGHT_ZENOH_SCOUTING"
+    )]
     pub scouting: bool,
     /// Set any zenoh setting: `KEY=JSON5`, e.g. `transport/unicast/max_links=2`
     /// (repeatable; applied last).
@@ -165,7 +179,11 @@ pub fn build_config(
         insert(&mut config, "mode", format!("\"{}\"", mode.as_str()))?;
     }
     if !args.connect.is_empty() {
-        insert(&mut config, "connect/endpoints", json_strings(&args.connect))?;
+        insert(
+            &mut config,
+            "connect/endpoints",
+            json_strings(&args.connect),
+        )?;
     }
     let listen: Vec<String> = if !args.listen.is_empty() {
         args.listen.clone()
@@ -206,7 +224,10 @@ mod tests {
         )
         .unwrap();
         assert_eq!(json(&config, "mode"), "\"peer\"");
-        assert_eq!(json(&config, "listen/endpoints"), "[\"tcp/127.0.0.1:7447\"]");
+        assert_eq!(
+            json(&config, "listen/endpoints"),
+            "[\"tcp/127.0.0.1:7447\"]"
+        );
         assert_eq!(json(&config, "scouting/multicast/enabled"), "false");
         assert_eq!(json(&config, "scouting/gossip/enabled"), "false");
     }
@@ -222,7 +243,10 @@ mod tests {
         };
         let config = build_config(&args, ZenohMode::Peer, &[]).unwrap();
         assert_eq!(json(&config, "mode"), "\"client\"");
-        assert_eq!(json(&config, "connect/endpoints"), "[\"tcp/127.0.0.1:17447\"]");
+        assert_eq!(
+            json(&config, "connect/endpoints"),
+            "[\"tcp/127.0.0.1:17447\"]"
+        );
         assert_eq!(json(&config, "scouting/multicast/enabled"), "true");
         assert_eq!(json(&config, "scouting/gossip/enabled"), "false");
     }
@@ -257,7 +281,8 @@ mod tests {
 
     #[test]
     fn a_config_file_keeps_its_endpoints_but_not_its_scouting() {
-        let path = std::env::temp_dir().join(format!("farsight-zenoh-{}.json5", std::process::id()));
+        let path =
+            std::env::temp_dir().join(format!("farsight-zenoh-{}.json5", std::process::id()));
         std::fs::write(
             &path,
             r#"{ mode: "router", listen: { endpoints: ["tcp/127.0.0.1:27447"] },
@@ -271,7 +296,10 @@ mod tests {
         let config = build_config(&args, ZenohMode::Peer, &["tcp/127.0.0.1:7447"]).unwrap();
         std::fs::remove_file(&path).unwrap();
         assert_eq!(json(&config, "mode"), "\"router\"");
-        assert_eq!(json(&config, "listen/endpoints"), "[\"tcp/127.0.0.1:27447\"]");
+        assert_eq!(
+            json(&config, "listen/endpoints"),
+            "[\"tcp/127.0.0.1:27447\"]"
+        );
         assert_eq!(json(&config, "scouting/multicast/enabled"), "false");
     }
 }

@@ -11,7 +11,12 @@ use clap::{Parser, Subcommand};
 
 /// Far-field traversability from stereo, one self-supervised learning cycle per frame.
 #[derive(Parser)]
-#[command(name = "farsight-server", version, about, args_conflicts_with_subcommands = true)]
+#[command(
+    name = "farsight-server",
+    version,
+    about,
+    args_conflicts_with_subcommands = true
+)]
 struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
@@ -26,6 +31,8 @@ enum Command {
     Serve(cli::serve::ServeArgs),
     /// Run one learning cycle on an image and its disparity map.
     RunFrame(cli::run_frame::RunFrameArgs),
+    /// Compute the disparity of a rectified stereo pair (16-bit PNG, value = disparity x 256).
+    Disparity(cli::disparity::DisparityArgs),
 }
 
 fn main() -> ExitCode {
@@ -33,6 +40,7 @@ fn main() -> ExitCode {
     let outcome = match cli.command {
         Some(Command::Serve(args)) => cli::serve::run(args),
         Some(Command::RunFrame(args)) => cli::run_frame::run(&args),
+        Some(Command::Disparity(args)) => cli::disparity::run(&args),
         None => cli::serve::run(cli.serve),
     };
     match outcome {

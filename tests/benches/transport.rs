@@ -40,7 +40,11 @@ async fn overhead() {
     let server = start(1).await;
     let frame = png_frame("bench", 1, 640, 480);
     let http = farsight_client::http::HttpClient::new(&server.url()).expect("url");
-    let zenoh = zenoh_client(server.zenoh_endpoint.as_deref().expect("zenoh"), Duration::from_secs(60)).await;
+    let zenoh = zenoh_client(
+        server.zenoh_endpoint.as_deref().expect("zenoh"),
+        Duration::from_secs(60),
+    )
+    .await;
     for _ in 0..3 {
         http.process(&frame).await.expect("warm-up over HTTP");
         zenoh.process(&frame).await.expect("warm-up over Zenoh");

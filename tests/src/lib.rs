@@ -54,15 +54,18 @@ pub fn scene(width: usize, height: usize) -> (Vec<u8>, Vec<f32>) {
     let mut disparity = Vec::with_capacity(width * height);
     for y in 0..height {
         for x in 0..width {
-            let noise = ((x as u32).wrapping_mul(73_856_093) ^ (y as u32).wrapping_mul(19_349_663))
-                % 29;
+            let noise =
+                ((x as u32).wrapping_mul(73_856_093) ^ (y as u32).wrapping_mul(19_349_663)) % 29;
             let noise = noise as u8;
             let in_box = (box_x0..box_x1).contains(&x) && (box_y0..box_y1).contains(&y);
             let (pixel, d) = if in_box {
                 let stripe = if (x / 4) % 2 == 0 { 30 } else { 0 };
                 ([40 + noise, 110 + stripe + noise, 40], box_disparity)
             } else if (y as f32) > horizon {
-                ([150 + noise, 120 + noise, 80 + noise / 2], slope * (y as f32 - horizon))
+                (
+                    [150 + noise, 120 + noise, 80 + noise / 2],
+                    slope * (y as f32 - horizon),
+                )
             } else {
                 ([120, 170, 230 + noise / 4], f32::NAN)
             };

@@ -26,7 +26,10 @@ fn multipart_form(frame: &farsight_proto::Frame) -> Form {
         FrameImages::Disparity { image, disparity } => {
             form = form
                 .part("image", Part::bytes(file(image)).file_name("image.png"))
-                .part("disparity", Part::bytes(file(disparity)).file_name("disp.png"));
+                .part(
+                    "disparity",
+                    Part::bytes(file(disparity)).file_name("disp.png"),
+                );
         }
         FrameImages::Stereo { left, right } => {
             form = form
@@ -98,19 +101,65 @@ async fn each_bad_input_gets_its_status_and_code() {
         *disparity = png_frame("ugv1", 1, W / 2, H).images_disparity();
     }
     let mut bad_param = raw_frame("ugv1", 1, W, H);
-    bad_param.overrides.insert("svm_c".into(), ParamValue::Float(-1.0));
+    bad_param
+        .overrides
+        .insert("svm_c".into(), ParamValue::Float(-1.0));
     let mut broken_png = raw_frame("ugv1", 1, W, H);
     if let FrameImages::Disparity { image, .. } = &mut broken_png.images {
-        *image = ImageData::Png { data: b"\x89PNG\r\n\x1a\n-not-really".to_vec() };
+        *image = ImageData::Png {
+            data: b"\x89PNG\r\n\x1a\n-not-really".to_vec(),
+        };
     }
     let cases = [
-        Case { name: "garbage CBOR", content_type: "application/cbor", body: b"\xff\xfe".to_vec(), status: 400, code: "undecodable" },
-        Case { name: "broken PNG", content_type: "application/cbor", body: cbor(&broken_png), status: 400, code: "undecodable" },
-        Case { name: "text body", content_type: "text/plain", body: b"hello".to_vec(), status: 415, code: "unsupported_media_type" },
-        Case { name: "body over the limit", content_type: "application/cbor", body: vec![0; 2 << 20], status: 413, code: "payload_too_large" },
-        Case { name: "image over the pixel limit", content_type: "application/cbor", body: cbor(&raw_frame("ugv1", 1, W + 10, H)), status: 413, code: "payload_too_large" },
-        Case { name: "mismatched sizes", content_type: "application/cbor", body: cbor(&mismatched), status: 422, code: "unprocessable" },
-        Case { name: "bad override", content_type: "application/cbor", body: cbor(&bad_param), status: 422, code: "unprocessable" },
+        Case {
+            name: "garbage CBOR",
+            content_type: "application/cbor",
+            body: b"\xff\xfe".to_vec(),
+            status: 400,
+            code: "undecodable",
+        },
+        Case {
+            name: "broken PNG",
+            content_type: "application/cbor",
+            body: cbor(&broken_png),
+            status: 400,
+            code: "undecodable",
+        },
+        Case {
+            name: "text body",
+            content_type: "text/plain",
+            body: b"hello".to_vec(),
+            status: 415,
+            code: "unsupported_media_type",
+        },
+        Case {
+            name: "body over the limit",
+            content_type: "application/cbor",
+            body: vec![0; 2 << 20],
+            status: 413,
+            code: "payload_too_large",
+        },
+        Case {
+            name: "image over the pixel limit",
+            content_type: "application/cbor",
+            body: cbor(&raw_frame("ugv1", 1, W + 10, H)),
+            status: 413,
+            code: "payload_too_large",
+        },
+        Case {
+            name: "mismatched sizes",
+            content_type: "application/cbor",
+            body: cbor(&mismatched),
+            status: 422,
+            code: "unprocessable",
+        },
+        Case {
+            name: "bad override",
+            content_type: "application/cbor",
+            body: cbor(&bad_param),
+            status: 422,
+            code: "unprocessable",
+        },
     ];
     let http = reqwest::Client::new();
     for case in cases {
@@ -126,36 +175,83 @@ async fn each_bad_input_gets_its_status_and_code() {
         assert_eq!(answer.status().as_u16(), case.status, "{}", case.name);
         let body: serde_json::Value = answer.json().await.unwrap();
         assert_eq!(body["error"]["code"], case.code, "{}: {body}", case.name);
-        assert!(body["error"]["message"].as_str().is_some_and(|m| !m.is_empty()));
+        assert!(
+            body["error"]["message"]
+                .as_str()
+                .is_some_and(|m| !m.is_empty())
+        );
     }
 
     // Multipart: a missing part, an undecodable part.
     let meta = r#"{"camera": {"focal_px": 500, "baseline_m": 0.12}}"#;
     let image = png_frame("ugv1", 1, W, H).images_image();
     let forms = [
-        ("missing disparity", Form::new().text("meta", meta).part("image", Part::bytes(image.clone())), 422, "unprocessable"),
-        ("missing meta", Form::new().part("image", Part::bytes(image.clone())), 422, "unprocessable"),
-        ("not an image", Form::new().text("meta", meta).part("image", Part::bytes(image)).part("disparity", Part::bytes(b"hello".to_vec())), 400, "undecodable"),
-        ("bad meta", Form::new().text("meta", "{").part("left", Part::bytes(vec![1])), 400, "undecodable"),
+        (
+            "missing disparity",
+            Form::new()
+                .text("meta", meta)
+                .part("image", Part::bytes(image.clone())),
+            422,
+            "unprocessable",
+        ),
+        (
+            "missing meta",
+            Form::new().part("image", Part::bytes(image.clone())),
+            422,
+            "unprocessable",
+        ),
+        (
+            "not an image",
+            Form::new()
+                .text("meta", meta)
+                .part("image", Part::bytes(image))
+                .part("disparity", Part::bytes(b"hello".to_vec())),
+            400,
+            "undecodable",
+        ),
+        (
+            "bad meta",
+            Form::new()
+                .text("meta", "{")
+                .part("left", Part::bytes(vec![1])),
+            400,
+            "undecodable",
+        ),
     ];
     for (name, form, status, code) in forms {
-        let answer = within(name, http.post(format!("{}/v1/frames", server.url())).multipart(form).send())
-            .await
-            .unwrap();
+        let answer = within(
+            name,
+            http.post(format!("{}/v1/frames", server.url()))
+                .multipart(form)
+                .send(),
+        )
+        .await
+        .unwrap();
         assert_eq!(answer.status().as_u16(), status, "{name}");
         let body: serde_json::Value = answer.json().await.unwrap();
         assert_eq!(body["error"]["code"], code, "{name}: {body}");
     }
 
-    let missing = within("404", http.get(format!("{}/v2/nothing", server.url())).send()).await.unwrap();
+    let missing = within(
+        "404",
+        http.get(format!("{}/v2/nothing", server.url())).send(),
+    )
+    .await
+    .unwrap();
     assert_eq!(missing.status(), 404);
-    let metrics = within("metrics", http.get(format!("{}/metrics", server.url())).send())
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
-    assert!(metrics.contains("farsight_errors_total{transport=\"http\",code=\"payload_too_large\"} 2"), "{metrics}");
+    let metrics = within(
+        "metrics",
+        http.get(format!("{}/metrics", server.url())).send(),
+    )
+    .await
+    .unwrap()
+    .text()
+    .await
+    .unwrap();
+    assert!(
+        metrics.contains("farsight_errors_total{transport=\"http\",code=\"payload_too_large\"} 2"),
+        "{metrics}"
+    );
     server.shutdown().await;
 }
 
@@ -168,7 +264,10 @@ trait Parts {
 impl Parts for farsight_proto::Frame {
     fn images_image(&self) -> Vec<u8> {
         match &self.images {
-            FrameImages::Disparity { image: ImageData::Png { data }, .. } => data.clone(),
+            FrameImages::Disparity {
+                image: ImageData::Png { data },
+                ..
+            } => data.clone(),
             _ => panic!("a PNG disparity frame"),
         }
     }
@@ -205,11 +304,22 @@ async fn bearer_tokens_are_accepted_and_refused() {
         assert_eq!(answer.status().as_u16(), status, "{path} with {token:?}");
     }
     let refused = HttpClient::new(&server.url()).unwrap();
-    let err = within("no token", refused.process(&raw_frame("a", 1, 4, 4))).await.unwrap_err();
+    let err = within("no token", refused.process(&raw_frame("a", 1, 4, 4)))
+        .await
+        .unwrap_err();
     assert_eq!(err.code(), Some("unauthorized"));
     let accepted = HttpClient::new(&server.url()).unwrap().with_token("s3cret");
-    assert_eq!(within("token", accepted.params()).await.unwrap(), Params::default());
-    assert_eq!(within("token frame", accepted.process(&raw_frame("a", 1, 4, 4))).await.unwrap().seq, 1);
+    assert_eq!(
+        within("token", accepted.params()).await.unwrap(),
+        Params::default()
+    );
+    assert_eq!(
+        within("token frame", accepted.process(&raw_frame("a", 1, 4, 4)))
+            .await
+            .unwrap()
+            .seq,
+        1
+    );
     server.shutdown().await;
 }
 
@@ -252,7 +362,11 @@ async fn a_flood_on_a_queue_of_one_gets_503_with_retry_after() {
         async move { client.process(&raw_frame("a", i, 4, 4)).await }
     });
     let outcomes = within("flood without retries", futures_join_all(clients)).await;
-    assert!(outcomes.iter().any(|o| matches!(o, Err(HttpError::Overloaded { attempts: 1 }))));
+    assert!(
+        outcomes
+            .iter()
+            .any(|o| matches!(o, Err(HttpError::Overloaded { attempts: 1 })))
+    );
     let patient = HttpClient::new(&server.url())
         .unwrap()
         .with_retries(20)
@@ -284,11 +398,25 @@ where
 async fn a_panicking_frame_is_a_500_and_the_server_keeps_serving() {
     let server = start_with(test_config(1), fake_processor(Duration::ZERO), None).await;
     let client = HttpClient::new(&server.url()).unwrap();
-    let err = within("panic", client.process(&raw_frame("a", 666, 4, 4))).await.unwrap_err();
-    assert!(matches!(&err, HttpError::Api { status: 500, code, .. } if code == "internal"), "{err}");
-    let ok = within("after panic", client.process(&raw_frame("a", 7, 4, 4))).await.unwrap();
+    let err = within("panic", client.process(&raw_frame("a", 666, 4, 4)))
+        .await
+        .unwrap_err();
+    assert!(
+        matches!(&err, HttpError::Api { status: 500, code, .. } if code == "internal"),
+        "{err}"
+    );
+    let ok = within("after panic", client.process(&raw_frame("a", 7, 4, 4)))
+        .await
+        .unwrap();
     assert_eq!(ok.seq, 7);
-    assert!(server.service.state().metrics.render(0, 0, 1).contains("farsight_panics_total 1"));
+    assert!(
+        server
+            .service
+            .state()
+            .metrics
+            .render(0, 0, 1)
+            .contains("farsight_panics_total 1")
+    );
     server.shutdown().await;
 }
 
@@ -297,30 +425,61 @@ async fn probes_params_openapi_and_metrics() {
     let server = start_with(test_config(1), fake_processor(Duration::ZERO), None).await;
     let http = reqwest::Client::new();
     let get = |path: &str| http.get(format!("{}{path}", server.url())).send();
-    assert_eq!(within("healthz", get("/healthz")).await.unwrap().status(), 200);
-    assert_eq!(within("readyz", get("/readyz")).await.unwrap().status(), 200);
-    let params: Params = within("params", get("/v1/params")).await.unwrap().json().await.unwrap();
+    assert_eq!(
+        within("healthz", get("/healthz")).await.unwrap().status(),
+        200
+    );
+    assert_eq!(
+        within("readyz", get("/readyz")).await.unwrap().status(),
+        200
+    );
+    let params: Params = within("params", get("/v1/params"))
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     assert_eq!(params, Params::default());
-    let openapi: serde_json::Value = within("openapi", get("/v1/openapi.json")).await.unwrap().json().await.unwrap();
+    let openapi: serde_json::Value = within("openapi", get("/v1/openapi.json"))
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     assert_eq!(openapi["openapi"], "3.1.0");
     assert!(openapi["paths"]["/v1/frames"]["post"]["responses"]["413"].is_object());
     let client = HttpClient::new(&server.url()).unwrap();
-    within("one frame", client.process(&raw_frame("a", 1, 4, 4))).await.unwrap();
-    let metrics = within("metrics", get("/metrics")).await.unwrap().text().await.unwrap();
+    within("one frame", client.process(&raw_frame("a", 1, 4, 4)))
+        .await
+        .unwrap();
+    let metrics = within("metrics", get("/metrics"))
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
     for line in [
         "farsight_frames_total{transport=\"http\"} 1",
         "farsight_queue_depth 0",
         "farsight_stage_duration_seconds_count{stage=\"queue\"} 1",
         "farsight_request_duration_seconds_count{transport=\"http\"} 1",
     ] {
-        assert!(metrics.lines().any(|l| l == line), "missing `{line}` in\n{metrics}");
+        assert!(
+            metrics.lines().any(|l| l == line),
+            "missing `{line}` in\n{metrics}"
+        );
     }
     server.shutdown().await;
 }
 
 #[tokio::test(flavor = "multi_thread")]
 async fn graceful_shutdown_finishes_frames_in_flight() {
-    let server = start_with(test_config(1), fake_processor(Duration::from_millis(500)), None).await;
+    let server = start_with(
+        test_config(1),
+        fake_processor(Duration::from_millis(500)),
+        None,
+    )
+    .await;
     let url = server.url();
     let client = HttpClient::new(&url).unwrap();
     let in_flight = tokio::spawn(async move { client.process(&raw_frame("a", 5, 4, 4)).await });
@@ -332,8 +491,16 @@ async fn graceful_shutdown_finishes_frames_in_flight() {
     })
     .await;
     server.shutdown().await;
-    let answered = within("in-flight answer", in_flight).await.unwrap().unwrap();
+    let answered = within("in-flight answer", in_flight)
+        .await
+        .unwrap()
+        .unwrap();
     assert_eq!(answered.seq, 5);
-    let after = HttpClient::new(&url).unwrap().with_timeout(Duration::from_secs(2));
-    assert!(matches!(within("after shutdown", after.ready()).await, Err(HttpError::Transport(_))));
+    let after = HttpClient::new(&url)
+        .unwrap()
+        .with_timeout(Duration::from_secs(2));
+    assert!(matches!(
+        within("after shutdown", after.ready()).await,
+        Err(HttpError::Transport(_))
+    ));
 }

@@ -61,14 +61,36 @@ async fn query_errors_come_back_as_error_replies() {
     let mut wrong_vehicle = raw_frame("ugv2", 1, 4, 4);
     wrong_vehicle.vehicle = "someone-else".into();
     let cases: [(&str, &str, Vec<u8>, &str); 3] = [
-        ("garbage", "farsight/ugv1/process", b"\xff\xfe".to_vec(), "undecodable"),
-        ("vehicle mismatch", "farsight/ugv2/process", cbor(&wrong_vehicle), "unprocessable"),
-        ("over the pixel limit", "farsight/ugv1/process", cbor(&raw_frame("ugv1", 1, 20, 20)), "payload_too_large"),
+        (
+            "garbage",
+            "farsight/ugv1/process",
+            b"\xff\xfe".to_vec(),
+            "undecodable",
+        ),
+        (
+            "vehicle mismatch",
+            "farsight/ugv2/process",
+            cbor(&wrong_vehicle),
+            "unprocessable",
+        ),
+        (
+            "over the pixel limit",
+            "farsight/ugv1/process",
+            cbor(&raw_frame("ugv1", 1, 20, 20)),
+            "payload_too_large",
+        ),
     ];
     for (name, key, payload, code) in cases {
-        let replies = within(name, client.session().get(key).payload(payload).timeout(Duration::from_secs(20)))
-            .await
-            .unwrap();
+        let replies = within(
+            name,
+            client
+                .session()
+                .get(key)
+                .payload(payload)
+                .timeout(Duration::from_secs(20)),
+        )
+        .await
+        .unwrap();
         let reply = within(name, replies.recv_async()).await.unwrap();
         let error = reply.into_result().expect_err(name);
         let body: ErrorBody = ciborium::from_reader(error.payload().to_bytes().as_ref()).unwrap();
@@ -81,7 +103,12 @@ async fn query_errors_come_back_as_error_replies() {
 #[tokio::test(flavor = "multi_thread")]
 async fn pubsub_latest_frame_wins_and_results_count_the_skipped() {
     let (config, endpoint) = with_zenoh_listener(test_config(1));
-    let server = start_with(config, fake_processor(Duration::from_millis(400)), Some(endpoint.clone())).await;
+    let server = start_with(
+        config,
+        fake_processor(Duration::from_millis(400)),
+        Some(endpoint.clone()),
+    )
+    .await;
     let client = zenoh_client(&endpoint, Duration::from_secs(10)).await;
     let results = client.subscribe("ugv1").await.unwrap();
     first_result(&client, &results, &raw_frame("ugv1", 0, 4, 4)).await;
@@ -94,12 +121,18 @@ async fn pubsub_latest_frame_wins_and_results_count_the_skipped() {
         }
     })
     .await;
-    while tokio::time::timeout(Duration::from_millis(200), results.recv()).await.is_ok() {}
+    while tokio::time::timeout(Duration::from_millis(200), results.recv())
+        .await
+        .is_ok()
+    {}
     for seq in 1..=5 {
         client.publish(&raw_frame("ugv1", seq, 4, 4)).await.unwrap();
     }
     let mut got = Vec::new();
-    while got.last().is_none_or(|r: &farsight_proto::FrameResult| r.seq != 5) {
+    while got
+        .last()
+        .is_none_or(|r: &farsight_proto::FrameResult| r.seq != 5)
+    {
         got.push(within("flooded results", results.recv()).await.unwrap());
     }
     let processed = got.len() as u32;
@@ -107,7 +140,12 @@ async fn pubsub_latest_frame_wins_and_results_count_the_skipped() {
     assert_eq!(processed + skipped, 5, "{got:?}");
     assert!(skipped >= 1, "frames must have been superseded: {got:?}");
     let metrics = state.metrics.render(0, 0, 1);
-    assert!(metrics.contains(&format!("farsight_dropped_frames_total{{reason=\"superseded\"}} {skipped}")), "{metrics}");
+    assert!(
+        metrics.contains(&format!(
+            "farsight_dropped_frames_total{{reason=\"superseded\"}} {skipped}"
+        )),
+        "{metrics}"
+    );
     within("client close", client.close()).await.unwrap();
     server.shutdown().await;
 }
@@ -116,8 +154,15 @@ async fn pubsub_latest_frame_wins_and_results_count_the_skipped() {
 async fn queries_beyond_the_queue_are_refused_not_lost() {
     let (mut config, endpoint) = with_zenoh_listener(test_config(1));
     config.queue_capacity = 1;
-    let server = start_with(config, fake_processor(Duration::from_millis(300)), Some(endpoint.clone())).await;
-    let client = zenoh_client(&endpoint, Duration::from_secs(20)).await.with_retries(0);
+    let server = start_with(
+        config,
+        fake_processor(Duration::from_millis(300)),
+        Some(endpoint.clone()),
+    )
+    .await;
+    let client = zenoh_client(&endpoint, Duration::from_secs(20))
+        .await
+        .with_retries(0);
     let handles: Vec<_> = (0..5)
         .map(|seq| {
             let client = client.clone();
@@ -133,7 +178,10 @@ async fn queries_beyond_the_queue_are_refused_not_lost() {
             Err(e) => panic!("unexpected {e}"),
         }
     }
-    assert!(ok >= 1 && refused >= 1 && ok + refused == 5, "{ok} ok, {refused} refused");
+    assert!(
+        ok >= 1 && refused >= 1 && ok + refused == 5,
+        "{ok} ok, {refused} refused"
+    );
     within("client close", client.close()).await.unwrap();
     server.shutdown().await;
 }

@@ -3,6 +3,7 @@
 //! Parsing only validates; each subcommand's `run` does the work. OWNED BY THE LEAD
 //! (subcommand files by their owners: `disparity.rs` stereo, `serve.rs` service).
 
+pub mod disparity;
 pub mod run_frame;
 pub mod serve;
 

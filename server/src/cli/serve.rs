@@ -115,7 +115,10 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
         .context("starting the async runtime")?;
     runtime.block_on(async {
         let service = RunningService::start(config, pipeline_factory()).await?;
-        println!("farsight-server listening on http://{}", service.http_addr());
+        println!(
+            "farsight-server listening on http://{}",
+            service.http_addr()
+        );
         shutdown_signal().await;
         tracing::info!("shutdown requested");
         service.shutdown().await?;
@@ -136,15 +139,24 @@ mod tests {
     }
 
     fn resolve(args: &[&str]) -> anyhow::Result<ServiceConfig> {
-        let cli = Cli::try_parse_from(std::iter::once("farsight-server").chain(args.iter().copied()))?;
+        let cli =
+            Cli::try_parse_from(std::iter::once("farsight-server").chain(args.iter().copied()))?;
         cli.serve.resolve()
     }
 
     #[test]
     fn flags_reach_the_configuration() {
         let config = resolve(&[
-            "--http-addr", "127.0.0.1:0", "--workers", "2", "--queue-capacity", "1",
-            "--zenoh-connect", "tcp/127.0.0.1:17447", "--set", "labeling=basic",
+            "--http-addr",
+            "127.0.0.1:0",
+            "--workers",
+            "2",
+            "--queue-capacity",
+            "1",
+            "--zenoh-connect",
+            "tcp/127.0.0.1:17447",
+            "--set",
+            "labeling=basic",
         ])
         .unwrap();
         assert_eq!((config.workers, config.queue_capacity), (2, 1));
@@ -178,13 +190,19 @@ mod tests {
         )
         .unwrap();
         assert_eq!(built.get_json("mode").unwrap(), "\"client\"");
-        assert_eq!(built.get_json("scouting/multicast/enabled").unwrap(), "false");
+        assert_eq!(
+            built.get_json("scouting/multicast/enabled").unwrap(),
+            "false"
+        );
     }
 
     #[test]
     fn public_bind_without_token_is_refused() {
         let refused = resolve(&["--http-addr", "0.0.0.0:8080"]).unwrap_err();
-        assert!(refused.to_string().contains("--allow-unauthenticated"), "{refused}");
+        assert!(
+            refused.to_string().contains("--allow-unauthenticated"),
+            "{refused}"
+        );
         assert!(resolve(&["--http-addr", "0.0.0.0:8080", "--allow-unauthenticated"]).is_ok());
         assert!(resolve(&["--set", "svm_c=-1"]).is_err());
     }

@@ -36,7 +36,7 @@ use farsight_proto::{
 
 pub use buffers::{PatchGrid, Rgb8};
 
-use crate::stereo::{self, SgmMatcher, SgmParams};
+use crate::stereo::{self, SgmMatcher, SgmParams, StereoError};
 
 /// Why a frame could not be processed at all (a degenerate frame is not an error: it is
 /// an `Ok` result with status `degenerate`).
@@ -70,6 +70,9 @@ pub enum FrameError {
     /// The camera geometry is unusable (non-positive focal length or baseline).
     #[error("invalid camera: {0}")]
     Camera(String),
+    /// The stereo matcher refused the pair or its parameters.
+    #[error("stereo: {0}")]
+    Stereo(#[from] StereoError),
 }
 
 /// Everything the learning stages need, decoded.
@@ -135,7 +138,7 @@ impl Pipeline {
     pub fn with_max_pixels(max_pixels: u64) -> Self {
         Pipeline {
             max_pixels,
-            matcher: SgmMatcher::default(),
+            matcher: single_threaded_matcher(),
             grey_left: Vec::new(),
             grey_right: Vec::new(),
             disparity: Vec::new(),
@@ -181,13 +184,13 @@ impl Pipeline {
                 stereo::rgb_to_grey(&left.data, &mut self.grey_left);
                 stereo::rgb_to_grey(&right.data, &mut self.grey_right);
                 self.matcher.compute(
-                    &sgm_params(&params),
+                    &SgmParams::from_params(&params),
                     &self.grey_left,
                     &self.grey_right,
                     left.width,
                     left.height,
                     &mut self.disparity,
-                );
+                )?;
                 timings.stereo = ms_since(t);
                 left
             }
@@ -456,6 +459,14 @@ impl Pipeline {
     }
 }
 
+/// A matcher on the calling thread alone: the service runs one pipeline per core, so a
+/// frame never fans out across threads of its own.
+fn single_threaded_matcher() -> SgmMatcher {
+    let mut matcher = SgmMatcher::default();
+    matcher.set_threads(1);
+    matcher
+}
+
 /// Keeps at most `max` evenly spaced elements, in order.
 fn subsample_evenly<T: Copy>(items: &mut Vec<T>, max: usize) {
     let n = items.len();
@@ -484,20 +495,6 @@ fn same_size(
             got_width: width,
             got_height: height,
         })
-    }
-}
-
-/// The matcher's settings from the cycle's parameters.
-pub fn sgm_params(params: &Params) -> SgmParams {
-    SgmParams {
-        max_disparity: params.max_disparity as usize,
-        p1: params.sgm_p1,
-        p2: params.sgm_p2,
-        directions: params.sgm_directions as usize,
-        uniqueness: params.sgm_uniqueness,
-        lr_max_diff: params.sgm_lr_max_diff,
-        speckle_size: params.sgm_speckle_size as usize,
-        speckle_range: params.sgm_speckle_range,
     }
 }
 

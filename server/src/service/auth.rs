@@ -39,7 +39,9 @@ impl Tokens {
         let given = given.trim().as_bytes();
         self.0
             .iter()
-            .fold(subtle::Choice::from(0), |any, token| any | token.as_bytes().ct_eq(given))
+            .fold(subtle::Choice::from(0), |any, token| {
+                any | token.as_bytes().ct_eq(given)
+            })
             .into()
     }
 }

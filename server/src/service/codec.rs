@@ -61,7 +61,9 @@ fn image_file(part: &str, data: Vec<u8>) -> Result<ImageData, ApiError> {
     } else if data.starts_with(&[0xFF, 0xD8, 0xFF]) {
         Ok(ImageData::Jpeg { data })
     } else {
-        Err(undecodable(format!("part `{part}` is neither PNG nor JPEG")))
+        Err(undecodable(format!(
+            "part `{part}` is neither PNG nor JPEG"
+        )))
     }
 }
 
@@ -100,7 +102,12 @@ pub async fn frame_from_multipart(
     }
     let meta = meta.ok_or_else(|| unprocessable("missing part `meta`"))?;
     let mut take = |name| images.remove(name);
-    let images = match (take("left"), take("right"), take("image"), take("disparity")) {
+    let images = match (
+        take("left"),
+        take("right"),
+        take("image"),
+        take("disparity"),
+    ) {
         (Some(left), Some(right), None, None) => FrameImages::Stereo { left, right },
         (None, None, Some(image), Some(disparity)) => FrameImages::Disparity { image, disparity },
         _ => {
@@ -208,16 +215,27 @@ mod tests {
             disparity: pixels::disparity_f32_le(10, 10, &[1.0; 100]),
         };
         assert!(check_pixels(&frame, 100).is_ok());
-        assert_eq!(check_pixels(&frame, 99).unwrap_err().code, ErrorCode::PayloadTooLarge);
+        assert_eq!(
+            check_pixels(&frame, 99).unwrap_err().code,
+            ErrorCode::PayloadTooLarge
+        );
         frame.images = FrameImages::Disparity {
-            image: ImageData::Png { data: b"\x89PNG\r\n\x1a\nbroken".to_vec() },
+            image: ImageData::Png {
+                data: b"\x89PNG\r\n\x1a\nbroken".to_vec(),
+            },
             disparity: pixels::disparity_f32_le(1, 1, &[1.0]),
         };
-        assert_eq!(check_pixels(&frame, 100).unwrap_err().code, ErrorCode::Undecodable);
+        assert_eq!(
+            check_pixels(&frame, 100).unwrap_err().code,
+            ErrorCode::Undecodable
+        );
     }
 
     #[test]
     fn cbor_garbage_is_undecodable() {
-        assert_eq!(frame_from_cbor(b"\xff\x00").unwrap_err().code, ErrorCode::Undecodable);
+        assert_eq!(
+            frame_from_cbor(b"\xff\x00").unwrap_err().code,
+            ErrorCode::Undecodable
+        );
     }
 }

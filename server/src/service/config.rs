@@ -136,7 +136,9 @@ impl ConfigLayer {
         }
         let queue_capacity = self.queue_capacity.unwrap_or(4 * workers);
         if queue_capacity == 0 {
-            return Err(ConfigError::Invalid("queue_capacity must be at least 1".into()));
+            return Err(ConfigError::Invalid(
+                "queue_capacity must be at least 1".into(),
+            ));
         }
         let http_addr = match self.http_addr {
             Some(addr) => addr,
@@ -189,7 +191,8 @@ impl ConfigLayer {
                 .max_pixels
                 .unwrap_or(farsight_proto::pixels::DEFAULT_MAX_PIXELS),
             request_timeout: Duration::from_millis(
-                self.request_timeout_ms.unwrap_or(DEFAULT_REQUEST_TIMEOUT_MS),
+                self.request_timeout_ms
+                    .unwrap_or(DEFAULT_REQUEST_TIMEOUT_MS),
             ),
             api_token_file: self.api_token_file,
             api_tokens,
@@ -364,7 +367,10 @@ mod tests {
         assert_eq!(config.params.labeling, farsight_proto::Labeling::Basic);
         let zenoh = config.zenoh.unwrap();
         assert_eq!(zenoh.connect, ["tcp/127.0.0.1:17000"]);
-        assert!(zenoh.listen.is_empty(), "a connecting server listens only when told");
+        assert!(
+            zenoh.listen.is_empty(),
+            "a connecting server listens only when told"
+        );
     }
 
     #[test]
@@ -380,7 +386,10 @@ mod tests {
     #[test]
     fn unknown_keys_and_bad_values_are_refused() {
         let file = temp_file("bad.toml", "wokers = 3\n");
-        assert!(matches!(ConfigLayer::from_file(&file), Err(ConfigError::File { .. })));
+        assert!(matches!(
+            ConfigLayer::from_file(&file),
+            Err(ConfigError::File { .. })
+        ));
         std::fs::remove_file(&file).unwrap();
         let zero = ConfigLayer {
             workers: Some(0),
@@ -395,7 +404,10 @@ mod tests {
             http_addr: Some("0.0.0.0:8080".parse().unwrap()),
             ..ConfigLayer::default()
         };
-        assert!(matches!(public().resolve(), Err(ConfigError::Unauthenticated(_))));
+        assert!(matches!(
+            public().resolve(),
+            Err(ConfigError::Unauthenticated(_))
+        ));
         let opted_out = ConfigLayer {
             allow_unauthenticated: Some(true),
             ..public()

@@ -130,9 +130,10 @@ impl From<FrameError> for ApiError {
                 ..
             } => ErrorCode::PayloadTooLarge,
             FrameError::Image { .. } => ErrorCode::Undecodable,
-            FrameError::SizeMismatch { .. } | FrameError::Params(_) | FrameError::Camera(_) => {
-                ErrorCode::Unprocessable
-            }
+            FrameError::SizeMismatch { .. }
+            | FrameError::Params(_)
+            | FrameError::Camera(_)
+            | FrameError::Stereo(_) => ErrorCode::Unprocessable,
         };
         ApiError::new(code, e.to_string())
     }
@@ -187,7 +188,11 @@ mod tests {
             (FrameError::Camera("focal".into()), 422),
         ];
         for (error, status) in cases {
-            assert_eq!(ApiError::from(error.clone()).code.status().as_u16(), status, "{error}");
+            assert_eq!(
+                ApiError::from(error.clone()).code.status().as_u16(),
+                status,
+                "{error}"
+            );
         }
     }
 

@@ -80,7 +80,10 @@ async fn get_metrics(State(state): State<Arc<ServiceState>>) -> impl IntoRespons
         state.pool.workers(),
     );
     (
-        [(header::CONTENT_TYPE, "text/plain; version=0.0.4; charset=utf-8")],
+        [(
+            header::CONTENT_TYPE,
+            "text/plain; version=0.0.4; charset=utf-8",
+        )],
         text,
     )
 }
@@ -149,7 +152,12 @@ async fn frame_response(
         axum::body::to_bytes(Body::new(body), limit),
     );
     let bytes = match read.await {
-        Err(_) => return Err(ApiError::new(ErrorCode::Timeout, "request body not received in time")),
+        Err(_) => {
+            return Err(ApiError::new(
+                ErrorCode::Timeout,
+                "request body not received in time",
+            ));
+        }
         Ok(Err(e)) => {
             let over = std::error::Error::source(&e)
                 .is_some_and(|s| s.is::<http_body_util::LengthLimitError>());

@@ -22,7 +22,11 @@ pub enum Transport {
 }
 
 impl Transport {
-    const ALL: [Transport; 3] = [Transport::Http, Transport::ZenohPubSub, Transport::ZenohQuery];
+    const ALL: [Transport; 3] = [
+        Transport::Http,
+        Transport::ZenohPubSub,
+        Transport::ZenohQuery,
+    ];
 
     fn index(self) -> usize {
         self as usize
@@ -150,10 +154,19 @@ impl Metrics {
         let header = |out: &mut String, name: &str, kind: &str, help: &str| {
             let _ = writeln!(out, "# HELP {name} {help}\n# TYPE {name} {kind}");
         };
-        header(&mut out, "farsight_frames_total", "counter", "Frames processed, by transport.");
+        header(
+            &mut out,
+            "farsight_frames_total",
+            "counter",
+            "Frames processed, by transport.",
+        );
         for t in Transport::ALL {
             let n = self.frames[t.index()].load(Ordering::Relaxed);
-            let _ = writeln!(out, "farsight_frames_total{{transport=\"{}\"}} {n}", t.as_str());
+            let _ = writeln!(
+                out,
+                "farsight_frames_total{{transport=\"{}\"}} {n}",
+                t.as_str()
+            );
         }
         header(
             &mut out,
@@ -183,13 +196,35 @@ impl Metrics {
             ("queue_full", &self.dropped_queue_full),
         ] {
             let n = n.load(Ordering::Relaxed);
-            let _ = writeln!(out, "farsight_dropped_frames_total{{reason=\"{reason}\"}} {n}");
+            let _ = writeln!(
+                out,
+                "farsight_dropped_frames_total{{reason=\"{reason}\"}} {n}"
+            );
         }
-        header(&mut out, "farsight_panics_total", "counter", "Panics caught while processing a frame.");
-        let _ = writeln!(out, "farsight_panics_total {}", self.panics.load(Ordering::Relaxed));
-        header(&mut out, "farsight_queue_depth", "gauge", "Frames waiting for a worker.");
+        header(
+            &mut out,
+            "farsight_panics_total",
+            "counter",
+            "Panics caught while processing a frame.",
+        );
+        let _ = writeln!(
+            out,
+            "farsight_panics_total {}",
+            self.panics.load(Ordering::Relaxed)
+        );
+        header(
+            &mut out,
+            "farsight_queue_depth",
+            "gauge",
+            "Frames waiting for a worker.",
+        );
         let _ = writeln!(out, "farsight_queue_depth {queue_depth}");
-        header(&mut out, "farsight_frames_in_flight", "gauge", "Frames being processed.");
+        header(
+            &mut out,
+            "farsight_frames_in_flight",
+            "gauge",
+            "Frames being processed.",
+        );
         let _ = writeln!(out, "farsight_frames_in_flight {in_flight}");
         header(&mut out, "farsight_workers", "gauge", "Worker threads.");
         let _ = writeln!(out, "farsight_workers {workers}");
@@ -199,8 +234,11 @@ impl Metrics {
             "histogram",
             "Time per pipeline stage (queue = wait for a worker).",
         );
-        self.queue_wait
-            .render(&mut out, "farsight_stage_duration_seconds", "stage=\"queue\"");
+        self.queue_wait.render(
+            &mut out,
+            "farsight_stage_duration_seconds",
+            "stage=\"queue\"",
+        );
         for (histogram, (stage, _)) in self.stages.iter().zip(Timings::default().stages()) {
             histogram.render(
                 &mut out,
@@ -250,9 +288,11 @@ mod tests {
         m.error(Transport::Http, ErrorCode::PayloadTooLarge);
         m.dropped(DropReason::Superseded);
         let text = m.render(3, 1, 2);
-        assert!(text.contains(
-            "farsight_errors_total{transport=\"http\",code=\"payload_too_large\"} 1\n"
-        ));
+        assert!(
+            text.contains(
+                "farsight_errors_total{transport=\"http\",code=\"payload_too_large\"} 1\n"
+            )
+        );
         assert!(text.contains("farsight_dropped_frames_total{reason=\"superseded\"} 1\n"));
         assert!(text.contains("farsight_queue_depth 3\n"));
         assert!(text.contains("farsight_stage_duration_seconds_count{stage=\"svm_train\"} 0\n"));

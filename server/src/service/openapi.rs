@@ -83,10 +83,26 @@ fn frame_schema() -> Value {
 fn result_properties(mask: Value) -> Value {
     let uint = json!({ "type": "integer", "minimum": 0 });
     let floats = json!({ "type": "array", "items": { "type": "number" } });
-    let stages = ["decode", "stereo", "ground", "labels", "features", "saliency", "svm_train",
-        "classify", "total"];
-    let counts = ["near_field_pixels", "basic_ground", "basic_obstacle", "kept_ground",
-        "kept_obstacle", "training_ground", "training_obstacle"];
+    let stages = [
+        "decode",
+        "stereo",
+        "ground",
+        "labels",
+        "features",
+        "saliency",
+        "svm_train",
+        "classify",
+        "total",
+    ];
+    let counts = [
+        "near_field_pixels",
+        "basic_ground",
+        "basic_obstacle",
+        "kept_ground",
+        "kept_obstacle",
+        "training_ground",
+        "training_obstacle",
+    ];
     json!({
         "vehicle": { "type": "string" }, "seq": uint,
         "status": { "enum": ["ok", "degenerate"] },
@@ -117,9 +133,12 @@ fn result_schema(json_form: bool) -> Value {
     if json_form {
         let object = properties.as_object_mut().expect("an object");
         object.remove("mask");
-        object.insert("mask_png_base64".into(), json!({ "type": "string", "contentEncoding": "base64",
+        object.insert(
+            "mask_png_base64".into(),
+            json!({ "type": "string", "contentEncoding": "base64",
             "contentMediaType": "image/png",
-            "description": "8-bit grey PNG whose pixel values are the label codes" }));
+            "description": "8-bit grey PNG whose pixel values are the label codes" }),
+        );
     }
     json!({ "type": "object", "properties": properties })
 }
@@ -214,13 +233,22 @@ mod tests {
             message: String::new(),
         });
         result.ground_plane = Some(farsight_proto::GroundPlane {
-            a: 0.0, b: 0.0, c: 0.0, inliers: 0, camera_height_m: 0.0, tilt_deg: 0.0,
+            a: 0.0,
+            b: 0.0,
+            c: 0.0,
+            inliers: 0,
+            camera_height_m: 0.0,
+            tilt_deg: 0.0,
         });
         let value = serde_json::to_value(&result).unwrap();
         let described = &schemas["FrameResult"]["properties"];
         assert_eq!(keys(described), keys(&value));
         for nested in ["label_counts", "timings_ms", "ground_plane", "degenerate"] {
-            assert_eq!(keys(&described[nested]["properties"]), keys(&value[nested]), "{nested}");
+            assert_eq!(
+                keys(&described[nested]["properties"]),
+                keys(&value[nested]),
+                "{nested}"
+            );
         }
         let mut frame = serde_json::to_value(tiny_frame("v", 1)).unwrap();
         frame["overrides"] = json!({});

@@ -88,7 +88,10 @@ impl ServiceState {
     ) -> Result<FrameResult, ApiError> {
         check_pixels(&frame, self.config.max_pixels)?;
         let receiver = self.pool.submit(frame).map_err(refused)?;
-        let remaining = self.config.request_timeout.saturating_sub(arrived.elapsed());
+        let remaining = self
+            .config
+            .request_timeout
+            .saturating_sub(arrived.elapsed());
         let outcome = tokio::time::timeout(remaining, receiver)
             .await
             .map_err(|_| {
@@ -125,7 +128,10 @@ pub fn processing_error(error: ProcessError) -> ApiError {
         ProcessError::Frame(e) => ApiError::from(e),
         ProcessError::Panicked(message) => {
             tracing::error!("panic while processing a frame: {message}");
-            ApiError::new(ErrorCode::Internal, "internal error while processing the frame")
+            ApiError::new(
+                ErrorCode::Internal,
+                "internal error while processing the frame",
+            )
         }
     }
 }

@@ -303,9 +303,8 @@ fn work(shared: &Shared, factory: &ProcessorFactory) {
             (job, skipped)
         };
         let queue_seconds = job.enqueued.elapsed().as_secs_f64();
-        let outcome = match catch_unwind(AssertUnwindSafe(|| {
-            processor(&job.frame, &shared.params)
-        })) {
+        let outcome = match catch_unwind(AssertUnwindSafe(|| processor(&job.frame, &shared.params)))
+        {
             Ok(Ok(mut result)) => {
                 result.skipped_frames = skipped;
                 Ok(Processed {
@@ -420,7 +419,10 @@ pub(crate) mod tests {
             std::thread::sleep(Duration::from_millis(1));
         }
         let second = pool.submit(tiny_frame("a", 2)).unwrap();
-        assert_eq!(pool.submit(tiny_frame("a", 3)).unwrap_err(), Refused::QueueFull);
+        assert_eq!(
+            pool.submit(tiny_frame("a", 3)).unwrap_err(),
+            Refused::QueueFull
+        );
         assert_eq!(wait(first).unwrap().unwrap().result.seq, 1);
         assert_eq!(wait(second).unwrap().unwrap().result.seq, 2);
     }
@@ -445,7 +447,10 @@ pub(crate) mod tests {
             .collect();
         assert_eq!(pool.queue_depth(), 1);
         let outcomes: Vec<_> = receivers.into_iter().map(wait).collect();
-        assert!(outcomes[..3].iter().all(Option::is_none), "superseded frames close");
+        assert!(
+            outcomes[..3].iter().all(Option::is_none),
+            "superseded frames close"
+        );
         let last = outcomes[3].clone().unwrap().unwrap().result;
         assert_eq!((last.seq, last.skipped_frames), (4, 3));
         assert!(wait(busy).is_some());
@@ -457,17 +462,28 @@ pub(crate) mod tests {
         let pool = pool(1, 4, Duration::ZERO);
         let bad = pool.submit(tiny_frame("a", 666)).unwrap();
         let good = pool.submit(tiny_frame("a", 7)).unwrap();
-        assert!(matches!(wait(bad), Some(Err(ProcessError::Panicked(m))) if m.contains("injected")));
+        assert!(
+            matches!(wait(bad), Some(Err(ProcessError::Panicked(m))) if m.contains("injected"))
+        );
         assert_eq!(wait(good).unwrap().unwrap().result.seq, 7);
     }
 
     #[test]
     fn shutdown_finishes_queued_frames_then_refuses() {
         let pool = pool(2, 8, Duration::from_millis(20));
-        let receivers: Vec<_> = (0..6).map(|i| pool.submit(tiny_frame("a", i)).unwrap()).collect();
+        let receivers: Vec<_> = (0..6)
+            .map(|i| pool.submit(tiny_frame("a", i)).unwrap())
+            .collect();
         pool.shutdown();
-        assert!(receivers.into_iter().all(|rx| wait(rx).is_some_and(|o| o.is_ok())));
-        assert_eq!(pool.submit(tiny_frame("a", 9)).unwrap_err(), Refused::ShuttingDown);
+        assert!(
+            receivers
+                .into_iter()
+                .all(|rx| wait(rx).is_some_and(|o| o.is_ok()))
+        );
+        assert_eq!(
+            pool.submit(tiny_frame("a", 9)).unwrap_err(),
+            Refused::ShuttingDown
+        );
     }
 
     #[test]
@@ -478,8 +494,14 @@ pub(crate) mod tests {
             counter.fetch_add(1, Ordering::SeqCst);
             Box::new(|frame: &Frame, _: &Params| Ok(echo(frame)))
         });
-        let pool = WorkerPool::new(3, 1, Params::default(), factory, Arc::new(Metrics::default()))
-            .unwrap();
+        let pool = WorkerPool::new(
+            3,
+            1,
+            Params::default(),
+            factory,
+            Arc::new(Metrics::default()),
+        )
+        .unwrap();
         pool.shutdown();
         assert_eq!(made.load(Ordering::SeqCst), 3);
     }

@@ -185,7 +185,12 @@ fn on_frame(
             Err(e) => {
                 let e = processing_error(e);
                 state.metrics.error(Transport::ZenohPubSub, e.code);
-                tracing::warn!(vehicle, code = e.code.as_str(), "frame failed: {}", e.message);
+                tracing::warn!(
+                    vehicle,
+                    code = e.code.as_str(),
+                    "frame failed: {}",
+                    e.message
+                );
             }
         }
     });
@@ -195,7 +200,10 @@ async fn on_query(state: Arc<ServiceState>, query: Query) {
     let arrived = Instant::now();
     let key = query.key_expr().as_str().to_owned();
     let answer = match query.payload() {
-        None => Err(ApiError::new(ErrorCode::Unprocessable, "query without a frame payload")),
+        None => Err(ApiError::new(
+            ErrorCode::Unprocessable,
+            "query without a frame payload",
+        )),
         Some(payload) => decode(&state, &key, &payload.to_bytes()),
     };
     let answer = match answer {
