@@ -70,7 +70,9 @@ pub fn scene(width: usize, height: usize) -> (Vec<u8>, Vec<f32>) {
                 ([120, 170, 230 + noise / 4], f32::NAN)
             };
             rgb.extend_from_slice(&pixel);
-            disparity.push(d);
+            // On the 1/256 grid of the 16-bit PNG encoding, so that PNG and raw f32
+            // frames carry the same disparities.
+            disparity.push((d * 256.0).round() / 256.0);
         }
     }
     (rgb, disparity)

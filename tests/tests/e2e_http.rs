@@ -135,7 +135,9 @@ async fn each_bad_input_gets_its_status_and_code() {
         Case {
             name: "body over the limit",
             content_type: "application/cbor",
-            body: vec![0; 2 << 20],
+            // One byte over: the server answers before reading the body, and a body that
+            // still fits the loopback socket buffers is written whole before it closes.
+            body: vec![0; (1 << 20) + 1],
             status: 413,
             code: "payload_too_large",
         },
