@@ -1,11 +1,38 @@
-//! `farsight-replay`: replays datasets through the farsight pipeline (in-process) and
-//! scores the results against hand labels; `farsight-replay synth ds1 --out DIR` writes a
-//! synthetic dataset. See `farsight_client::replay`.
+//! `farsight-replay`: replays datasets through the farsight pipeline — in-process, or
+//! on a running service with `--server URL` or `--zenoh ENDPOINT` — and scores the
+//! results against hand labels; `farsight-replay synth ds1 --out DIR` writes a synthetic
+//! dataset. See `farsight_client::replay`.
 
+use anyhow::Context;
 use clap::Parser;
-use farsight_client::replay::EmbeddedProcessor;
-use farsight_client::replay::args::{ReplayCli, ReplayCommand};
+use farsight_client::http::HttpClient;
+use farsight_client::replay::args::{ReplayArgs, ReplayCli, ReplayCommand};
 use farsight_client::replay::cli::{run_replay, run_synth};
+use farsight_client::replay::{EmbeddedProcessor, FrameProcessor, RemoteProcessor};
+use farsight_proto::zenoh_config::{ZenohArgs, ZenohMode};
+
+/// The service named on the command line, if any.
+fn remote(args: &ReplayArgs) -> anyhow::Result<Option<RemoteProcessor>> {
+    let processor = if let Some(url) = &args.server {
+        let mut client = HttpClient::new(url)?;
+        if let Some(path) = &args.api_token_file {
+            let token = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read {}", path.display()))?;
+            client = client.with_token(token.trim());
+        }
+        RemoteProcessor::http(client, url)?
+    } else if let Some(endpoint) = &args.zenoh {
+        let zenoh = ZenohArgs {
+            mode: Some(ZenohMode::Client),
+            connect: vec![endpoint.clone()],
+            ..ZenohArgs::default()
+        };
+        RemoteProcessor::zenoh(&zenoh, args.mode == "pubsub")?
+    } else {
+        return Ok(None);
+    };
+    Ok(Some(processor.with_rate(args.rate)))
+}
 
 fn main() -> anyhow::Result<()> {
     let cli = ReplayCli::parse();
@@ -13,10 +40,25 @@ fn main() -> anyhow::Result<()> {
         Some(ReplayCommand::Synth(args)) => {
             run_synth(args)?;
         }
-        None => {
-            let mut processor = EmbeddedProcessor::new();
-            run_replay(&cli.replay, &mut processor)?;
-        }
+        None => match remote(&cli.replay)? {
+            Some(mut processor) => {
+                run_replay(&cli.replay, &mut processor)?;
+                if let Some(r) = processor.latency_report() {
+                    eprintln!(
+                        "{}: {} frames, latency p50 {:.1} ms, p95 {:.1} ms, p99 {:.1} ms, throughput {:.1} frames/s",
+                        processor.describe(),
+                        r.frames,
+                        r.p50_ms,
+                        r.p95_ms,
+                        r.p99_ms,
+                        r.throughput_hz
+                    );
+                }
+            }
+            None => {
+                run_replay(&cli.replay, &mut EmbeddedProcessor::new())?;
+            }
+        },
     }
     Ok(())
 }

@@ -88,6 +88,24 @@ pub struct ReplayArgs {
     /// No progress bar (it is drawn only on a terminal anyway).
     #[arg(long)]
     pub no_progress: bool,
+    /// Send frames to the farsight HTTP service at URL (e.g. `http://127.0.0.1:8080`)
+    /// instead of running the pipeline in-process.
+    #[arg(long, value_name = "URL", conflicts_with = "zenoh")]
+    pub server: Option<String>,
+    /// Send frames over Zenoh, connecting to ENDPOINT (e.g. `tcp/127.0.0.1:7447`, the
+    /// server's own listener or a router).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub zenoh: Option<String>,
+    /// With `--zenoh`: `query` (request/reply) or `pubsub` (publish the frame, read the
+    /// published result).
+    #[arg(long, value_name = "MODE", default_value = "query", value_parser = ["query", "pubsub"])]
+    pub mode: String,
+    /// Send at most HZ frames per second to the service.
+    #[arg(long, value_name = "HZ")]
+    pub rate: Option<f64>,
+    /// Bearer token file for `--server`.
+    #[arg(long, value_name = "FILE", requires = "server")]
+    pub api_token_file: Option<PathBuf>,
 }
 
 /// Arguments of `farsight-replay synth`.

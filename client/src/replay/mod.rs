@@ -20,6 +20,7 @@
 pub mod args;
 pub mod cli;
 mod processor;
+mod remote;
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -34,6 +35,7 @@ use crate::report::overlay::{self, OverlayRef};
 #[cfg(feature = "embedded")]
 pub use processor::EmbeddedProcessor;
 pub use processor::{FrameProcessor, ProcessError};
+pub use remote::{LatencyReport, RemoteProcessor};
 
 /// One configuration of the learning cycle compared in the report.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]

@@ -1,0 +1,68 @@
+//! `farsight-replay` against the real service: the LAGR fixture replayed over HTTP and
+//! over Zenoh (request/reply and pub/sub) scores exactly as the embedded pipeline does.
+
+use clap::Parser;
+use farsight_client::http::HttpClient;
+use farsight_client::replay::args::ReplayCli;
+use farsight_client::replay::cli::run_replay;
+use farsight_client::replay::{EmbeddedProcessor, FrameProcessor, RemoteProcessor};
+use farsight_proto::zenoh_config::{ZenohArgs, ZenohMode};
+use farsight_tests::start;
+
+const LAGR: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../../shared/fixtures/lagr/labeled_lagr_data_640x480_DS1A"
+);
+
+/// G-means (all, far) and mean support vectors per row of a replay's summary.
+fn scores(processor: &mut dyn FrameProcessor) -> Vec<(Option<f64>, Option<f64>, Option<f64>)> {
+    let cli = ReplayCli::parse_from([
+        "farsight-replay",
+        LAGR,
+        "--ablation",
+        "--no-progress",
+        "--json",
+    ]);
+    let summary = run_replay(&cli.replay, processor).expect("replay runs");
+    summary.datasets[0]
+        .rows
+        .iter()
+        .map(|r| {
+            assert_eq!((r.ok, r.errors), (2, 0), "{}: {r:?}", r.row);
+            (r.g_mean_all, r.g_mean_far, r.mean_support_vectors)
+        })
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn replays_over_http_and_zenoh_score_as_embedded() {
+    let server = start(2).await;
+    let url = server.url();
+    let endpoint = server.zenoh_endpoint.clone().expect("a zenoh listener");
+    // The replay is synchronous and drives its own runtime: run it off the test's.
+    let outcome = tokio::task::spawn_blocking(move || {
+        let embedded = scores(&mut EmbeddedProcessor::new());
+        let mut http = RemoteProcessor::http(HttpClient::new(&url).unwrap(), &url).unwrap();
+        assert_eq!(scores(&mut http), embedded, "HTTP");
+        let report = http.latency_report().expect("latencies");
+        assert_eq!(report.frames, 6);
+        assert!(report.p50_ms <= report.p95_ms && report.p95_ms <= report.p99_ms);
+        assert!(report.throughput_hz > 0.0);
+        let zenoh = ZenohArgs {
+            mode: Some(ZenohMode::Client),
+            connect: vec![endpoint],
+            ..ZenohArgs::default()
+        };
+        for pubsub in [false, true] {
+            let mut remote = RemoteProcessor::zenoh(&zenoh, pubsub)
+                .unwrap()
+                .with_rate(Some(50.0));
+            assert_eq!(scores(&mut remote), embedded, "Zenoh, pubsub = {pubsub}");
+        }
+    });
+    tokio::time::timeout(std::time::Duration::from_secs(240), outcome)
+        .await
+        .expect("replays finish in time")
+        .expect("replays pass");
+    server.shutdown().await;
+}
