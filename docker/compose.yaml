@@ -33,7 +33,7 @@ services:
     depends_on:
       server: { condition: service_healthy }
     # Frames of the synthetic data set by Zenoh request/reply through the router.
-    command: ["--dataset", "synth:ds1", "--zenoh", "tcp/zenohd:7447", "--mode", "query", "--rate", "10", "--concurrency", "2"]
+    command: ["synth:ds1", "--frames", "20", "--zenoh", "tcp/zenohd:7447", "--mode", "query", "--rate", "10", "--no-progress"]
     restart: "no"
 
 secrets:

@@ -66,3 +66,18 @@ async fn replays_over_http_and_zenoh_score_as_embedded() {
         .expect("replays pass");
     server.shutdown().await;
 }
+
+#[test]
+fn the_compose_replay_command_parses() {
+    let compose = include_str!("../../docker/compose.yaml");
+    let line = compose
+        .lines()
+        .find(|l| l.trim_start().starts_with("command:") && l.contains("synth:ds1"))
+        .expect("the replay job's command");
+    let list = line.split_once("command:").unwrap().1.trim();
+    let words: Vec<String> = serde_json::from_str(list).expect("a JSON list of words");
+    let cli =
+        ReplayCli::try_parse_from(std::iter::once("farsight-replay".to_string()).chain(words))
+            .expect("farsight-replay accepts the compose command");
+    assert_eq!(cli.replay.zenoh.as_deref(), Some("tcp/zenohd:7447"));
+}
