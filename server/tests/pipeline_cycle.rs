@@ -179,6 +179,12 @@ fn an_ordinary_frame_is_classified_near_and_far() {
                 }
             }
         }
+        // The sky, above the ground plane's horizon, is never called ground.
+        let sky = &r.mask[..100 * W];
+        assert!(
+            sky.iter().all(|&m| m != GROUND),
+            "sky ({labeling}, {weighting})"
+        );
         assert!(
             hits[0] * 10 >= hits[1] * 9,
             "far obstacle {hits:?} ({labeling}, {weighting})"

@@ -226,7 +226,12 @@ impl Pipeline {
         let (status, degenerate, support_vectors, decision_values) = match learned.status {
             Ok(support_vectors) => {
                 let t = Instant::now();
-                classify::paint_mask(&self.decisions, grid, &mut mask);
+                let plane = learned.plane.map(|p| ground::Plane {
+                    a: p.a,
+                    b: p.b,
+                    c: p.c,
+                });
+                classify::paint_mask(&self.decisions, grid, plane.as_ref(), &mut mask);
                 timings.classify += ms_since(t);
                 (Status::Ok, None, support_vectors, self.decisions.clone())
             }
