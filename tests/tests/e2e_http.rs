@@ -135,9 +135,9 @@ async fn each_bad_input_gets_its_status_and_code() {
         Case {
             name: "body over the limit",
             content_type: "application/cbor",
-            // One byte over: the server answers before reading the body, and a body that
-            // still fits the loopback socket buffers is written whole before it closes.
-            body: vec![0; (1 << 20) + 1],
+            // Under twice the limit, the server reads the body before it answers, so the
+            // client sees the 413 rather than a reset connection.
+            body: vec![0; (1 << 20) + (1 << 19)],
             status: 413,
             code: "payload_too_large",
         },

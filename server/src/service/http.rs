@@ -144,7 +144,13 @@ async fn frame_response(
         .get(header::CONTENT_LENGTH)
         .and_then(|v| v.to_str().ok())
         .and_then(|v| v.parse::<usize>().ok());
-    if declared.is_some_and(|n| n > limit) {
+    if let Some(n) = declared.filter(|&n| n > limit) {
+        // A client still writing the body would see a reset connection instead of the
+        // 413 if the server answered and closed at once: read and discard a body of up
+        // to twice the limit first (streamed, not buffered); past that, answer at once.
+        if n <= limit.saturating_mul(2) {
+            discard(Body::new(body), state.config.request_timeout).await;
+        }
         return Err(too_large());
     }
     let read = tokio::time::timeout(
@@ -189,4 +195,11 @@ async fn frame_response(
     } else {
         Json(result_to_json(&result)).into_response()
     })
+}
+
+/// Reads `body` to its end, or for at most `timeout`, keeping nothing.
+async fn discard(mut body: Body, timeout: std::time::Duration) {
+    use http_body_util::BodyExt;
+    let drain = async { while let Some(Ok(_)) = body.frame().await {} };
+    let _ = tokio::time::timeout(timeout, drain).await;
 }
