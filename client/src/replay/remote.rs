@@ -14,7 +14,12 @@ use farsight_proto::{Frame, FrameResult, ParamValue, Params};
 
 use super::processor::{FrameProcessor, ProcessError};
 use crate::http::HttpClient;
-use crate::zenoh::{ResultSubscriber, ZenohClient};
+use crate::zenoh::{ResultSubscriber, ZenohClient, ZenohError};
+
+/// How long a pub/sub send waits for its result before publishing the frame again.
+const PUBSUB_WAIT: Duration = Duration::from_secs(3);
+/// Publications of one frame before a pub/sub send gives up.
+const PUBSUB_ATTEMPTS: u32 = 10;
 
 /// How frames travel to the service.
 enum Transport {
@@ -23,10 +28,13 @@ enum Transport {
     /// Zenoh request/reply on `farsight/<vehicle>/process`.
     ZenohQuery(ZenohClient),
     /// Zenoh publish on `farsight/<vehicle>/frame`, result read from
-    /// `farsight/<vehicle>/traversability`; one subscriber per vehicle.
+    /// `farsight/<vehicle>/traversability`; one subscriber per vehicle. Each send gets a
+    /// sequence number of its own (`next_seq`), so that a result is matched to its send
+    /// even when one frame is sent once per ablation row.
     ZenohPubSub {
         client: ZenohClient,
         subscribers: HashMap<String, ResultSubscriber>,
+        next_seq: u64,
     },
 }
 
@@ -89,6 +97,7 @@ impl RemoteProcessor {
                 Transport::ZenohPubSub {
                     client,
                     subscribers: HashMap::new(),
+                    next_seq: 0,
                 },
                 format!("Zenoh pub/sub via {endpoints}"),
             )
@@ -170,20 +179,35 @@ impl RemoteProcessor {
             Transport::ZenohPubSub {
                 client,
                 subscribers,
+                next_seq,
             } => runtime.block_on(async {
                 if !subscribers.contains_key(&frame.vehicle) {
                     let subscriber = client.subscribe(&frame.vehicle).await?;
                     subscribers.insert(frame.vehicle.clone(), subscriber);
                 }
                 let subscriber = &subscribers[&frame.vehicle];
-                client.publish(frame).await?;
-                // Results of earlier frames (answered late) are skipped.
-                loop {
-                    let result = subscriber.recv().await?;
-                    if result.seq == frame.seq {
+                let mut sent = frame.clone();
+                sent.seq = *next_seq;
+                *next_seq += 1;
+                // A fresh subscription reaches the server a moment after it is declared,
+                // so a result published before then is lost: publish again after a pause.
+                for _ in 0..PUBSUB_ATTEMPTS {
+                    client.publish(&sent).await?;
+                    let answer = async {
+                        loop {
+                            let result = subscriber.recv().await?;
+                            if result.seq == sent.seq {
+                                return Ok::<_, ZenohError>(result);
+                            }
+                        }
+                    };
+                    if let Ok(result) = tokio::time::timeout(PUBSUB_WAIT, answer).await {
+                        let mut result = result?;
+                        result.seq = frame.seq;
                         return Ok(result);
                     }
                 }
+                Err(ZenohError::Timeout(PUBSUB_WAIT * PUBSUB_ATTEMPTS).into())
             }),
         }
     }
