@@ -25,6 +25,7 @@ use zenoh::Session;
 use zenoh::bytes::Encoding;
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::Subscriber;
+use zenoh::query::ConsolidationMode;
 use zenoh::sample::Sample;
 
 /// The endpoint a client connects to when none is named: the server's default.
@@ -186,6 +187,9 @@ impl ZenohClient {
             .get(key)
             .payload(payload)
             .encoding(Encoding::APPLICATION_CBOR)
+            // One queryable answers: take its reply as it comes, without waiting for the
+            // query's final message (what consolidation would wait for).
+            .consolidation(ConsolidationMode::None)
             .timeout(self.timeout)
             .await
             .map_err(session_error)?;
