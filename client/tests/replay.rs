@@ -5,6 +5,8 @@ mod common;
 
 use std::collections::BTreeMap;
 use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use common::{TINY_CAMERA, TINY_H, TINY_W, scratch_dir, tiny_frame};
 use farsight_client::datasets::Dataset;
@@ -12,8 +14,8 @@ use farsight_client::datasets::dir::{DirDataset, DirManifest, DirWriter};
 use farsight_client::datasets::lagr::{LAGR_DEFAULT_CAMERA, LagrDataset};
 use farsight_client::metrics;
 use farsight_client::replay::{
-    DatasetRun, EmbeddedProcessor, FarFieldSource, FrameProcessor, Outcome, ProcessError,
-    ReplayConfig, Row, run_dataset,
+    DatasetRun, EmbeddedProcessor, FarFieldSource, FrameProcessor, FrameRecord, Outcome,
+    ProcessError, ReplayConfig, Row, run_dataset,
 };
 use farsight_client::report::summary::summarize;
 use farsight_client::report::{table, write_reports};
@@ -33,6 +35,12 @@ struct PlaneProcessor {
 impl FrameProcessor for PlaneProcessor {
     fn describe(&self) -> String {
         "plane".into()
+    }
+
+    fn fork(&self) -> Result<Box<dyn FrameProcessor>, ProcessError> {
+        Ok(Box::new(PlaneProcessor {
+            fail_seq: self.fail_seq,
+        }))
     }
 
     fn process(&mut self, frame: &Frame, params: &Params) -> Result<FrameResult, ProcessError> {
@@ -123,6 +131,7 @@ fn config(rows: Vec<Row>, max_frames: Option<usize>, overlay_dir: Option<&Path>)
         max_frames,
         overlays: 1,
         overlay_dir: overlay_dir.map(Path::to_owned),
+        concurrency: 1,
     }
 }
 
@@ -275,6 +284,115 @@ fn processor_failures_are_recorded_and_frames_limited() {
     let row = &summary.datasets[0].rows[0];
     assert_eq!((row.ok, row.errors, row.scored), (1, 1, 1));
     assert!(summary.datasets[0].overlays.is_empty());
+    std::fs::remove_dir_all(&data).unwrap();
+}
+
+/// A [`PlaneProcessor`] that holds each call for a while and counts the calls in flight
+/// over all its forks; it panics on the frame whose `seq` is `panic_seq`.
+struct LaneProcessor {
+    plane: PlaneProcessor,
+    hold: std::time::Duration,
+    panic_seq: Option<u64>,
+    in_flight: Arc<AtomicUsize>,
+    most_in_flight: Arc<AtomicUsize>,
+    forks: Arc<AtomicUsize>,
+}
+
+impl LaneProcessor {
+    fn new(hold_ms: u64, panic_seq: Option<u64>) -> Self {
+        LaneProcessor {
+            plane: PlaneProcessor { fail_seq: None },
+            hold: std::time::Duration::from_millis(hold_ms),
+            panic_seq,
+            in_flight: Arc::default(),
+            most_in_flight: Arc::default(),
+            forks: Arc::default(),
+        }
+    }
+}
+
+impl FrameProcessor for LaneProcessor {
+    fn describe(&self) -> String {
+        "lanes".into()
+    }
+
+    fn process(&mut self, frame: &Frame, params: &Params) -> Result<FrameResult, ProcessError> {
+        let now = self.in_flight.fetch_add(1, Ordering::SeqCst) + 1;
+        self.most_in_flight.fetch_max(now, Ordering::SeqCst);
+        std::thread::sleep(self.hold);
+        self.in_flight.fetch_sub(1, Ordering::SeqCst);
+        if Some(frame.seq) == self.panic_seq {
+            panic!("lane test panic");
+        }
+        self.plane.process(frame, params)
+    }
+
+    fn fork(&self) -> Result<Box<dyn FrameProcessor>, ProcessError> {
+        self.forks.fetch_add(1, Ordering::SeqCst);
+        Ok(Box::new(LaneProcessor {
+            plane: PlaneProcessor { fail_seq: None },
+            hold: self.hold,
+            panic_seq: self.panic_seq,
+            in_flight: Arc::clone(&self.in_flight),
+            most_in_flight: Arc::clone(&self.most_in_flight),
+            forks: Arc::clone(&self.forks),
+        }))
+    }
+}
+
+/// The records without their wall-clock times.
+fn timeless(run: &DatasetRun) -> Vec<FrameRecord> {
+    let mut records = run.records.clone();
+    for record in &mut records {
+        record.wall_ms = 0.0;
+    }
+    records
+}
+
+#[test]
+fn concurrent_lanes_keep_the_records_of_a_sequential_replay() {
+    let data = scratch_dir("replay-lanes");
+    write_tiny_dataset(&data, 6);
+    let mut dataset = DirDataset::open(&data).unwrap();
+    let sequential = run_dataset(
+        &mut dataset,
+        &mut PlaneProcessor { fail_seq: None },
+        &config(Row::ablation(), None, None),
+        &mut |_| {},
+    )
+    .unwrap();
+    let mut lanes = LaneProcessor::new(100, None);
+    let mut concurrent_config = config(Row::ablation(), None, None);
+    concurrent_config.concurrency = 3;
+    let mut order = Vec::new();
+    let concurrent = run_dataset(&mut dataset, &mut lanes, &concurrent_config, &mut |r| {
+        order.push((r.index, r.row.clone()))
+    })
+    .unwrap();
+    assert_eq!(timeless(&concurrent), timeless(&sequential));
+    // Progress is reported in frame and row order.
+    let expected: Vec<(usize, String)> = (0..6)
+        .flat_map(|i| Row::ablation().into_iter().map(move |r| (i, r.name)))
+        .collect();
+    assert_eq!(order, expected);
+    assert_eq!(lanes.forks.load(Ordering::SeqCst), 2);
+    assert_eq!(lanes.most_in_flight.load(Ordering::SeqCst), 3);
+    std::fs::remove_dir_all(&data).unwrap();
+}
+
+#[test]
+fn a_panicking_lane_fails_its_frame_and_the_replay_goes_on() {
+    let data = scratch_dir("replay-lane-panic");
+    write_tiny_dataset(&data, 4);
+    let mut dataset = DirDataset::open(&data).unwrap();
+    let rows = vec![Row::new(Labeling::Basic, farsight_proto::Weighting::None)];
+    let mut lanes = LaneProcessor::new(1, Some(2));
+    let mut two_lanes = config(rows, None, None);
+    two_lanes.concurrency = 2;
+    let run = run_dataset(&mut dataset, &mut lanes, &two_lanes, &mut |_| {}).unwrap();
+    let outcomes: Vec<&str> = run.records.iter().map(|r| r.outcome.status()).collect();
+    assert_eq!(outcomes, ["ok", "ok", "error", "ok"]);
+    assert!(run.records[2].outcome.detail().contains("lane test panic"));
     std::fs::remove_dir_all(&data).unwrap();
 }
 

@@ -14,14 +14,21 @@ const LAGR: &str = concat!(
     "/../../shared/fixtures/lagr/labeled_lagr_data_640x480_DS1A"
 );
 
-/// G-means (all, far) and mean support vectors per row of a replay's summary.
-fn scores(processor: &mut dyn FrameProcessor) -> Vec<(Option<f64>, Option<f64>, Option<f64>)> {
+/// G-means (all, far) and mean support vectors per row of a replay's summary, replayed
+/// with `concurrency` frames in flight.
+fn scores(
+    processor: &mut dyn FrameProcessor,
+    concurrency: u16,
+) -> Vec<(Option<f64>, Option<f64>, Option<f64>)> {
+    let concurrency = concurrency.to_string();
     let cli = ReplayCli::parse_from([
         "farsight-replay",
         LAGR,
         "--ablation",
         "--no-progress",
         "--json",
+        "--concurrency",
+        &concurrency,
     ]);
     let summary = run_replay(&cli.replay, processor).expect("replay runs");
     summary.datasets[0]
@@ -41,23 +48,35 @@ async fn replays_over_http_and_zenoh_score_as_embedded() {
     let endpoint = server.zenoh_endpoint.clone().expect("a zenoh listener");
     // The replay is synchronous and drives its own runtime: run it off the test's.
     let outcome = tokio::task::spawn_blocking(move || {
-        let embedded = scores(&mut EmbeddedProcessor::new());
+        let embedded = scores(&mut EmbeddedProcessor::new(), 1);
+        assert_eq!(
+            scores(&mut EmbeddedProcessor::new(), 2),
+            embedded,
+            "2 lanes"
+        );
         let mut http = RemoteProcessor::http(HttpClient::new(&url).unwrap(), &url).unwrap();
-        assert_eq!(scores(&mut http), embedded, "HTTP");
+        assert_eq!(scores(&mut http, 1), embedded, "HTTP");
         let report = http.latency_report().expect("latencies");
         assert_eq!(report.frames, 6);
         assert!(report.p50_ms <= report.p95_ms && report.p95_ms <= report.p99_ms);
         assert!(report.throughput_hz > 0.0);
+        // Three lanes: their latencies are pooled in the one report.
+        assert_eq!(scores(&mut http, 3), embedded, "HTTP, 3 lanes");
+        assert_eq!(http.latency_report().expect("latencies").frames, 12);
         let zenoh = ZenohArgs {
             mode: Some(ZenohMode::Client),
             connect: vec![endpoint],
             ..ZenohArgs::default()
         };
-        for pubsub in [false, true] {
+        for (pubsub, concurrency) in [(false, 1), (true, 1), (false, 2), (true, 2)] {
             let mut remote = RemoteProcessor::zenoh(&zenoh, pubsub)
                 .unwrap()
                 .with_rate(Some(50.0));
-            assert_eq!(scores(&mut remote), embedded, "Zenoh, pubsub = {pubsub}");
+            assert_eq!(
+                scores(&mut remote, concurrency),
+                embedded,
+                "Zenoh, pubsub = {pubsub}, {concurrency} lanes"
+            );
         }
     });
     tokio::time::timeout(std::time::Duration::from_secs(240), outcome)

@@ -103,6 +103,12 @@ pub struct ReplayArgs {
     /// Send at most HZ frames per second to the service.
     #[arg(long, value_name = "HZ")]
     pub rate: Option<f64>,
+    /// Frames in flight at once: N lanes, each with its own pipeline (in-process) or its
+    /// own outstanding request (with `--server` or `--zenoh`). Results and scores are
+    /// the same as with 1; only the throughput changes.
+    #[arg(long, value_name = "N", default_value_t = 1,
+          value_parser = clap::value_parser!(u16).range(1..=256))]
+    pub concurrency: u16,
     /// Bearer token file for `--server`.
     #[arg(long, value_name = "FILE", requires = "server")]
     pub api_token_file: Option<PathBuf>,
@@ -223,6 +229,7 @@ impl ReplayArgs {
             max_frames: self.frames,
             overlays: self.overlays,
             overlay_dir: self.out.clone(),
+            concurrency: usize::from(self.concurrency),
         })
     }
 
@@ -283,6 +290,8 @@ mod tests {
             "3",
             "--set",
             "eps_px=2",
+            "--concurrency",
+            "3",
         ])
         .unwrap();
         assert!(cli.command.is_none());
@@ -298,6 +307,7 @@ mod tests {
         );
         assert_eq!(config.params.eps_px, 2.0);
         assert_eq!(config.max_frames, Some(3));
+        assert_eq!(config.concurrency, 3);
         assert!(config.explicit_keys.contains(&"eps_px".to_string()));
 
         let cli = parse(&["x", "--labeling", "basic", "--weighting", "none"]).unwrap();
@@ -311,6 +321,7 @@ mod tests {
         assert!(parse(&[]).is_err());
         assert!(parse(&["x", "--ablation", "--labeling", "basic"]).is_err());
         assert!(parse(&["x", "--labeling", "fancy"]).is_err());
+        assert!(parse(&["x", "--concurrency", "0"]).is_err());
         let cli = parse(&["x", "--set", "svm_c=-1"]).unwrap();
         assert!(cli.replay.config().is_err());
     }

@@ -22,10 +22,16 @@ pub mod cli;
 mod processor;
 mod remote;
 
+use std::collections::VecDeque;
+use std::panic::AssertUnwindSafe;
 use std::path::PathBuf;
+use std::sync::mpsc::{Receiver, Sender, SyncSender, channel, sync_channel};
+use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Instant;
 
-use farsight_proto::{FrameImages, FrameResult, Labeling, Params, Status, Weighting, pixels};
+use farsight_proto::{
+    Frame, FrameImages, FrameResult, Labeling, Params, Status, Weighting, pixels,
+};
 use serde::Serialize;
 
 use crate::datasets::{Dataset, DatasetError};
@@ -166,6 +172,8 @@ pub struct ReplayConfig {
     pub overlays: usize,
     /// Directory for overlay images (`None`: no overlays are written).
     pub overlay_dir: Option<PathBuf>,
+    /// Frames processed at once (`--concurrency`; 0 counts as 1).
+    pub concurrency: usize,
 }
 
 /// The records of one dataset.
@@ -197,6 +205,9 @@ pub enum ReplayError {
         /// What is wrong.
         message: String,
     },
+    /// A processor could not be forked for another lane.
+    #[error("cannot start another lane: {0}")]
+    Fork(ProcessError),
     /// An overlay image could not be written.
     #[error("{path}: {source}")]
     Write {
@@ -258,129 +269,328 @@ fn outcome_of(result: &FrameResult) -> Outcome {
     }
 }
 
+/// One frame and row handed to a lane.
+struct Job {
+    index: usize,
+    row: usize,
+    frame: Arc<Frame>,
+    params: Params,
+}
+
+/// A lane's answer to a [`Job`], with the wall-clock time of the call.
+struct Done {
+    index: usize,
+    row: usize,
+    result: Result<FrameResult, ProcessError>,
+    wall_ms: f64,
+}
+
+/// A frame read from the dataset whose rows are out at the lanes.
+struct PendingFrame {
+    index: usize,
+    name: String,
+    frame: Arc<Frame>,
+    labels: Option<Vec<u8>>,
+    far_field: Vec<bool>,
+    source: FarFieldSource,
+    /// Per row, once answered.
+    done: Vec<Option<Done>>,
+}
+
+/// Takes jobs until the queue closes; a panic in the processor becomes that job's error
+/// (the lane goes on), so the replay never waits for an answer that cannot come.
+fn run_lane(processor: &mut dyn FrameProcessor, jobs: &Mutex<Receiver<Job>>, done: Sender<Done>) {
+    loop {
+        let job = match jobs.lock().unwrap_or_else(PoisonError::into_inner).recv() {
+            Ok(job) => job,
+            Err(_) => return,
+        };
+        let start = Instant::now();
+        let result = std::panic::catch_unwind(AssertUnwindSafe(|| {
+            processor.process(&job.frame, &job.params)
+        }))
+        .unwrap_or_else(|panic| {
+            let message = panic
+                .downcast_ref::<&str>()
+                .map(|s| (*s).to_owned())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_default();
+            Err(ProcessError {
+                processor: processor.describe(),
+                source: format!("panicked: {message}").into(),
+            })
+        });
+        let answer = Done {
+            index: job.index,
+            row: job.row,
+            result,
+            wall_ms: start.elapsed().as_secs_f64() * 1e3,
+        };
+        if done.send(answer).is_err() {
+            return;
+        }
+    }
+}
+
 /// Replays `dataset` through `processor` with every row of `config`; `on_record` is
-/// called after each frame and row (for a progress bar).
+/// called after each frame and row (for a progress bar), in frame and row order.
+///
+/// With `config.concurrency` N > 1 the frames go to N lanes (the processor and N - 1
+/// [`FrameProcessor::fork`]s, each on a thread of its own) while this thread reads
+/// frames ahead and scores the answers in order; at most N + 1 frames are held at once.
+/// The records are those of the sequential replay.
 pub fn run_dataset(
     dataset: &mut dyn Dataset,
     processor: &mut dyn FrameProcessor,
     config: &ReplayConfig,
     on_record: &mut dyn FnMut(&FrameRecord),
 ) -> Result<DatasetRun, ReplayError> {
-    let name = dataset.name().to_owned();
-    let frames = config
-        .max_frames
-        .map_or(dataset.len(), |n| n.min(dataset.len()));
-    let sampled = if config.overlay_dir.is_some() {
-        sampled_frames(frames, config.overlays)
-    } else {
-        Vec::new()
-    };
-    let mut records = Vec::with_capacity(frames * config.rows.len());
-    let mut overlays = Vec::new();
-    let mut far_field = Vec::new();
-    for index in 0..frames {
+    let lanes = config.concurrency.max(1);
+    let mut forks = (1..lanes)
+        .map(|_| processor.fork())
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(ReplayError::Fork)?;
+    let (job_tx, job_rx) = sync_channel::<Job>(lanes);
+    let job_rx = Mutex::new(job_rx);
+    let (done_tx, done_rx) = channel::<Done>();
+    std::thread::scope(|scope| {
+        let lane_processors =
+            std::iter::once(processor).chain(forks.iter_mut().map(|fork| fork.as_mut()));
+        for lane in lane_processors {
+            let (jobs, done) = (&job_rx, done_tx.clone());
+            scope.spawn(move || run_lane(lane, jobs, done));
+        }
+        drop(done_tx);
+        let mut replay = Replay::new(dataset.name().to_owned(), config, on_record);
+        let outcome = replay.run(dataset, lanes, &job_tx, &done_rx);
+        // Closing the queue ends the lanes (after the job each is on).
+        drop(job_tx);
+        outcome.map(|frames| replay.finish(frames))
+    })
+}
+
+/// The scoring side of a replay: reads frames, queues their rows, and turns answers into
+/// records and overlays in order.
+struct Replay<'a> {
+    name: String,
+    config: &'a ReplayConfig,
+    on_record: &'a mut dyn FnMut(&FrameRecord),
+    sampled: Vec<usize>,
+    records: Vec<FrameRecord>,
+    overlays: Vec<OverlayRef>,
+}
+
+impl<'a> Replay<'a> {
+    fn new(
+        name: String,
+        config: &'a ReplayConfig,
+        on_record: &'a mut dyn FnMut(&FrameRecord),
+    ) -> Self {
+        Replay {
+            name,
+            config,
+            on_record,
+            sampled: Vec::new(),
+            records: Vec::new(),
+            overlays: Vec::new(),
+        }
+    }
+
+    fn finish(self, frames: usize) -> DatasetRun {
+        DatasetRun {
+            name: self.name,
+            frames,
+            records: self.records,
+            overlays: self.overlays,
+        }
+    }
+
+    fn frame_error(&self, frame: &str, message: String) -> ReplayError {
+        ReplayError::Frame {
+            dataset: self.name.clone(),
+            frame: frame.to_owned(),
+            message,
+        }
+    }
+
+    /// Replays every frame; returns how many.
+    fn run(
+        &mut self,
+        dataset: &mut dyn Dataset,
+        lanes: usize,
+        jobs: &SyncSender<Job>,
+        answers: &Receiver<Done>,
+    ) -> Result<usize, ReplayError> {
+        let config = self.config;
+        let frames = config
+            .max_frames
+            .map_or(dataset.len(), |n| n.min(dataset.len()));
+        if config.overlay_dir.is_some() {
+            self.sampled = sampled_frames(frames, config.overlays);
+        }
+        self.records.reserve(frames * config.rows.len());
+        let mut pending: VecDeque<PendingFrame> = VecDeque::new();
+        for index in 0..frames {
+            let frame = self.read_frame(dataset, index)?;
+            for (row_index, row) in config.rows.iter().enumerate() {
+                let mut params = config.params.clone();
+                params.labeling = row.labeling;
+                params.weighting = row.weighting;
+                let job = Job {
+                    index,
+                    row: row_index,
+                    frame: Arc::clone(&frame.frame),
+                    params,
+                };
+                jobs.send(job).map_err(|_| self.lanes_gone(&frame.name))?;
+            }
+            pending.push_back(frame);
+            while pending.len() > lanes {
+                self.finish_oldest(&mut pending, answers)?;
+            }
+        }
+        while !pending.is_empty() {
+            self.finish_oldest(&mut pending, answers)?;
+        }
+        Ok(frames)
+    }
+
+    fn lanes_gone(&self, frame: &str) -> ReplayError {
+        self.frame_error(frame, "the processing lanes stopped".into())
+    }
+
+    /// Reads frame `index` and its far field.
+    fn read_frame(
+        &self,
+        dataset: &mut dyn Dataset,
+        index: usize,
+    ) -> Result<PendingFrame, ReplayError> {
+        let config = self.config;
         let mut labeled = dataset.frame(index)?;
         labeled
             .frame
             .overrides
             .retain(|key, _| !config.explicit_keys.iter().any(|k| k == key));
-        let frame_error = |message: String| ReplayError::Frame {
-            dataset: name.clone(),
-            frame: labeled.name.clone(),
-            message,
-        };
         let mut effective = config.params.clone();
         effective
             .apply_overrides(&labeled.frame.overrides)
-            .map_err(|e| frame_error(e.to_string()))?;
+            .map_err(|e| self.frame_error(&labeled.name, e.to_string()))?;
         let (disparity, source) = far_field_disparity(dataset, index, &labeled.frame.images)
             .map_err(|e| match e {
                 FarFieldError::Dataset(e) => ReplayError::Dataset(e),
-                FarFieldError::Decode(m) => frame_error(m),
+                FarFieldError::Decode(m) => self.frame_error(&labeled.name, m),
             })?;
         let near = metrics::near_disparity(&labeled.frame.camera, effective.near_range_m);
         let pixels_of_frame = labeled.labels.as_ref().map(Vec::len);
+        let mut far_field = Vec::new();
         match (&disparity, pixels_of_frame) {
             (Some(d), Some(n)) if d.len() != n => {
-                return Err(frame_error(format!(
-                    "{} hand labels but a disparity of {} pixels",
-                    n,
-                    d.len()
-                )));
+                return Err(self.frame_error(
+                    &labeled.name,
+                    format!("{} hand labels but a disparity of {} pixels", n, d.len()),
+                ));
             }
             (Some(d), _) => metrics::far_field_mask(d, near, &mut far_field),
-            (None, n) => {
-                far_field.clear();
-                far_field.resize(n.unwrap_or(0), false);
-            }
+            (None, n) => far_field.resize(n.unwrap_or(0), false),
         }
+        Ok(PendingFrame {
+            index,
+            name: labeled.name,
+            frame: Arc::new(labeled.frame),
+            labels: labeled.labels,
+            far_field,
+            source,
+            done: (0..config.rows.len()).map(|_| None).collect(),
+        })
+    }
+
+    /// Waits for every row of the oldest pending frame, then records and draws it.
+    fn finish_oldest(
+        &mut self,
+        pending: &mut VecDeque<PendingFrame>,
+        answers: &Receiver<Done>,
+    ) -> Result<(), ReplayError> {
+        let Some(first) = pending.front().map(|p| p.index) else {
+            return Ok(());
+        };
+        while pending[0].done.iter().any(Option::is_none) {
+            let done = answers
+                .recv()
+                .map_err(|_| self.lanes_gone(&pending[0].name))?;
+            let (offset, row) = (done.index - first, done.row);
+            pending[offset].done[row] = Some(done);
+        }
+        let frame = pending.pop_front().expect("a pending frame");
+        self.record(frame)
+    }
+
+    /// Scores a frame's answers into records, and draws its overlay if it is sampled.
+    fn record(&mut self, pending: PendingFrame) -> Result<(), ReplayError> {
+        let sampled = self.sampled.contains(&pending.index);
         let mut masks: Vec<(String, Vec<u8>)> = Vec::new();
-        for row in &config.rows {
-            let mut params = config.params.clone();
-            params.labeling = row.labeling;
-            params.weighting = row.weighting;
-            let start = Instant::now();
-            let result = processor.process(&labeled.frame, &params);
-            let wall_ms = start.elapsed().as_secs_f64() * 1e3;
+        for (row, done) in self.config.rows.iter().zip(pending.done) {
+            let done = done.expect("every row answered");
             let mut record = FrameRecord {
-                dataset: name.clone(),
-                frame: labeled.name.clone(),
-                index,
+                dataset: self.name.clone(),
+                frame: pending.name.clone(),
+                index: pending.index,
                 row: row.name.clone(),
                 outcome: Outcome::Ok,
                 support_vectors: 0,
                 server_ms: 0.0,
-                wall_ms,
+                wall_ms: done.wall_ms,
                 score: None,
-                far_field_source: source,
+                far_field_source: pending.source,
             };
-            match result {
+            match done.result {
                 Ok(result) => {
                     record.outcome = outcome_of(&result);
                     record.support_vectors = result.support_vectors;
                     record.server_ms = result.timings_ms.total;
-                    if let Some(labels) = &labeled.labels {
+                    if let Some(labels) = &pending.labels {
                         if labels.len() != result.mask.len() {
-                            return Err(frame_error(format!(
-                                "{} hand labels but a mask of {} pixels",
-                                labels.len(),
-                                result.mask.len()
-                            )));
+                            return Err(self.frame_error(
+                                &pending.name,
+                                format!(
+                                    "{} hand labels but a mask of {} pixels",
+                                    labels.len(),
+                                    result.mask.len()
+                                ),
+                            ));
                         }
-                        record.score =
-                            Some(metrics::score_pixels(labels, &result.mask, &far_field));
+                        record.score = Some(metrics::score_pixels(
+                            labels,
+                            &result.mask,
+                            &pending.far_field,
+                        ));
                     }
-                    if sampled.contains(&index) {
+                    if sampled {
                         masks.push((row.name.clone(), result.mask));
                     }
                 }
                 Err(e) => record.outcome = Outcome::Error(e.to_string()),
             }
-            on_record(&record);
-            records.push(record);
+            (self.on_record)(&record);
+            self.records.push(record);
         }
-        if let (Some(dir), true) = (&config.overlay_dir, sampled.contains(&index)) {
-            let image = match &labeled.frame.images {
+        if let (Some(dir), true) = (&self.config.overlay_dir, sampled) {
+            let image = match &pending.frame.images {
                 FrameImages::Stereo { left, .. } => left,
                 FrameImages::Disparity { image, .. } => image,
             };
             let rgb = pixels::decode_rgb(image, pixels::DEFAULT_MAX_PIXELS)
-                .map_err(|e| frame_error(e.to_string()))?;
+                .map_err(|e| self.frame_error(&pending.name, e.to_string()))?;
             let figure = overlay::Figure {
                 rgb: &rgb,
-                labels: labeled.labels.as_deref(),
-                far_field: (source != FarFieldSource::None).then_some(far_field.as_slice()),
+                labels: pending.labels.as_deref(),
+                far_field: (pending.source != FarFieldSource::None)
+                    .then_some(pending.far_field.as_slice()),
                 results: &masks,
             };
-            let written = overlay::write_figure(dir, &name, &labeled.name, &figure)
+            let written = overlay::write_figure(dir, &self.name, &pending.name, &figure)
                 .map_err(|(path, source)| ReplayError::Write { path, source })?;
-            overlays.push(written);
+            self.overlays.push(written);
         }
+        Ok(())
     }
-    Ok(DatasetRun {
-        name,
-        frames,
-        records,
-        overlays,
-    })
 }

@@ -17,11 +17,17 @@ pub struct ProcessError {
 
 /// Runs one learning cycle per frame: the embedded pipeline, or a client of a running
 /// service (HTTP or Zenoh) implementing the same trait.
-pub trait FrameProcessor {
+///
+/// A replay with `--concurrency N` runs N lanes, each on its own thread with its own
+/// processor: the one given and `N - 1` [`fork`](FrameProcessor::fork)s of it.
+pub trait FrameProcessor: Send {
     /// A short description for reports, e.g. `embedded pipeline` or a server address.
     fn describe(&self) -> String;
     /// Processes `frame` with `params` (the frame's own overrides apply on top).
     fn process(&mut self, frame: &Frame, params: &Params) -> Result<FrameResult, ProcessError>;
+    /// Another processor for a concurrent lane: the same target, scratch state of its
+    /// own, and whatever it records (latencies, pacing) shared with `self`.
+    fn fork(&self) -> Result<Box<dyn FrameProcessor>, ProcessError>;
 }
 
 /// The farsight pipeline run in-process, with its scratch buffers kept across frames.
@@ -58,5 +64,10 @@ impl FrameProcessor for EmbeddedProcessor {
             processor: self.describe(),
             source: Box::new(e),
         })
+    }
+
+    /// A fresh pipeline: lanes share nothing.
+    fn fork(&self) -> Result<Box<dyn FrameProcessor>, ProcessError> {
+        Ok(Box::new(EmbeddedProcessor::new()))
     }
 }

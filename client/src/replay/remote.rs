@@ -6,8 +6,17 @@
 //! whose value differs from the built-in default is sent, so the server's answer is the
 //! one the same parameters give in-process (the server's own configured defaults are
 //! overridden only where the replay's differ from the built-in ones).
+//!
+//! **Concurrency.** [`FrameProcessor::fork`] gives another lane: a clone of the client
+//! (one connection pool or Zenoh session for all lanes), the same runtime, one shared
+//! pacing clock (`--rate` limits all lanes together) and one shared list of latencies.
+//! In pub/sub mode lane `k >= 1` publishes as vehicle `<vehicle>-lane<k>`: the server keeps
+//! only the latest frame of a vehicle, so lanes sharing one vehicle would drop each
+//! other's frames.
 
 use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, PoisonError};
 use std::time::{Duration, Instant};
 
 use farsight_proto::{Frame, FrameResult, ParamValue, Params};
@@ -28,26 +37,55 @@ enum Transport {
     /// Zenoh request/reply on `farsight/<vehicle>/process`.
     ZenohQuery(ZenohClient),
     /// Zenoh publish on `farsight/<vehicle>/frame`, result read from
-    /// `farsight/<vehicle>/traversability`; one subscriber per vehicle. Each send gets a
-    /// sequence number of its own (`next_seq`), so that a result is matched to its send
-    /// even when one frame is sent once per ablation row.
+    /// `farsight/<vehicle>/traversability`; one subscriber per vehicle and lane. Each send
+    /// gets a sequence number of its own (from the lanes' shared counter), so that a
+    /// result is matched to its send even when one frame is sent once per ablation row.
     ZenohPubSub {
         client: ZenohClient,
         subscribers: HashMap<String, ResultSubscriber>,
-        next_seq: u64,
     },
+}
+
+impl Transport {
+    fn fork(&self) -> Transport {
+        match self {
+            Transport::Http(client) => Transport::Http(client.clone()),
+            Transport::ZenohQuery(client) => Transport::ZenohQuery(client.clone()),
+            Transport::ZenohPubSub { client, .. } => Transport::ZenohPubSub {
+                client: client.clone(),
+                subscribers: HashMap::new(),
+            },
+        }
+    }
+}
+
+/// When the lanes send: the smallest interval between two sends (`--rate`), the next
+/// free send slot, and the first send.
+#[derive(Default)]
+struct Clock {
+    interval: Option<Duration>,
+    next_slot: Option<Instant>,
+    first_sent: Option<Instant>,
+}
+
+/// What every lane of one processor shares.
+struct Shared {
+    runtime: tokio::runtime::Runtime,
+    description: String,
+    clock: Mutex<Clock>,
+    latencies_ms: Mutex<Vec<f64>>,
+    /// The next pub/sub sequence number.
+    next_seq: AtomicU64,
+    /// Lanes made so far (the first is 0).
+    lanes: AtomicU64,
 }
 
 /// Sends frames to a running service and keeps per-frame round-trip times.
 pub struct RemoteProcessor {
-    runtime: tokio::runtime::Runtime,
+    shared: Arc<Shared>,
     transport: Transport,
-    description: String,
-    /// Smallest interval between two frames (`--rate`).
-    interval: Option<Duration>,
-    last_sent: Option<Instant>,
-    first_sent: Option<Instant>,
-    latencies_ms: Vec<f64>,
+    /// This processor's lane: 0, or the fork's number.
+    lane: u64,
 }
 
 /// Latency percentiles and throughput of a replay against a service.
@@ -66,7 +104,8 @@ pub struct LatencyReport {
 }
 
 fn runtime() -> Result<tokio::runtime::Runtime, std::io::Error> {
-    // Zenoh needs the multi-thread runtime; two threads carry one request at a time.
+    // Zenoh needs the multi-thread runtime. The lanes block their own threads on it, so
+    // two runtime threads carry the I/O of all of them.
     tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -97,7 +136,6 @@ impl RemoteProcessor {
                 Transport::ZenohPubSub {
                     client,
                     subscribers: HashMap::new(),
-                    next_seq: 0,
                 },
                 format!("Zenoh pub/sub via {endpoints}"),
             )
@@ -112,34 +150,54 @@ impl RemoteProcessor {
 
     fn with(runtime: tokio::runtime::Runtime, transport: Transport, description: String) -> Self {
         RemoteProcessor {
-            runtime,
+            shared: Arc::new(Shared {
+                runtime,
+                description,
+                clock: Mutex::new(Clock::default()),
+                latencies_ms: Mutex::new(Vec::new()),
+                next_seq: AtomicU64::new(0),
+                lanes: AtomicU64::new(1),
+            }),
             transport,
-            description,
-            interval: None,
-            last_sent: None,
-            first_sent: None,
-            latencies_ms: Vec::new(),
+            lane: 0,
         }
     }
 
-    /// Sends at most `hz` frames per second (`None` or non-positive: as fast as answered).
-    pub fn with_rate(mut self, hz: Option<f64>) -> Self {
-        self.interval = hz
+    /// Sends at most `hz` frames per second over all lanes (`None` or non-positive: as
+    /// fast as answered).
+    pub fn with_rate(self, hz: Option<f64>) -> Self {
+        self.shared
+            .clock
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .interval = hz
             .filter(|&hz| hz > 0.0)
             .map(|hz| Duration::from_secs_f64(1.0 / hz));
         self
     }
 
-    /// Percentiles of the round trips so far, or `None` before the first answer.
+    /// Percentiles of the round trips so far over all lanes, or `None` before the first
+    /// answer.
     pub fn latency_report(&self) -> Option<LatencyReport> {
-        let mut sorted = self.latencies_ms.clone();
+        let mut sorted = self
+            .shared
+            .latencies_ms
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .clone();
         if sorted.is_empty() {
             return None;
         }
         sorted.sort_by(f64::total_cmp);
         let pick =
             |q: f64| sorted[((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1];
-        let elapsed = self.first_sent.map_or(0.0, |t| t.elapsed().as_secs_f64());
+        let first_sent = self
+            .shared
+            .clock
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .first_sent;
+        let elapsed = first_sent.map_or(0.0, |t| t.elapsed().as_secs_f64());
         Some(LatencyReport {
             frames: sorted.len(),
             p50_ms: pick(0.50),
@@ -153,17 +211,24 @@ impl RemoteProcessor {
         })
     }
 
-    fn pace(&mut self) {
-        if let (Some(interval), Some(last)) = (self.interval, self.last_sent) {
-            let next = last + interval;
+    /// Waits for this send's slot: `--rate` spaces the sends of all lanes together.
+    fn pace(&self) {
+        let slot = {
+            let mut clock = self
+                .shared
+                .clock
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner);
             let now = Instant::now();
-            if next > now {
-                std::thread::sleep(next - now);
-            }
-        }
+            let slot = clock.next_slot.map_or(now, |next| next.max(now));
+            clock.next_slot = clock.interval.map(|interval| slot + interval);
+            clock.first_sent.get_or_insert(slot);
+            slot
+        };
         let now = Instant::now();
-        self.last_sent = Some(now);
-        self.first_sent.get_or_insert(now);
+        if slot > now {
+            std::thread::sleep(slot - now);
+        }
     }
 
     fn send(
@@ -171,24 +236,28 @@ impl RemoteProcessor {
         frame: &Frame,
     ) -> Result<FrameResult, Box<dyn std::error::Error + Send + Sync>> {
         let RemoteProcessor {
-            runtime, transport, ..
+            shared,
+            transport,
+            lane,
         } = self;
+        let runtime = &shared.runtime;
         match transport {
             Transport::Http(client) => Ok(runtime.block_on(client.process(frame))?),
             Transport::ZenohQuery(client) => Ok(runtime.block_on(client.process(frame))?),
             Transport::ZenohPubSub {
                 client,
                 subscribers,
-                next_seq,
             } => runtime.block_on(async {
-                if !subscribers.contains_key(&frame.vehicle) {
-                    let subscriber = client.subscribe(&frame.vehicle).await?;
-                    subscribers.insert(frame.vehicle.clone(), subscriber);
-                }
-                let subscriber = &subscribers[&frame.vehicle];
                 let mut sent = frame.clone();
-                sent.seq = *next_seq;
-                *next_seq += 1;
+                if *lane > 0 {
+                    sent.vehicle = format!("{}-lane{lane}", frame.vehicle);
+                }
+                sent.seq = shared.next_seq.fetch_add(1, Ordering::Relaxed);
+                if !subscribers.contains_key(&sent.vehicle) {
+                    let subscriber = client.subscribe(&sent.vehicle).await?;
+                    subscribers.insert(sent.vehicle.clone(), subscriber);
+                }
+                let subscriber = &subscribers[&sent.vehicle];
                 // A fresh subscription reaches the server a moment after it is declared,
                 // so a result published before then is lost: publish again after a pause.
                 for _ in 0..PUBSUB_ATTEMPTS {
@@ -204,6 +273,7 @@ impl RemoteProcessor {
                     if let Ok(result) = tokio::time::timeout(PUBSUB_WAIT, answer).await {
                         let mut result = result?;
                         result.seq = frame.seq;
+                        result.vehicle.clone_from(&frame.vehicle);
                         return Ok(result);
                     }
                 }
@@ -234,7 +304,7 @@ fn with_params(frame: &Frame, params: &Params) -> Frame {
 
 impl FrameProcessor for RemoteProcessor {
     fn describe(&self) -> String {
-        self.description.clone()
+        self.shared.description.clone()
     }
 
     fn process(&mut self, frame: &Frame, params: &Params) -> Result<FrameResult, ProcessError> {
@@ -245,8 +315,21 @@ impl FrameProcessor for RemoteProcessor {
             processor: self.describe(),
             source,
         })?;
-        self.latencies_ms.push(start.elapsed().as_secs_f64() * 1e3);
+        let elapsed_ms = start.elapsed().as_secs_f64() * 1e3;
+        self.shared
+            .latencies_ms
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .push(elapsed_ms);
         Ok(result)
+    }
+
+    fn fork(&self) -> Result<Box<dyn FrameProcessor>, ProcessError> {
+        Ok(Box::new(RemoteProcessor {
+            shared: Arc::clone(&self.shared),
+            transport: self.transport.fork(),
+            lane: self.shared.lanes.fetch_add(1, Ordering::Relaxed),
+        }))
     }
 }
 
