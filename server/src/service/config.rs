@@ -25,13 +25,19 @@
 //! comma-separated.
 //!
 //! **Security rule:** an HTTP address outside the loopback range without an API token is
-//! refused unless `allow_unauthenticated` is set.
+//! refused unless `allow_unauthenticated` is set; so is a Zenoh listener outside the
+//! loopback range that does not authenticate who connects (no user/password dictionary,
+//! and for TLS listeners no mutual TLS; see
+//! [`farsight_proto::zenoh_config::unauthenticated_listeners`]). The Zenoh configuration
+//! is built here once to check it, so a bad zenoh file or setting fails at start-up.
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use farsight_proto::zenoh_config::{ZenohArgs, ZenohMode};
+use farsight_proto::zenoh_config::{
+    ZenohArgs, ZenohConfigError, ZenohMode, build_config, unauthenticated_listeners,
+};
 use farsight_proto::{ParamError, Params};
 use serde::{Deserialize, Serialize};
 
@@ -171,14 +177,19 @@ impl ConfigLayer {
                 }
                 None => Vec::new(),
             };
-            Some(ZenohArgs {
+            let args = ZenohArgs {
                 config_file: self.zenoh_config,
                 mode,
                 connect,
                 listen,
                 scouting: self.zenoh_scouting.unwrap_or(false),
                 overrides: self.zenoh_set.unwrap_or_default(),
-            })
+            };
+            let exposed = unauthenticated_listeners(&build_config(&args, ZenohMode::Peer, &[])?);
+            if !exposed.is_empty() && !allow_unauthenticated {
+                return Err(ConfigError::ZenohUnauthenticated(exposed));
+            }
+            Some(args)
         } else {
             None
         };
@@ -326,6 +337,17 @@ pub enum ConfigError {
          address, or pass --allow-unauthenticated"
     )]
     Unauthenticated(SocketAddr),
+    /// The zenoh configuration could not be built.
+    #[error(transparent)]
+    Zenoh(#[from] ZenohConfigError),
+    /// The security rule, for Zenoh listeners.
+    #[error(
+        "refusing to listen on {} without Zenoh authentication: set a user/password \
+         dictionary (transport/auth/usrpwd/dictionary_file) or mutual TLS in --zenoh-config, \
+         listen on a loopback address, or pass --allow-unauthenticated",
+        .0.join(", ")
+    )]
+    ZenohUnauthenticated(Vec<String>),
 }
 
 #[cfg(test)]
@@ -421,5 +443,41 @@ mod tests {
         let config = with_token.resolve().unwrap();
         std::fs::remove_file(&tokens).unwrap();
         assert_eq!(config.api_tokens, ["secret-1"]);
+    }
+
+    #[test]
+    fn public_zenoh_listener_needs_authentication_or_an_explicit_opt_out() {
+        let public = || ConfigLayer {
+            zenoh_listen: Some(vec!["tcp/0.0.0.0:7447".into()]),
+            ..ConfigLayer::default()
+        };
+        match public().resolve() {
+            Err(e @ ConfigError::ZenohUnauthenticated(_)) => {
+                assert!(e.to_string().contains("tcp/0.0.0.0:7447"), "{e}");
+            }
+            other => panic!("expected the Zenoh refusal, got {other:?}"),
+        }
+        let opted_out = ConfigLayer {
+            allow_unauthenticated: Some(true),
+            ..public()
+        };
+        assert!(opted_out.resolve().is_ok());
+        let users = temp_file(
+            "zenoh-users.json5",
+            r#"{ transport: { auth: { usrpwd: { dictionary_file: "/etc/zenoh/users.txt" } } } }"#,
+        );
+        let authenticated = ConfigLayer {
+            zenoh_config: Some(users.clone()),
+            ..public()
+        };
+        let resolved = authenticated.resolve();
+        std::fs::remove_file(&users).unwrap();
+        assert!(resolved.is_ok(), "{resolved:?}");
+        // A bad zenoh setting fails here, at start-up.
+        let bad = ConfigLayer {
+            zenoh_set: Some(vec!["no/such/key=1".into()]),
+            ..ConfigLayer::default()
+        };
+        assert!(matches!(bad.resolve(), Err(ConfigError::Zenoh(_))));
     }
 }
