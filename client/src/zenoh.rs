@@ -22,7 +22,7 @@ use std::time::Duration;
 use farsight_proto::zenoh_config::{ZenohArgs, ZenohConfigError, ZenohMode, build_config};
 use farsight_proto::{ErrorBody, Frame, FrameResult};
 use zenoh::Session;
-use zenoh::bytes::Encoding;
+use zenoh::bytes::{Encoding, ZBytes};
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::Subscriber;
 use zenoh::query::ConsolidationMode;
@@ -77,8 +77,8 @@ fn session_error(e: impl std::fmt::Display) -> ZenohError {
 }
 
 fn decode_result(sample: &Sample) -> Result<FrameResult, ZenohError> {
-    ciborium::from_reader(sample.payload().to_bytes().as_ref())
-        .map_err(|e| ZenohError::Decode(e.to_string()))
+    // Read in place: a large payload arrives in fragments that `to_bytes` would copy.
+    ciborium::from_reader(sample.payload().reader()).map_err(|e| ZenohError::Decode(e.to_string()))
 }
 
 /// A client session.
@@ -162,7 +162,8 @@ impl ZenohClient {
 
     /// Runs `frame` by request/reply on `farsight/<vehicle>/process`.
     pub async fn process(&self, frame: &Frame) -> Result<FrameResult, ZenohError> {
-        let payload = Self::encode(frame)?;
+        // Shared, not copied, by each attempt.
+        let payload = ZBytes::from(Self::encode(frame)?);
         let key = format!("farsight/{}/process", frame.vehicle);
         let mut attempts = 0;
         loop {
@@ -181,7 +182,7 @@ impl ZenohClient {
         }
     }
 
-    async fn query_once(&self, key: &str, payload: Vec<u8>) -> Result<FrameResult, ZenohError> {
+    async fn query_once(&self, key: &str, payload: ZBytes) -> Result<FrameResult, ZenohError> {
         let replies = self
             .session
             .get(key)
@@ -201,7 +202,7 @@ impl ZenohClient {
         match reply.into_result() {
             Ok(sample) => decode_result(&sample),
             Err(error) => {
-                let body: ErrorBody = ciborium::from_reader(error.payload().to_bytes().as_ref())
+                let body: ErrorBody = ciborium::from_reader(error.payload().reader())
                     .map_err(|e| ZenohError::Decode(format!("error reply: {e}")))?;
                 Err(ZenohError::Api {
                     code: body.error.code,

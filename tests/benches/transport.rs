@@ -5,6 +5,9 @@
 //! - Overhead: for 640x480 image + disparity frames (PNG-encoded), the round trip seen by
 //!   the client minus the pipeline's own `timings_ms.total`, for CBOR over HTTP and for
 //!   Zenoh request/reply. Median and p90 of `ROUNDS` frames after a warm-up.
+//! - Floor: a bare Zenoh get between two sessions configured as the server's and the
+//!   client's, carrying a payload of the frame's CBOR size and answered at once with one
+//!   of the result's size — what Zenoh itself costs, beside the service's overhead.
 //! - Scaling: frames per second through HTTP with 1 and with 2 workers, `CONCURRENCY`
 //!   requests in flight, and their ratio.
 //!
@@ -13,8 +16,9 @@
 use std::time::{Duration, Instant};
 
 use farsight_proto::Frame;
+use farsight_proto::zenoh_config::{ZenohArgs, ZenohMode, build_config};
 use farsight_server::service::workers::pipeline_factory;
-use farsight_tests::{png_frame, start, start_with, test_config, zenoh_client};
+use farsight_tests::{free_port, png_frame, start, start_with, test_config, zenoh_client};
 
 const ROUNDS: usize = 30;
 const SCALING_FRAMES: usize = 24;
@@ -65,11 +69,80 @@ async fn overhead() {
         zenoh_rtt.push(rtt);
         zenoh_over.push(rtt - result.timings_ms.total);
     }
+    let mut request = Vec::new();
+    ciborium::into_writer(&frame, &mut request).expect("CBOR frame");
+    let mut reply = Vec::new();
+    let result = zenoh.process(&frame).await.expect("Zenoh frame");
+    ciborium::into_writer(&result, &mut reply).expect("CBOR result");
+    zenoh.close().await.expect("close");
+    server.service.shutdown().await.expect("shutdown");
     println!("640x480 image + disparity PNG frames, {ROUNDS} rounds, 1 worker");
     report("CBOR over HTTP", http_over, http_rtt);
     report("Zenoh request/reply", zenoh_over, zenoh_rtt);
-    zenoh.close().await.expect("close");
-    server.service.shutdown().await.expect("shutdown");
+    let mut floor = bare_zenoh_round_trips(request.len(), reply.len()).await;
+    floor.sort_by(f64::total_cmp);
+    println!(
+        "{:<22} round trip median {:6.2} ms  p90 {:6.2} ms   ({} KB there, {} KB back)",
+        "bare Zenoh get",
+        percentile(&floor, 0.5),
+        percentile(&floor, 0.9),
+        request.len() / 1000,
+        reply.len() / 1000,
+    );
+}
+
+/// Round trips (ms) of a bare Zenoh get carrying `request` bytes, answered at once with
+/// `reply` bytes, between a peer listening on loopback and a client.
+async fn bare_zenoh_round_trips(request: usize, reply: usize) -> Vec<f64> {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let listen = ZenohArgs {
+        listen: vec![endpoint.clone()],
+        ..ZenohArgs::default()
+    };
+    let connect = ZenohArgs {
+        connect: vec![endpoint],
+        ..ZenohArgs::default()
+    };
+    let server = zenoh::open(build_config(&listen, ZenohMode::Peer, &[]).expect("config"))
+        .await
+        .expect("server session");
+    let client = zenoh::open(build_config(&connect, ZenohMode::Client, &[]).expect("config"))
+        .await
+        .expect("client session");
+    let queryable = server
+        .declare_queryable("bench/*/process")
+        .await
+        .expect("queryable");
+    let answer = zenoh::bytes::ZBytes::from(vec![7u8; reply]);
+    let answering = tokio::spawn(async move {
+        while let Ok(query) = queryable.recv_async().await {
+            let received = query.payload().map_or(0, |p| p.len());
+            assert_eq!(received, request);
+            let sent = query.reply(query.key_expr().clone(), answer.clone()).await;
+            sent.expect("reply");
+        }
+    });
+    let payload = zenoh::bytes::ZBytes::from(vec![1u8; request]);
+    let mut round_trips = Vec::new();
+    for round in 0..ROUNDS + 3 {
+        let started = Instant::now();
+        let replies = client
+            .get("bench/v/process")
+            .payload(payload.clone())
+            .consolidation(zenoh::query::ConsolidationMode::None)
+            .await
+            .expect("get");
+        let sample = replies.recv_async().await.expect("a reply");
+        let received = sample.into_result().expect("an answer").payload().len();
+        assert_eq!(received, reply);
+        if round >= 3 {
+            round_trips.push(started.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    client.close().await.expect("close");
+    server.close().await.expect("close");
+    answering.abort();
+    round_trips
 }
 
 async fn frames_per_second(workers: usize, frame: &Frame) -> f64 {

@@ -126,8 +126,9 @@ pub async fn frame_from_multipart(
     })
 }
 
-/// Parses a CBOR `Frame`.
-pub fn frame_from_cbor(body: &[u8]) -> Result<Frame, ApiError> {
+/// Parses a CBOR `Frame` from a byte slice or any reader (a Zenoh payload is read in
+/// place: a large one arrives in fragments, which a slice would first copy together).
+pub fn frame_from_cbor(body: impl std::io::Read) -> Result<Frame, ApiError> {
     ciborium::from_reader(body).map_err(|e| undecodable(format!("CBOR frame: {e}")))
 }
 
@@ -234,7 +235,7 @@ mod tests {
     #[test]
     fn cbor_garbage_is_undecodable() {
         assert_eq!(
-            frame_from_cbor(b"\xff\x00").unwrap_err().code,
+            frame_from_cbor(&b"\xff\x00"[..]).unwrap_err().code,
             ErrorCode::Undecodable
         );
     }

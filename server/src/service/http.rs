@@ -176,7 +176,7 @@ async fn frame_response(
         Ok(Ok(bytes)) => bytes,
     };
     let frame = if content_type == CBOR {
-        frame_from_cbor(&bytes)?
+        frame_from_cbor(&bytes[..])?
     } else {
         frame_from_multipart(parts, bytes).await?
     };

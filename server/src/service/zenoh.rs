@@ -19,7 +19,7 @@ use farsight_proto::Frame;
 use tokio::sync::watch;
 use tokio::task::JoinSet;
 use zenoh::Session;
-use zenoh::bytes::Encoding;
+use zenoh::bytes::{Encoding, ZBytes};
 use zenoh::query::Query;
 use zenoh::sample::Sample;
 
@@ -44,8 +44,8 @@ fn vehicle_of(key: &str) -> Option<&str> {
 }
 
 /// Decodes a CBOR frame and checks it against its key expression and the limits.
-fn decode(state: &ServiceState, key: &str, payload: &[u8]) -> Result<Frame, ApiError> {
-    let frame = frame_from_cbor(payload)?;
+fn decode(state: &ServiceState, key: &str, payload: &ZBytes) -> Result<Frame, ApiError> {
+    let frame = frame_from_cbor(payload.reader())?;
     let vehicle = vehicle_of(key).unwrap_or_default();
     if frame.vehicle != vehicle {
         return Err(ApiError::new(
@@ -141,7 +141,7 @@ fn on_frame(
 ) {
     let arrived = Instant::now();
     let key = sample.key_expr().as_str().to_owned();
-    let frame = match decode(state, &key, &sample.payload().to_bytes()) {
+    let frame = match decode(state, &key, sample.payload()) {
         Ok(frame) => frame,
         Err(e) => {
             state.metrics.error(Transport::ZenohPubSub, e.code);
@@ -204,7 +204,7 @@ async fn on_query(state: Arc<ServiceState>, query: Query) {
             ErrorCode::Unprocessable,
             "query without a frame payload",
         )),
-        Some(payload) => decode(&state, &key, &payload.to_bytes()),
+        Some(payload) => decode(&state, &key, payload),
     };
     let answer = match answer {
         Ok(frame) => state.process(frame, Transport::ZenohQuery, arrived).await,
