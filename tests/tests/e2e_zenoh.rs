@@ -216,3 +216,71 @@ async fn server_and_client_meet_through_a_router() {
     server.shutdown().await;
     within("router close", router.close()).await.unwrap();
 }
+
+/// A Zenoh client of `endpoint` presenting `credentials` (user, password), if any.
+async fn client_as(
+    endpoint: &str,
+    credentials: Option<(&str, &str)>,
+) -> Result<farsight_client::zenoh::ZenohClient, ZenohError> {
+    let overrides = credentials.map_or(Vec::new(), |(user, password)| {
+        vec![
+            format!("transport/auth/usrpwd/user=\"{user}\""),
+            format!("transport/auth/usrpwd/password=\"{password}\""),
+        ]
+    });
+    let args = ZenohArgs {
+        connect: vec![endpoint.to_owned()],
+        overrides,
+        ..ZenohArgs::default()
+    };
+    let client = within(
+        "zenoh client open",
+        farsight_client::zenoh::ZenohClient::open(&args),
+    )
+    .await?;
+    Ok(client.with_timeout(Duration::from_secs(3)).with_retries(0))
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_user_dictionary_admits_known_users_only() {
+    let dictionary = std::env::temp_dir().join(format!("farsight-users-{}", free_port()));
+    std::fs::write(&dictionary, "ugv1:s3cret\n").unwrap();
+    let (mut config, endpoint) = with_zenoh_listener(test_config(1));
+    config.zenoh.as_mut().unwrap().overrides.push(format!(
+        "transport/auth/usrpwd/dictionary_file=\"{}\"",
+        dictionary.display()
+    ));
+    let server = start_with(
+        config,
+        fake_processor(Duration::ZERO),
+        Some(endpoint.clone()),
+    )
+    .await;
+    std::fs::remove_file(&dictionary).unwrap();
+
+    let known = client_as(&endpoint, Some(("ugv1", "s3cret")))
+        .await
+        .unwrap();
+    let result = within(
+        "query as a known user",
+        known.process(&raw_frame("ugv1", 5, 4, 4)),
+    )
+    .await
+    .unwrap();
+    assert_eq!(result.seq, 5);
+    within("client close", known.close()).await.unwrap();
+
+    for credentials in [Some(("ugv1", "wrong")), Some(("intruder", "s3cret")), None] {
+        // Refused at connection (the open fails) or, at the latest, unanswered.
+        if let Ok(stranger) = client_as(&endpoint, credentials).await {
+            let answer = within(
+                "query as a stranger",
+                stranger.process(&raw_frame("ugv1", 6, 4, 4)),
+            )
+            .await;
+            assert!(answer.is_err(), "{credentials:?} got an answer");
+            within("client close", stranger.close()).await.unwrap();
+        }
+    }
+    server.shutdown().await;
+}
