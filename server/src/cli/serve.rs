@@ -207,7 +207,10 @@ mod tests {
         assert!(resolve(&["--set", "svm_c=-1"]).is_err());
         let zenoh = ["--zenoh-listen", "tcp/0.0.0.0:7447"];
         let refused = resolve(&zenoh).unwrap_err();
-        assert!(refused.to_string().contains("tcp/0.0.0.0:7447"), "{refused}");
+        assert!(
+            refused.to_string().contains("tcp/0.0.0.0:7447"),
+            "{refused}"
+        );
         assert!(resolve(&[zenoh[0], zenoh[1], "--allow-unauthenticated"]).is_ok());
     }
 }
