@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 /// `unsupported_media_type`, `unprocessable`, `unauthorized`, `overloaded`, `timeout`,
 /// `internal`, `not_found`); `message` is for people and may change.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct ErrorBody {
     /// The error itself.
     pub error: ErrorDetail,
@@ -15,6 +16,7 @@ pub struct ErrorBody {
 
 /// The code and message of an [`ErrorBody`].
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct ErrorDetail {
     /// Machine-readable code, e.g. `payload_too_large`.
     pub code: String,

@@ -8,6 +8,7 @@ use crate::params::ParamValue;
 
 /// Rectified stereo camera geometry.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct Camera {
     /// Focal length in pixels.
     pub focal_px: f64,
@@ -26,6 +27,7 @@ impl Camera {
 ///
 /// Tagged by `format`: `{"format": "png", "data": <bytes>}`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(tag = "format", rename_all = "snake_case")]
 pub enum ImageData {
     /// A PNG file: 8-bit RGB/grey/RGBA for colour images, 16-bit grey for disparity
@@ -33,12 +35,14 @@ pub enum ImageData {
     Png {
         /// The file's bytes.
         #[serde(with = "serde_bytes")]
+        #[cfg_attr(feature = "schema", schemars(schema_with = "crate::schema::bytes"))]
         data: Vec<u8>,
     },
     /// A JPEG file (colour images only).
     Jpeg {
         /// The file's bytes.
         #[serde(with = "serde_bytes")]
+        #[cfg_attr(feature = "schema", schemars(schema_with = "crate::schema::bytes"))]
         data: Vec<u8>,
     },
     /// Raw 8-bit RGB, `width * height * 3` bytes, `R G B` per pixel.
@@ -49,6 +53,7 @@ pub enum ImageData {
         height: u32,
         /// Pixel bytes.
         #[serde(with = "serde_bytes")]
+        #[cfg_attr(feature = "schema", schemars(schema_with = "crate::schema::bytes"))]
         data: Vec<u8>,
     },
     /// Raw 8-bit grey, `width * height` bytes.
@@ -59,6 +64,7 @@ pub enum ImageData {
         height: u32,
         /// Pixel bytes.
         #[serde(with = "serde_bytes")]
+        #[cfg_attr(feature = "schema", schemars(schema_with = "crate::schema::bytes"))]
         data: Vec<u8>,
     },
     /// Raw disparity, `width * height` little-endian IEEE f32 (`numpy.frombuffer(data, "<f4")`);
@@ -70,6 +76,7 @@ pub enum ImageData {
         height: u32,
         /// `4 * width * height` bytes.
         #[serde(with = "serde_bytes")]
+        #[cfg_attr(feature = "schema", schemars(schema_with = "crate::schema::bytes"))]
         data: Vec<u8>,
     },
 }
@@ -78,6 +85,7 @@ pub enum ImageData {
 ///
 /// Tagged by `kind`: `{"kind": "stereo", "left": ..., "right": ...}`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum FrameImages {
     /// A rectified stereo pair; the left image is the reference.
@@ -98,6 +106,7 @@ pub enum FrameImages {
 
 /// One frame from one vehicle.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct Frame {
     /// Vehicle id; also the `<vehicle>` of the Zenoh key expressions.
     pub vehicle: String,

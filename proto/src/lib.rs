@@ -13,6 +13,8 @@
 //! - [`score`]: confusion counts and G-means of a mask against hand labels (eq. 7-8).
 //! - [`ErrorBody`]: the `{"error": {"code", "message"}}` body of every refused request.
 //! - `zenoh_config` (feature `zenoh`): the one builder of every Zenoh configuration.
+//! - Feature `schema`: `schemars::JsonSchema` on every wire type, from which the server
+//!   generates its OpenAPI document.
 //! - [`pixels`]: decoding [`ImageData`] to buffers, and PNG encodings of masks and
 //!   disparity maps.
 //!
@@ -45,6 +47,8 @@ mod labels;
 mod params;
 pub mod pixels;
 mod result;
+#[cfg(feature = "schema")]
+mod schema;
 pub mod score;
 #[cfg(feature = "zenoh")]
 pub mod zenoh_config;

@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 
 /// How near-field pixels are auto-labelled from the ground plane.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Labeling {
     /// Paper eq. 1 alone: every valid near-field pixel gets a label.
@@ -22,6 +23,7 @@ pub enum Labeling {
 
 /// How the features are weighted before training.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Weighting {
     /// All features weigh 1.
@@ -32,6 +34,7 @@ pub enum Weighting {
 
 /// The SVM kernel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Kernel {
     /// `K(x, z) = x . z`.
@@ -73,6 +76,7 @@ text_enum!(Kernel { Linear => "linear", Rbf => "rbf" });
 
 /// A parameter value as it travels in a frame's overrides (JSON or CBOR scalar).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(untagged)]
 pub enum ParamValue {
     /// `true` / `false`.
@@ -130,6 +134,7 @@ macro_rules! params {
         /// All parameters of one learning cycle. Missing fields take their defaults when
         /// deserialised, so `{"labeling": "basic"}` is a complete `Params`.
         #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+        #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
         #[serde(default, deny_unknown_fields)]
         pub struct Params {
             $( $(#[doc = $doc])* pub $name: $ty, )*

@@ -4,6 +4,7 @@ use serde::{Deserialize, Serialize};
 
 /// Whether a frame produced a classification.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Status {
     /// A model was trained and the whole image classified.
@@ -14,6 +15,7 @@ pub enum Status {
 
 /// Why a frame was degenerate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum DegenerateReason {
     /// No pixel has valid disparity inside the near-field range.
@@ -28,6 +30,7 @@ pub enum DegenerateReason {
 
 /// The reason and a human-readable account of a degenerate frame.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct Degenerate {
     /// Machine-readable reason.
     pub reason: DegenerateReason,
@@ -37,6 +40,7 @@ pub struct Degenerate {
 
 /// The fitted ground plane `d = a*u + b*v + c` (u = column, v = row, d = disparity px).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct GroundPlane {
     /// Disparity change per column.
     pub a: f64,
@@ -54,6 +58,7 @@ pub struct GroundPlane {
 
 /// Label counts through the auto-labelling stages.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct LabelCounts {
     /// Valid near-field pixels.
     pub near_field_pixels: u32,
@@ -73,6 +78,7 @@ pub struct LabelCounts {
 
 /// Wall-clock time per pipeline stage, milliseconds.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct Timings {
     /// Image decoding.
     pub decode: f64,
@@ -113,6 +119,7 @@ impl Timings {
 
 /// The result of one learning cycle.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct FrameResult {
     /// Vehicle id, copied from the frame.
     pub vehicle: String,
@@ -135,6 +142,7 @@ pub struct FrameResult {
     pub patches_y: u32,
     /// Per-pixel label codes (0 ground, 1 obstacle, 2 unknown), row-major, `width * height`.
     #[serde(with = "serde_bytes")]
+    #[cfg_attr(feature = "schema", schemars(schema_with = "crate::schema::bytes"))]
     pub mask: Vec<u8>,
     /// Per-patch SVM decision values, row-major `patches_y * patches_x`; positive means
     /// obstacle. Empty for degenerate frames.

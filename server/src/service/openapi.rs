@@ -1,151 +1,102 @@
 //! The OpenAPI 3.1 description served at `GET /v1/openapi.json`.
 //!
-//! The wire types live in `farsight-proto`, which derives serde only. The parameter
-//! schema is generated from [`Params`] itself (names and defaults from
-//! `Params::default()` serialised, JSON types from the values); the frame and result
-//! schemas are written out here and a test checks them against a serialised
-//! [`FrameResult`] and [`Frame`], so a field added to the types fails the build's tests
-//! until it is described. (schemars could derive them, but only by annotating every
-//! `serde_bytes` field in `proto`, which this crate does not own.)
+//! The component schemas are generated from the wire types of `farsight-proto` by
+//! schemars (proto feature `schema`), which reads the serde attributes (`rename_all`,
+//! `tag`, `untagged`, `default`, `deny_unknown_fields`) and turns doc comments into
+//! descriptions, so a field added to a type is described the moment it exists. OpenAPI
+//! 3.1 schemas are JSON Schema 2020-12, which schemars emits; its generator is pointed
+//! at `#/components/schemas`, so its `$ref`s resolve inside this document, and every
+//! definition it collects becomes a component. The schemas describe what the server
+//! accepts (schemars' deserialize contract: fields with a serde default are optional),
+//! which every value the server writes also satisfies.
+//!
+//! Two things are not a Rust type and are written here: the paths (routes, not types;
+//! they only reference components) and `FrameResultJson`, the HTTP JSON answer, which
+//! `result_json_form` derives from the generated `FrameResult` schema.
 
-use farsight_proto::Params;
-use serde_json::{Value, json};
+use farsight_proto::{ErrorBody, Frame, FrameResult, Params};
+use schemars::JsonSchema;
+use schemars::generate::SchemaSettings;
+use serde_json::{Map, Value, json};
 
-fn json_type(value: &Value) -> &'static str {
-    match value {
-        Value::Bool(_) => "boolean",
-        Value::Number(n) if n.is_f64() => "number",
-        Value::Number(_) => "integer",
-        Value::String(_) => "string",
-        Value::Array(_) => "array",
-        Value::Object(_) => "object",
-        Value::Null => "null",
-    }
+/// The JSON pointer of the component schemas; every `$ref` points below it.
+const COMPONENTS: &str = "/components/schemas";
+
+/// The component name of the JSON answer's result (not a Rust type: see [`result_json_form`]).
+const FRAME_RESULT_JSON: &str = "FrameResultJson";
+
+/// A `$ref` to the component `name`.
+fn component_ref(name: &str) -> Value {
+    json!({ "$ref": format!("#{COMPONENTS}/{name}") })
 }
 
-/// The `Params` schema, generated from the defaults.
-fn params_schema() -> Value {
-    let defaults = serde_json::to_value(Params::default()).expect("Params serialise to JSON");
-    let properties: serde_json::Map<String, Value> = Params::NAMES
-        .iter()
-        .map(|name| {
-            let default = defaults[*name].clone();
-            let ty = json_type(&default);
-            // Floats whose default is a whole number serialise as e.g. 7.0: still "number".
-            (
-                (*name).to_owned(),
-                json!({ "type": ty, "default": default }),
-            )
+/// A `$ref` to the component generated for `T`.
+fn schema_ref<T: JsonSchema>() -> Value {
+    component_ref(&T::schema_name())
+}
+
+/// Every component schema: the types the paths name, everything they reference, and
+/// the JSON form of the result.
+fn component_schemas() -> Map<String, Value> {
+    let mut generator = SchemaSettings::draft2020_12()
+        .with(|settings| {
+            settings.definitions_path = COMPONENTS.into();
+            // The components are subschemas of this document, not documents of their own.
+            settings.meta_schema = None;
         })
-        .collect();
-    json!({ "type": "object", "additionalProperties": false, "properties": properties })
+        .into_generator();
+    // Each call adds the type and every type it references to the definitions; the
+    // returned `$ref`s are rebuilt by the paths with `schema_ref`.
+    let _ = generator.subschema_for::<Frame>();
+    let _ = generator.subschema_for::<FrameResult>();
+    let _ = generator.subschema_for::<Params>();
+    let _ = generator.subschema_for::<ErrorBody>();
+    let mut schemas = generator.take_definitions(true);
+    if let Some(json_form) = schemas
+        .get(&*FrameResult::schema_name())
+        .map(result_json_form)
+    {
+        schemas.insert(FRAME_RESULT_JSON.to_owned(), json_form);
+    }
+    schemas
 }
 
-fn image_data_schema() -> Value {
-    let file = |format: &str| {
-        json!({ "type": "object", "required": ["format", "data"], "properties": {
-            "format": { "const": format },
-            "data": { "type": "string", "format": "binary", "description": "file bytes (a CBOR byte string)" } } })
-    };
-    let raw = |format: &str, bytes: &str| {
-        json!({ "type": "object", "required": ["format", "width", "height", "data"], "properties": {
-            "format": { "const": format },
-            "width": { "type": "integer" }, "height": { "type": "integer" },
-            "data": { "type": "string", "format": "binary", "description": bytes } } })
-    };
-    json!({ "oneOf": [
-        file("png"), file("jpeg"),
-        raw("rgb8", "width*height*3 bytes, R G B per pixel, row-major"),
-        raw("gray8", "width*height bytes"),
-        raw("disparity_f32_le", "width*height little-endian f32; NaN or <= 0 invalid"),
-    ] })
-}
-
-fn frame_schema() -> Value {
-    json!({ "type": "object", "required": ["vehicle", "seq", "camera", "images"], "properties": {
-        "vehicle": { "type": "string" },
-        "seq": { "type": "integer" },
-        "timestamp_ns": { "type": "integer", "default": 0 },
-        "camera": { "$ref": "#/components/schemas/Camera" },
-        "images": { "oneOf": [
-            { "type": "object", "required": ["kind", "left", "right"], "properties": {
-                "kind": { "const": "stereo" },
-                "left": { "$ref": "#/components/schemas/ImageData" },
-                "right": { "$ref": "#/components/schemas/ImageData" } } },
-            { "type": "object", "required": ["kind", "image", "disparity"], "properties": {
-                "kind": { "const": "disparity" },
-                "image": { "$ref": "#/components/schemas/ImageData" },
-                "disparity": { "$ref": "#/components/schemas/ImageData" } } } ] },
-        "overrides": { "type": "object", "description": "Params by name, this frame only",
-            "additionalProperties": { "type": ["boolean", "integer", "number", "string"] } } } })
-}
-
-fn result_properties(mask: Value) -> Value {
-    let uint = json!({ "type": "integer", "minimum": 0 });
-    let floats = json!({ "type": "array", "items": { "type": "number" } });
-    let stages = [
-        "decode",
-        "stereo",
-        "ground",
-        "labels",
-        "features",
-        "saliency",
-        "svm_train",
-        "classify",
-        "total",
-    ];
-    let counts = [
-        "near_field_pixels",
-        "basic_ground",
-        "basic_obstacle",
-        "kept_ground",
-        "kept_obstacle",
-        "training_ground",
-        "training_obstacle",
-    ];
-    json!({
-        "vehicle": { "type": "string" }, "seq": uint,
-        "status": { "enum": ["ok", "degenerate"] },
-        "degenerate": { "type": "object", "properties": {
-            "reason": { "enum": ["no_near_field", "no_ground_plane", "one_class", "too_few_training_patches"] },
-            "message": { "type": "string" } } },
-        "width": uint, "height": uint, "patch_size": uint, "patches_x": uint, "patches_y": uint,
-        "mask": mask,
-        "decision_values": floats, "support_vectors": uint,
-        "feature_names": { "type": "array", "items": { "type": "string" } },
-        "feature_weights": floats,
-        "ground_plane": { "type": "object", "properties": {
-            "a": { "type": "number" }, "b": { "type": "number" }, "c": { "type": "number" },
-            "inliers": uint, "camera_height_m": { "type": "number" }, "tilt_deg": { "type": "number" } } },
-        "label_counts": { "type": "object", "properties":
-            counts.iter().map(|c| ((*c).to_owned(), uint.clone())).collect::<serde_json::Map<_, _>>() },
-        "timings_ms": { "type": "object", "properties":
-            stages.iter().map(|s| ((*s).to_owned(), json!({ "type": "number" }))).collect::<serde_json::Map<_, _>>() },
-        "skipped_frames": { "type": "integer", "minimum": 0,
-            "description": "older frames of this vehicle dropped unprocessed since the previous result (Zenoh pub/sub)" },
-    })
-}
-
-fn result_schema(json_form: bool) -> Value {
-    let mut properties = result_properties(json!({
-        "type": "string", "format": "binary",
-        "description": "width*height label codes (0 ground, 1 obstacle, 2 unknown), row-major" }));
-    if json_form {
-        let object = properties.as_object_mut().expect("an object");
-        object.remove("mask");
+/// The HTTP JSON answer's form of the generated `FrameResult` schema.
+///
+/// `codec::result_to_json` replaces the `mask` byte string (awkward in JSON) by
+/// `mask_png_base64`, the same label codes as an 8-bit grey PNG in base64; this makes
+/// the same edit to the schema: the `mask` property and its `required` entry become
+/// `mask_png_base64`. Everything else is the generated schema, unchanged.
+fn result_json_form(result: &Value) -> Value {
+    let mut schema = result.clone();
+    if let Some(object) = schema.as_object_mut() {
+        if let Some(properties) = object.get_mut("properties").and_then(Value::as_object_mut) {
+            properties.remove("mask");
+            properties.insert(
+                "mask_png_base64".into(),
+                json!({ "type": "string", "contentEncoding": "base64",
+                    "contentMediaType": "image/png",
+                    "description": "8-bit grey PNG, width x height, whose pixel values are the label codes (0 ground, 1 obstacle, 2 unknown)" }),
+            );
+        }
+        if let Some(required) = object.get_mut("required").and_then(Value::as_array_mut) {
+            for name in required.iter_mut().filter(|name| *name == "mask") {
+                *name = "mask_png_base64".into();
+            }
+        }
         object.insert(
-            "mask_png_base64".into(),
-            json!({ "type": "string", "contentEncoding": "base64",
-            "contentMediaType": "image/png",
-            "description": "8-bit grey PNG whose pixel values are the label codes" }),
+            "description".into(),
+            "The result of one learning cycle as the HTTP JSON answer: `FrameResult` with \
+            `mask` replaced by `mask_png_base64`."
+                .into(),
         );
     }
-    json!({ "type": "object", "properties": properties })
+    schema
 }
 
 fn error_response(description: &str) -> Value {
     json!({ "description": description, "content": { "application/json": {
-        "schema": { "$ref": "#/components/schemas/Error" } } } })
+        "schema": schema_ref::<ErrorBody>() } } })
 }
 
 /// The whole document.
@@ -156,25 +107,14 @@ pub fn document() -> Value {
             "description": "Per-frame self-supervised near-to-far traversability learning." },
         "components": {
             "securitySchemes": { "bearer": { "type": "http", "scheme": "bearer" } },
-            "schemas": {
-                "Params": params_schema(),
-                "Camera": { "type": "object", "required": ["focal_px", "baseline_m"], "properties": {
-                    "focal_px": { "type": "number" }, "baseline_m": { "type": "number" } } },
-                "ImageData": image_data_schema(),
-                "Frame": frame_schema(),
-                "FrameResult": result_schema(false),
-                "FrameResultJson": result_schema(true),
-                "Error": { "type": "object", "required": ["error"], "properties": { "error": {
-                    "type": "object", "required": ["code", "message"], "properties": {
-                        "code": { "type": "string" }, "message": { "type": "string" } } } } },
-            }
+            "schemas": component_schemas(),
         },
         "security": [ { "bearer": [] } ],
         "paths": {
             "/v1/frames": { "post": {
                 "summary": "Run one learning cycle on a frame",
                 "requestBody": { "required": true, "content": {
-                    "application/cbor": { "schema": { "$ref": "#/components/schemas/Frame" } },
+                    "application/cbor": { "schema": schema_ref::<Frame>() },
                     "multipart/form-data": { "schema": { "type": "object", "required": ["meta"], "properties": {
                         "meta": { "type": "string", "description": "JSON: vehicle, seq, timestamp_ns, camera, overrides" },
                         "left": { "type": "string", "format": "binary" },
@@ -184,8 +124,8 @@ pub fn document() -> Value {
                             "description": "16-bit grey PNG, value = disparity x 256, 0 = invalid" } } } } } },
                 "responses": {
                     "200": { "description": "the result, by Accept", "content": {
-                        "application/json": { "schema": { "$ref": "#/components/schemas/FrameResultJson" } },
-                        "application/cbor": { "schema": { "$ref": "#/components/schemas/FrameResult" } } } },
+                        "application/json": { "schema": component_ref(FRAME_RESULT_JSON) },
+                        "application/cbor": { "schema": schema_ref::<FrameResult>() } } },
                     "400": error_response("undecodable body or image"),
                     "401": error_response("missing or wrong bearer token"),
                     "413": error_response("body or image over the limits"),
@@ -197,7 +137,7 @@ pub fn document() -> Value {
                 } } },
             "/v1/params": { "get": { "summary": "The base parameters", "responses": {
                 "200": { "description": "Params", "content": { "application/json": {
-                    "schema": { "$ref": "#/components/schemas/Params" } } } } } } },
+                    "schema": schema_ref::<Params>() } } } } } },
             "/v1/openapi.json": { "get": { "summary": "This document", "responses": {
                 "200": { "description": "OpenAPI 3.1" } } } },
             "/metrics": { "get": { "summary": "Prometheus metrics", "responses": {
@@ -215,7 +155,282 @@ pub fn document() -> Value {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::service::codec::result_to_json;
     use crate::service::workers::tests::{echo, tiny_frame};
+    use farsight_proto::{
+        Degenerate, DegenerateReason, FrameImages, GroundPlane, ImageData, ParamValue, Status,
+    };
+
+    /// A validator for the component `name`, its `$ref`s resolved inside the document.
+    fn validator(doc: &Value, name: &str) -> jsonschema::Validator {
+        let schema = json!({
+            "$ref": format!("#{COMPONENTS}/{name}"),
+            "components": { "schemas": doc["components"]["schemas"].clone() },
+        });
+        jsonschema::draft202012::new(&schema).unwrap_or_else(|e| panic!("{name}: {e}"))
+    }
+
+    /// Whether serde reads `value` as the type of component `name` (`None`: not a type).
+    fn serde_accepts(name: &str, value: &Value) -> Option<bool> {
+        let value = value.clone();
+        match name {
+            "Frame" => Some(serde_json::from_value::<Frame>(value).is_ok()),
+            "FrameResult" => Some(serde_json::from_value::<FrameResult>(value).is_ok()),
+            "Params" => Some(serde_json::from_value::<Params>(value).is_ok()),
+            "ErrorBody" => Some(serde_json::from_value::<ErrorBody>(value).is_ok()),
+            _ => None,
+        }
+    }
+
+    /// A result with every optional field set.
+    fn degenerate_result() -> FrameResult {
+        let mut result = echo(&tiny_frame("v", 1));
+        result.status = Status::Degenerate;
+        result.degenerate = Some(Degenerate {
+            reason: DegenerateReason::OneClass,
+            message: "only ground".into(),
+        });
+        result.ground_plane = Some(GroundPlane {
+            a: 0.01,
+            b: 0.2,
+            c: -30.0,
+            inliers: 1,
+            camera_height_m: 1.2,
+            tilt_deg: 3.0,
+        });
+        result.feature_names = vec!["l_mean".into()];
+        result.feature_weights = vec![1.0];
+        result.skipped_frames = 2;
+        result
+    }
+
+    /// A stereo frame of PNG files with one override of every [`ParamValue`] kind.
+    fn stereo_frame() -> Frame {
+        let png = ImageData::Png {
+            data: vec![0x89, b'P', b'N', b'G'],
+        };
+        let mut frame = tiny_frame("ugv1", 9);
+        frame.timestamp_ns = 1_700_000_000_000_000_000;
+        frame.images = FrameImages::Stereo {
+            left: png.clone(),
+            right: png,
+        };
+        frame.overrides = [
+            ("labeling", ParamValue::Text("basic".into())),
+            ("patch_size", ParamValue::Integer(8)),
+            ("svm_c", ParamValue::Float(2.5)),
+            ("bogus_flag", ParamValue::Bool(true)),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_owned(), v))
+        .collect();
+        frame
+    }
+
+    #[test]
+    fn schemas_accept_serialised_values_and_reject_bad_ones() {
+        let doc = document();
+        let frame = serde_json::to_value(tiny_frame("v", 1)).unwrap();
+        let mut bogus_kind = frame.clone();
+        bogus_kind["images"]["kind"] = "bogus".into();
+        let mut byte_out_of_range = frame.clone();
+        byte_out_of_range["images"]["image"]["data"] = json!([256]);
+        let mut raw_without_width = frame.clone();
+        raw_without_width["images"]["image"]
+            .as_object_mut()
+            .unwrap()
+            .remove("width");
+        let result = serde_json::to_value(degenerate_result()).unwrap();
+        let mut bad_reason = result.clone();
+        bad_reason["degenerate"]["reason"] = "tired".into();
+        let answer = result_to_json(&degenerate_result());
+        let mut answer_without_mask = answer.clone();
+        answer_without_mask
+            .as_object_mut()
+            .unwrap()
+            .remove("mask_png_base64");
+        let cases = [
+            ("a disparity frame", "Frame", frame, true),
+            (
+                "a stereo frame with overrides",
+                "Frame",
+                serde_json::to_value(stereo_frame()).unwrap(),
+                true,
+            ),
+            ("images of kind bogus", "Frame", bogus_kind, false),
+            ("an image byte of 256", "Frame", byte_out_of_range, false),
+            (
+                "a raw image without width",
+                "Frame",
+                raw_without_width,
+                false,
+            ),
+            ("a degenerate result", "FrameResult", result.clone(), true),
+            (
+                "an unknown degenerate reason",
+                "FrameResult",
+                bad_reason,
+                false,
+            ),
+            ("the JSON answer", FRAME_RESULT_JSON, answer.clone(), true),
+            (
+                "the CBOR form as the JSON answer",
+                FRAME_RESULT_JSON,
+                result,
+                false,
+            ),
+            (
+                "the JSON answer as the CBOR form",
+                "FrameResult",
+                answer,
+                false,
+            ),
+            (
+                "a JSON answer without its mask",
+                FRAME_RESULT_JSON,
+                answer_without_mask,
+                false,
+            ),
+            (
+                "the default parameters",
+                "Params",
+                serde_json::to_value(Params::default()).unwrap(),
+                true,
+            ),
+            (
+                "one parameter",
+                "Params",
+                json!({ "labeling": "basic" }),
+                true,
+            ),
+            (
+                "an unknown parameter",
+                "Params",
+                json!({ "bogus": 1 }),
+                false,
+            ),
+            (
+                "an unknown labeling",
+                "Params",
+                json!({ "labeling": "fancy" }),
+                false,
+            ),
+            (
+                "a text patch size",
+                "Params",
+                json!({ "patch_size": "ten" }),
+                false,
+            ),
+            (
+                "an error body",
+                "ErrorBody",
+                serde_json::to_value(ErrorBody::new("timeout", "too slow")).unwrap(),
+                true,
+            ),
+            (
+                "an error without message",
+                "ErrorBody",
+                json!({ "error": { "code": "timeout" } }),
+                false,
+            ),
+        ];
+        for (what, name, value, valid) in cases {
+            let errors: Vec<String> = validator(&doc, name)
+                .iter_errors(&value)
+                .map(|e| e.to_string())
+                .collect();
+            assert_eq!(
+                errors.is_empty(),
+                valid,
+                "{what} against {name}: {errors:?}"
+            );
+            if let Some(accepted) = serde_accepts(name, &value) {
+                assert_eq!(accepted, valid, "{what}: serde and the schema disagree");
+            }
+        }
+    }
+
+    /// Every `$ref` string in `value`.
+    fn refs<'a>(value: &'a Value, out: &mut Vec<&'a str>) {
+        match value {
+            Value::Object(object) => {
+                for (key, value) in object {
+                    match (key.as_str(), value) {
+                        ("$ref", Value::String(target)) => out.push(target),
+                        _ => refs(value, out),
+                    }
+                }
+            }
+            Value::Array(items) => items.iter().for_each(|item| refs(item, out)),
+            _ => {}
+        }
+    }
+
+    #[test]
+    fn every_ref_resolves_to_a_component_and_components_are_2020_12() {
+        let doc = document();
+        let mut found = Vec::new();
+        refs(&doc, &mut found);
+        for name in [
+            "Frame",
+            "FrameResult",
+            FRAME_RESULT_JSON,
+            "Params",
+            "ErrorBody",
+        ] {
+            let target = format!("#{COMPONENTS}/{name}");
+            assert!(found.contains(&target.as_str()), "no path uses {name}");
+        }
+        for target in found {
+            let pointer = target.strip_prefix('#').unwrap_or(target);
+            let name = pointer
+                .strip_prefix(COMPONENTS)
+                .and_then(|n| n.strip_prefix('/'));
+            assert!(
+                name.is_some_and(|n| !n.contains('/')),
+                "{target} is not a component"
+            );
+            assert!(doc.pointer(pointer).is_some(), "{target} does not resolve");
+        }
+        let schemas = doc["components"]["schemas"].as_object().unwrap();
+        for name in [
+            "Camera",
+            "ImageData",
+            "FrameImages",
+            "ParamValue",
+            "Status",
+            "Degenerate",
+            "DegenerateReason",
+            "GroundPlane",
+            "LabelCounts",
+            "Timings",
+            "ErrorDetail",
+            "Labeling",
+            "Weighting",
+            "Kernel",
+        ] {
+            assert!(schemas.contains_key(name), "{name} is not a component");
+        }
+        for (name, schema) in schemas {
+            if let Err(e) = jsonschema::draft202012::meta::validate(schema) {
+                panic!("{name} is not a 2020-12 schema: {e}");
+            }
+        }
+    }
+
+    /// The object schema that `schema` stands for: through a `$ref`, or the `$ref`
+    /// branch of an `Option`'s `anyOf`.
+    fn object_schema<'a>(doc: &'a Value, schema: &'a Value) -> &'a Value {
+        if let Some(target) = schema["$ref"].as_str() {
+            let pointer = target.strip_prefix('#').unwrap();
+            return object_schema(doc, doc.pointer(pointer).unwrap());
+        }
+        if let Some(branches) = schema["anyOf"].as_array() {
+            let branch = branches.iter().find(|b| b["type"] != "null").unwrap();
+            return object_schema(doc, branch);
+        }
+        schema
+    }
 
     fn keys(value: &Value) -> Vec<String> {
         let mut keys: Vec<String> = value.as_object().unwrap().keys().cloned().collect();
@@ -227,33 +442,51 @@ mod tests {
     fn schemas_describe_every_field_of_the_types() {
         let doc = document();
         let schemas = &doc["components"]["schemas"];
-        let mut result = echo(&tiny_frame("v", 1));
-        result.degenerate = Some(farsight_proto::Degenerate {
-            reason: farsight_proto::DegenerateReason::OneClass,
-            message: String::new(),
-        });
-        result.ground_plane = Some(farsight_proto::GroundPlane {
-            a: 0.0,
-            b: 0.0,
-            c: 0.0,
-            inliers: 0,
-            camera_height_m: 0.0,
-            tilt_deg: 0.0,
-        });
-        let value = serde_json::to_value(&result).unwrap();
+        let value = serde_json::to_value(degenerate_result()).unwrap();
         let described = &schemas["FrameResult"]["properties"];
         assert_eq!(keys(described), keys(&value));
         for nested in ["label_counts", "timings_ms", "ground_plane", "degenerate"] {
+            let schema = object_schema(&doc, &described[nested]);
             assert_eq!(
-                keys(&described[nested]["properties"]),
+                keys(&schema["properties"]),
                 keys(&value[nested]),
                 "{nested}"
             );
         }
-        let mut frame = serde_json::to_value(tiny_frame("v", 1)).unwrap();
-        frame["overrides"] = json!({});
+        let mut answer_keys = keys(&value);
+        answer_keys.retain(|k| k != "mask");
+        answer_keys.push("mask_png_base64".into());
+        answer_keys.sort();
+        assert_eq!(keys(&schemas[FRAME_RESULT_JSON]["properties"]), answer_keys);
+        let frame = serde_json::to_value(stereo_frame()).unwrap();
         assert_eq!(keys(&schemas["Frame"]["properties"]), keys(&frame));
+        // Byte fields are described as bytes, not as the integer arrays of their JSON form.
+        let images = schemas["ImageData"]["oneOf"].as_array().unwrap();
+        let byte_fields = images
+            .iter()
+            .map(|variant| &variant["properties"]["data"])
+            .chain([&schemas["FrameResult"]["properties"]["mask"]]);
+        for field in byte_fields {
+            let branches = field["oneOf"].as_array().unwrap();
+            assert!(
+                branches
+                    .iter()
+                    .any(|b| b["type"] == "string"
+                        && b["description"] == "bytes (a CBOR byte string)"),
+                "{field}"
+            );
+        }
         let params = serde_json::to_value(Params::default()).unwrap();
-        assert_eq!(keys(&schemas["Params"]["properties"]), keys(&params));
+        let described = &schemas["Params"]["properties"];
+        assert_eq!(keys(described), keys(&params));
+        for name in Params::NAMES {
+            assert_eq!(described[name]["default"], params[name], "{name}");
+            assert!(
+                described[name]["description"]
+                    .as_str()
+                    .is_some_and(|d| !d.is_empty()),
+                "{name} has no description"
+            );
+        }
     }
 }
