@@ -9,12 +9,14 @@
 //!   client's, carrying a payload of the frame's CBOR size and answered at once with one
 //!   of the result's size — what Zenoh itself costs, beside the service's overhead.
 //! - Scaling: frames per second through HTTP with 1 and with 2 workers, `CONCURRENCY`
-//!   requests in flight, and their ratio.
+//!   requests in flight; `SCALING_ROUNDS` rounds alternating between the two servers,
+//!   and the ratio of the medians.
 //!
 //! The machine is shared: run it several times and take the medians.
 
 use std::time::{Duration, Instant};
 
+use farsight_client::http::HttpClient;
 use farsight_proto::Frame;
 use farsight_proto::zenoh_config::{ZenohArgs, ZenohMode, build_config};
 use farsight_server::service::workers::pipeline_factory;
@@ -22,6 +24,7 @@ use farsight_tests::{free_port, png_frame, start, start_with, test_config, zenoh
 
 const ROUNDS: usize = 30;
 const SCALING_FRAMES: usize = 24;
+const SCALING_ROUNDS: usize = 7;
 const CONCURRENCY: usize = 4;
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
@@ -43,7 +46,7 @@ fn report(name: &str, mut overheads_ms: Vec<f64>, mut round_trips_ms: Vec<f64>) 
 async fn overhead() {
     let server = start(1).await;
     let frame = png_frame("bench", 1, 640, 480);
-    let http = farsight_client::http::HttpClient::new(&server.url()).expect("url");
+    let http = HttpClient::new(&server.url()).expect("url");
     let zenoh = zenoh_client(
         server.zenoh_endpoint.as_deref().expect("zenoh"),
         Duration::from_secs(60),
@@ -145,15 +148,20 @@ async fn bare_zenoh_round_trips(request: usize, reply: usize) -> Vec<f64> {
     round_trips
 }
 
-async fn frames_per_second(workers: usize, frame: &Frame) -> f64 {
+/// A server with `workers` workers and a client for it that retries 503s quickly.
+async fn scaling_server(workers: usize) -> (farsight_tests::TestServer, HttpClient) {
     let mut config = test_config(workers);
     config.queue_capacity = CONCURRENCY;
     let server = start_with(config, pipeline_factory(), None).await;
-    let client = farsight_client::http::HttpClient::new(&server.url())
+    let client = HttpClient::new(&server.url())
         .expect("url")
         .with_retries(100)
         .with_max_retry_delay(Duration::from_millis(5));
-    client.process(frame).await.expect("warm-up");
+    (server, client)
+}
+
+/// Frames per second of `SCALING_FRAMES` frames sent `CONCURRENCY` at a time.
+async fn frames_per_second(client: &HttpClient, frame: &Frame) -> f64 {
     let started = Instant::now();
     let per_task = SCALING_FRAMES / CONCURRENCY;
     let tasks: Vec<_> = (0..CONCURRENCY)
@@ -170,20 +178,34 @@ async fn frames_per_second(workers: usize, frame: &Frame) -> f64 {
     for task in tasks {
         task.await.expect("task");
     }
-    let fps = (per_task * CONCURRENCY) as f64 / started.elapsed().as_secs_f64();
-    server.service.shutdown().await.expect("shutdown");
-    fps
+    (per_task * CONCURRENCY) as f64 / started.elapsed().as_secs_f64()
 }
 
+/// One and two workers measured in alternation, `SCALING_ROUNDS` times each, so that
+/// both medians come from the same stretch of a shared machine's load.
 async fn scaling() {
     let frame = png_frame("bench", 1, 640, 480);
-    let one = frames_per_second(1, &frame).await;
-    let two = frames_per_second(2, &frame).await;
+    let (one_server, one_client) = scaling_server(1).await;
+    let (two_server, two_client) = scaling_server(2).await;
+    for client in [&one_client, &two_client] {
+        client.process(&frame).await.expect("warm-up");
+    }
+    let (mut one, mut two) = (Vec::new(), Vec::new());
+    for _ in 0..SCALING_ROUNDS {
+        one.push(frames_per_second(&one_client, &frame).await);
+        two.push(frames_per_second(&two_client, &frame).await);
+    }
+    one.sort_by(f64::total_cmp);
+    two.sort_by(f64::total_cmp);
+    let (one, two) = (percentile(&one, 0.5), percentile(&two, 0.5));
     println!(
-        "throughput over HTTP, {SCALING_FRAMES} frames, {CONCURRENCY} in flight: \
-         1 worker {one:.1} frames/s, 2 workers {two:.1} frames/s, ratio {:.2}x",
+        "throughput over HTTP, {SCALING_ROUNDS} alternating rounds of {SCALING_FRAMES} frames, \
+         {CONCURRENCY} in flight: 1 worker {one:.1} frames/s, 2 workers {two:.1} frames/s \
+         (medians), ratio {:.2}x",
         two / one
     );
+    one_server.service.shutdown().await.expect("shutdown");
+    two_server.service.shutdown().await.expect("shutdown");
 }
 
 fn main() {
