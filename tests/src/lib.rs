@@ -9,7 +9,7 @@ use std::future::IntoFuture;
 use std::net::TcpListener;
 use std::time::Duration;
 
-use farsight_client::zenoh::ZenohClient;
+use farsight_client::zenoh::{ZenohClient, ZenohError};
 use farsight_proto::zenoh_config::{ZenohArgs, ZenohMode, build_config};
 use farsight_proto::{Camera, Frame, FrameImages, FrameResult, ImageData, Timings, pixels};
 use farsight_server::service::workers::{ProcessorFactory, pipeline_factory};
@@ -197,10 +197,16 @@ pub async fn zenoh_client(endpoint: &str, timeout: Duration) -> ZenohClient {
         connect: vec![endpoint.to_owned()],
         ..ZenohArgs::default()
     };
-    within("zenoh client open", ZenohClient::open(&args))
+    open_zenoh_client(&args)
         .await
         .expect("the zenoh client opens")
         .with_timeout(timeout)
+}
+
+/// Opens a Zenoh client from `args`, within the test timeout; the open may fail (e.g.
+/// refused credentials).
+pub async fn open_zenoh_client(args: &ZenohArgs) -> Result<ZenohClient, ZenohError> {
+    within("zenoh client open", ZenohClient::open(args)).await
 }
 
 /// A Zenoh router listening on `endpoint` (scouting off), for topology tests.

@@ -233,11 +233,7 @@ async fn client_as(
         overrides,
         ..ZenohArgs::default()
     };
-    let client = within(
-        "zenoh client open",
-        farsight_client::zenoh::ZenohClient::open(&args),
-    )
-    .await?;
+    let client = open_zenoh_client(&args).await?;
     Ok(client.with_timeout(Duration::from_secs(3)).with_retries(0))
 }
 

@@ -43,8 +43,10 @@ fn vehicle_of(key: &str) -> Option<&str> {
     key.strip_prefix("farsight/")?.split('/').next()
 }
 
-/// Decodes a CBOR frame and checks it against its key expression and the limits.
-fn decode(state: &ServiceState, key: &str, payload: &ZBytes) -> Result<Frame, ApiError> {
+/// Decodes a CBOR frame and checks it against its key expression (the pixel limit is
+/// checked where the frame is queued: `ServiceState::process` for queries, `on_frame`
+/// for pub/sub).
+fn decode(key: &str, payload: &ZBytes) -> Result<Frame, ApiError> {
     let frame = frame_from_cbor(payload.reader())?;
     let vehicle = vehicle_of(key).unwrap_or_default();
     if frame.vehicle != vehicle {
@@ -53,7 +55,6 @@ fn decode(state: &ServiceState, key: &str, payload: &ZBytes) -> Result<Frame, Ap
             format!("frame of vehicle `{}` sent on `{key}`", frame.vehicle),
         ));
     }
-    check_pixels(&frame, state.config.max_pixels)?;
     Ok(frame)
 }
 
@@ -141,7 +142,9 @@ fn on_frame(
 ) {
     let arrived = Instant::now();
     let key = sample.key_expr().as_str().to_owned();
-    let frame = match decode(state, &key, sample.payload()) {
+    let decoded = decode(&key, sample.payload())
+        .and_then(|frame| check_pixels(&frame, state.config.max_pixels).map(|()| frame));
+    let frame = match decoded {
         Ok(frame) => frame,
         Err(e) => {
             state.metrics.error(Transport::ZenohPubSub, e.code);
@@ -204,7 +207,7 @@ async fn on_query(state: Arc<ServiceState>, query: Query) {
             ErrorCode::Unprocessable,
             "query without a frame payload",
         )),
-        Some(payload) => decode(&state, &key, payload),
+        Some(payload) => decode(&key, payload),
     };
     let answer = match answer {
         Ok(frame) => state.process(frame, Transport::ZenohQuery, arrived).await,
