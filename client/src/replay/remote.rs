@@ -16,7 +16,7 @@
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex, PoisonError};
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant};
 
 use farsight_proto::{Frame, FrameResult, ParamValue, Params};
@@ -78,6 +78,12 @@ struct Shared {
     next_seq: AtomicU64,
     /// Lanes made so far (the first is 0).
     lanes: AtomicU64,
+}
+
+/// Locks `mutex`; a lane that panicked while holding it left plain data (times, a
+/// clock), still fit to use.
+fn lock<T>(mutex: &Mutex<T>) -> MutexGuard<'_, T> {
+    mutex.lock().unwrap_or_else(PoisonError::into_inner)
 }
 
 /// Sends frames to a running service and keeps per-frame round-trip times.
@@ -166,11 +172,7 @@ impl RemoteProcessor {
     /// Sends at most `hz` frames per second over all lanes (`None` or non-positive: as
     /// fast as answered).
     pub fn with_rate(self, hz: Option<f64>) -> Self {
-        self.shared
-            .clock
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .interval = hz
+        lock(&self.shared.clock).interval = hz
             .filter(|&hz| hz > 0.0)
             .map(|hz| Duration::from_secs_f64(1.0 / hz));
         self
@@ -179,24 +181,14 @@ impl RemoteProcessor {
     /// Percentiles of the round trips so far over all lanes, or `None` before the first
     /// answer.
     pub fn latency_report(&self) -> Option<LatencyReport> {
-        let mut sorted = self
-            .shared
-            .latencies_ms
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .clone();
+        let mut sorted = lock(&self.shared.latencies_ms).clone();
         if sorted.is_empty() {
             return None;
         }
         sorted.sort_by(f64::total_cmp);
         let pick =
             |q: f64| sorted[((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1];
-        let first_sent = self
-            .shared
-            .clock
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .first_sent;
+        let first_sent = lock(&self.shared.clock).first_sent;
         let elapsed = first_sent.map_or(0.0, |t| t.elapsed().as_secs_f64());
         Some(LatencyReport {
             frames: sorted.len(),
@@ -214,11 +206,7 @@ impl RemoteProcessor {
     /// Waits for this send's slot: `--rate` spaces the sends of all lanes together.
     fn pace(&self) {
         let slot = {
-            let mut clock = self
-                .shared
-                .clock
-                .lock()
-                .unwrap_or_else(PoisonError::into_inner);
+            let mut clock = lock(&self.shared.clock);
             let now = Instant::now();
             let slot = clock.next_slot.map_or(now, |next| next.max(now));
             clock.next_slot = clock.interval.map(|interval| slot + interval);
@@ -316,11 +304,7 @@ impl FrameProcessor for RemoteProcessor {
             source,
         })?;
         let elapsed_ms = start.elapsed().as_secs_f64() * 1e3;
-        self.shared
-            .latencies_ms
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .push(elapsed_ms);
+        lock(&self.shared.latencies_ms).push(elapsed_ms);
         Ok(result)
     }
 
