@@ -1,6 +1,8 @@
-# A Zenoh router, the farsight server connected to it as a Zenoh client, and a replay
-# job that sends frames through the router. Scouting is off everywhere: every node names
-# its endpoints. Not run on the development machines (no Docker engine there).
+# A Zenoh router, three farsight servers connected to it as Zenoh clients (one fleet:
+# each vehicle is served by one of them, README "Scaling out"), an HTTP load balancer in
+# front of them, and a replay job that sends frames through the router. Scouting is off
+# everywhere: every node names its endpoints. Not run on the development machines (no
+# Docker engine there).
 #
 #   echo "$(openssl rand -hex 32)" > docker/api-tokens.txt
 #   docker compose -f docker/compose.yaml up --build
@@ -16,17 +18,31 @@ services:
   server:
     build: { context: .., dockerfile: docker/Dockerfile, target: server }
     depends_on: [zenohd]
-    # HTTP binds all interfaces inside the container, so a token is required; the port
-    # is published on the host's loopback only.
+    # Three replicas, one fleet: they find each other through the router's liveliness
+    # tokens and share the vehicles; HTTP is stateless per frame, so the load balancer
+    # may send any request to any of them.
+    deploy:
+      replicas: 3
+    # HTTP binds all interfaces inside the container, so a token is required; only the
+    # load balancer's port is published, on the host's loopback.
     # farsight-server command (parsed and resolved by the cli::serve tests):
     command: ["serve", "--http-addr", "0.0.0.0:8080", "--api-token-file", "/run/secrets/api_tokens", "--zenoh-mode", "client", "--zenoh-connect", "tcp/zenohd:7447"]
     secrets: [api_tokens]
-    ports:
-      - "127.0.0.1:8080:8080"
     healthcheck:
       # No curl in the slim image: the probe is the server's own HTTP port.
       test: ["CMD-SHELL", "exec 3<>/dev/tcp/127.0.0.1/8080 && printf 'GET /readyz HTTP/1.0\\r\\n\\r\\n' >&3 && grep -q '200 OK' <&3"]
       interval: 10s
+
+  # Round-robin HTTP over the replicas (Docker's DNS gives nginx every replica's
+  # address for `server`), published on the host's loopback only.
+  http-lb:
+    image: nginx:1.27-alpine
+    depends_on:
+      server: { condition: service_healthy }
+    volumes:
+      - ./nginx.conf:/etc/nginx/nginx.conf:ro
+    ports:
+      - "127.0.0.1:8080:8080"
 
   replay:
     build: { context: .., dockerfile: docker/Dockerfile, target: replay }

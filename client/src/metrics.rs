@@ -21,8 +21,9 @@
 //! assert_eq!(s.far, Confusion { tp: 1, fn_: 0, tn: 1, fp: 0, unscored: 1 });
 //! ```
 
-use farsight_proto::Camera;
+use farsight_proto::costmap::{COST_OBSTACLE, GroundFrame};
 pub use farsight_proto::score::Confusion;
+use farsight_proto::{Camera, Costmap, GROUND, GroundPlane, OBSTACLE, UNKNOWN};
 use serde::{Deserialize, Serialize};
 
 /// A frame's confusion over all labelled pixels and over the far field.
@@ -75,9 +76,115 @@ pub fn far_field_mask(disparity: &[f32], near_disparity: f32, far_field: &mut Ve
     far_field.extend(disparity.iter().map(|&d| d.is_nan() || d < near_disparity));
 }
 
+/// The label code a cost-grid cell stands for: unknown (`-1`), obstacle (`>= 50`) or
+/// ground.
+pub fn cell_code(cost: i8) -> u8 {
+    match cost {
+        c if c < 0 => UNKNOWN,
+        c if c >= COST_OBSTACLE => OBSTACLE,
+        _ => GROUND,
+    }
+}
+
+/// The hand labels placed on the result's grid: every labelled pixel with a valid
+/// reference disparity goes to the cell under its 3-D point, in the ground frame of the
+/// result's own plane (`farsight_proto::costmap::GroundFrame`); a cell holding any
+/// obstacle pixel is obstacle, one holding only ground pixels ground, the others unknown
+/// (the grid's own most-cautious rule). `None` when the plane gives no ground frame.
+pub fn truth_grid(
+    labels: &[u8],
+    reference_disparity: &[f32],
+    width: usize,
+    camera: &Camera,
+    plane: &GroundPlane,
+    grid: &Costmap,
+) -> Option<Vec<u8>> {
+    let height = labels.len() / width.max(1);
+    let frame = GroundFrame::new((plane.a, plane.b, plane.c), camera, width, height)?;
+    let mut truth = vec![UNKNOWN; grid.data.len()];
+    for (i, (&label, &d)) in labels.iter().zip(reference_disparity).enumerate() {
+        if (label != GROUND && label != OBSTACLE) || !(d > 0.0 && d.is_finite()) {
+            continue;
+        }
+        let [x, y, _] = frame.pixel_point((i % width) as f64, (i / width) as f64, d as f64);
+        if let Some((col, row)) = grid.cell_of(x, y) {
+            let cell = &mut truth[row * grid.width as usize + col];
+            if *cell != OBSTACLE {
+                *cell = label;
+            }
+        }
+    }
+    Some(truth)
+}
+
+/// Scores a cost grid against [`truth_grid`]: cells both know are counted, cells the
+/// truth knows and the grid leaves unknown are `unscored` (so `coverage` is the share of
+/// the truth's cells the grid covers).
+pub fn score_grid(truth: &[u8], grid: &Costmap) -> Confusion {
+    let predicted: Vec<u8> = grid.data.iter().map(|&c| cell_code(c)).collect();
+    Confusion::of(&predicted, truth)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn hand_labels_land_in_the_cells_under_them_and_obstacles_win() {
+        // A level camera 1.5 m up: d = (B / h) (v - cy) on the ground.
+        let (w, h) = (640usize, 480usize);
+        let camera = Camera::new(500.0, 0.2);
+        let plane = GroundPlane {
+            a: 0.0,
+            b: 0.2 / 1.5,
+            c: -0.2 / 1.5 * 239.5,
+            inliers: 0,
+            camera_height_m: 1.5,
+            tilt_deg: 0.0,
+        };
+        let mut grid = Costmap {
+            frame_id: "t/ground".into(),
+            resolution_m: 1.0,
+            width: 40,
+            height: 40,
+            origin_x_m: 0.0,
+            origin_y_m: -20.0,
+            data: vec![-1; 1600],
+        };
+        let mut labels = vec![UNKNOWN; w * h];
+        let mut disparity = vec![f32::NAN; w * h];
+        let ground_d = |v: usize| (0.2 / 1.5 * (v as f64 - 239.5)) as f32;
+        // Ground and an obstacle pixel at 15.2 m, both in cell (15, 19); ground at 7.5 m.
+        for (u, v, label) in [(320, 289, GROUND), (330, 289, OBSTACLE), (320, 340, GROUND)] {
+            labels[v * w + u] = label;
+            disparity[v * w + u] = ground_d(v);
+        }
+        // An unlabelled pixel and a labelled one without disparity count nowhere.
+        disparity[300 * w + 100] = ground_d(300);
+        labels[400 * w + 100] = OBSTACLE;
+        let truth = truth_grid(&labels, &disparity, w, &camera, &plane, &grid).unwrap();
+        let at = |col: usize, row: usize| truth[row * 40 + col];
+        assert_eq!((at(15, 19), at(7, 19)), (OBSTACLE, GROUND));
+        assert_eq!(truth.iter().filter(|&&c| c != UNKNOWN).count(), 2);
+        grid.data[19 * 40 + 15] = 88;
+        grid.data[19 * 40 + 30] = 10; // known to the grid only: not counted
+        let score = score_grid(&truth, &grid);
+        assert_eq!(
+            score,
+            Confusion {
+                tp: 1,
+                fn_: 0,
+                tn: 0,
+                fp: 0,
+                unscored: 1
+            }
+        );
+        assert_eq!(score.coverage(), Some(0.5));
+        assert_eq!(
+            (cell_code(-1), cell_code(49), cell_code(50)),
+            (UNKNOWN, GROUND, OBSTACLE)
+        );
+    }
 
     /// Hand-computed cases: truth, mask, far flags, expected (tp, fn, tn, fp, unscored)
     /// over all pixels and over the far field.
@@ -131,10 +238,7 @@ mod tests {
 
     #[test]
     fn far_field_is_below_the_near_disparity_or_invalid() {
-        let camera = Camera {
-            focal_px: 700.0,
-            baseline_m: 0.1,
-        };
+        let camera = Camera::new(700.0, 0.1);
         let near = near_disparity(&camera, 7.0);
         assert_eq!(near, 10.0);
         let mut far = vec![true; 9];

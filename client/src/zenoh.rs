@@ -25,11 +25,14 @@ use zenoh::Session;
 use zenoh::bytes::{Encoding, ZBytes};
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::Subscriber;
-use zenoh::query::ConsolidationMode;
+use zenoh::query::{ConsolidationMode, QueryTarget};
 use zenoh::sample::Sample;
 
 /// The endpoint a client connects to when none is named: the server's default.
 pub const DEFAULT_CONNECT: &str = "tcp/127.0.0.1:7447";
+
+/// The pause before asking again when no server answered a query.
+const NO_OWNER_RETRY: Duration = Duration::from_millis(20);
 
 /// Why a Zenoh exchange failed.
 #[derive(Debug, thiserror::Error)]
@@ -60,6 +63,9 @@ pub enum ZenohError {
     /// A payload that does not decode.
     #[error("undecodable payload: {0}")]
     Decode(String),
+    /// The frame's vehicle name is not one plain key chunk; nothing was sent.
+    #[error(transparent)]
+    Vehicle(#[from] farsight_proto::VehicleNameError),
 }
 
 impl ZenohError {
@@ -135,8 +141,10 @@ impl ZenohClient {
     }
 
     /// Publishes `frame` on `farsight/<vehicle>/frame`; its result comes out on
-    /// `farsight/<vehicle>/traversability` (see [`ZenohClient::subscribe`]).
+    /// `farsight/<vehicle>/traversability` (see [`ZenohClient::subscribe`]). A vehicle
+    /// name that is not one plain key chunk is refused here ([`ZenohError::Vehicle`]).
     pub async fn publish(&self, frame: &Frame) -> Result<(), ZenohError> {
+        farsight_proto::validate_vehicle(&frame.vehicle)?;
         self.session
             .put(
                 format!("farsight/{}/frame", frame.vehicle),
@@ -160,8 +168,15 @@ impl ZenohClient {
         })
     }
 
-    /// Runs `frame` by request/reply on `farsight/<vehicle>/process`.
+    /// Runs `frame` by request/reply on `farsight/<vehicle>/process` (a bad vehicle name
+    /// is refused here, as by [`ZenohClient::publish`]).
+    ///
+    /// In a fleet of servers only the vehicle's owner answers: the query goes to every
+    /// queryable and the first answer is taken (a second one, possible only while a
+    /// server joins, is ignored). A query that no server answered (the owner just died
+    /// and the others do not know yet) is sent again until the timeout.
     pub async fn process(&self, frame: &Frame) -> Result<FrameResult, ZenohError> {
+        farsight_proto::validate_vehicle(&frame.vehicle)?;
         // Shared, not copied, by each attempt.
         let payload = ZBytes::from(Self::encode(frame)?);
         let key = format!("farsight/{}/process", frame.vehicle);
@@ -183,22 +198,35 @@ impl ZenohClient {
     }
 
     async fn query_once(&self, key: &str, payload: ZBytes) -> Result<FrameResult, ZenohError> {
-        let replies = self
-            .session
-            .get(key)
-            .payload(payload)
-            .encoding(Encoding::APPLICATION_CBOR)
-            // One queryable answers: take its reply as it comes, without waiting for the
-            // query's final message (what consolidation would wait for).
-            .consolidation(ConsolidationMode::None)
-            .timeout(self.timeout)
-            .await
-            .map_err(session_error)?;
-        let reply =
-            tokio::time::timeout(self.timeout + Duration::from_secs(1), replies.recv_async())
+        let deadline = tokio::time::Instant::now() + self.timeout;
+        let reply = loop {
+            let remaining = deadline.saturating_duration_since(tokio::time::Instant::now());
+            if remaining.is_zero() {
+                return Err(ZenohError::Timeout(self.timeout));
+            }
+            let replies = self
+                .session
+                .get(key)
+                .payload(payload.clone())
+                .encoding(Encoding::APPLICATION_CBOR)
+                // Every server sees the query; the vehicle's owner alone answers.
+                .target(QueryTarget::All)
+                // Take the reply as it comes, without waiting for the query's final
+                // message (what consolidation would wait for).
+                .consolidation(ConsolidationMode::None)
+                .timeout(remaining)
                 .await
-                .map_err(|_| ZenohError::Timeout(self.timeout))?
-                .map_err(|_| ZenohError::Timeout(self.timeout))?;
+                .map_err(session_error)?;
+            match tokio::time::timeout(remaining + Duration::from_secs(1), replies.recv_async())
+                .await
+            {
+                Ok(Ok(reply)) => break reply,
+                // Every queryable finished without answering: nobody owns the vehicle
+                // for the moment (a membership change); ask again shortly.
+                Ok(Err(_)) => tokio::time::sleep(NO_OWNER_RETRY.min(remaining)).await,
+                Err(_) => return Err(ZenohError::Timeout(self.timeout)),
+            }
+        };
         match reply.into_result() {
             Ok(sample) => decode_result(&sample),
             Err(error) => {

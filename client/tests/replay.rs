@@ -99,12 +99,14 @@ impl FrameProcessor for PlaneProcessor {
             feature_names: FEATURE_NAMES.iter().map(|s| s.to_string()).collect(),
             feature_weights: vec![1.0; FEATURE_NAMES.len()],
             ground_plane: None,
+            frame_plane: None,
             label_counts: LabelCounts::default(),
             timings_ms: Timings {
                 total: 2.0,
                 ..Timings::default()
             },
             skipped_frames: 0,
+            costmap: None,
         })
     }
 }
@@ -490,7 +492,15 @@ fn the_binary_replays_and_writes_reports() {
     for file in ["frames.csv", "summary.json", "report.html"] {
         assert!(out.join(file).is_file(), "{file}");
     }
-    assert_eq!(std::fs::read_dir(out.join("overlays")).unwrap().count(), 1);
+    // One overlay figure, and beside it each row's cost-grid picture, shown in the report.
+    let files: Vec<String> = std::fs::read_dir(out.join("overlays"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    let grids = files.iter().filter(|f| f.ends_with("_grid.png")).count();
+    assert_eq!((files.len() - grids, grids), (1, 3), "{files:?}");
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert_eq!(html.matches(": cost grid</figcaption>").count(), 3);
     std::fs::remove_dir_all(&data).unwrap();
     std::fs::remove_dir_all(&out).unwrap();
 }
@@ -554,5 +564,91 @@ fn the_binary_replays_a_synthetic_dataset() {
     for row in dataset["rows"].as_array().unwrap() {
         assert_eq!(row["errors"], 0, "{row}");
         assert_eq!(row["scored"], 2, "{row}");
+        // Synthetic scenes have the geometry: every frame's grid is scored per cell.
+        assert_eq!(row["grid_scored"], 2, "{row}");
+        if row["ok"].as_u64() > Some(0) {
+            let g = row["g_mean_grid"].as_f64().expect("a ground-grid G-means");
+            let coverage = row["coverage_grid"].as_f64().unwrap();
+            assert!(g > 0.5 && coverage > 0.2, "{row}");
+        }
     }
+}
+
+#[test]
+fn a_replay_with_failed_frames_exits_non_zero_and_names_the_cause() {
+    let data = scratch_dir("replay-bin-refused");
+    write_tiny_dataset(&data, 2);
+    // A port nobody listens on: every frame fails with "connection refused".
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let replay = |allow: bool| {
+        let mut command = std::process::Command::new(env!("CARGO_BIN_EXE_farsight-replay"));
+        command
+            .arg(&data)
+            .args(["--no-progress", "--server"])
+            .arg(format!("http://127.0.0.1:{port}"));
+        if allow {
+            command.arg("--allow-failures");
+        }
+        command.output().unwrap()
+    };
+    let failed = replay(false);
+    let stderr = String::from_utf8_lossy(&failed.stderr);
+    assert_eq!(failed.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("2 of 2 frame runs failed"), "{stderr}");
+    assert!(
+        stderr.to_lowercase().contains("connection refused"),
+        "the cause is missing: {stderr}"
+    );
+    let allowed = replay(true);
+    assert!(
+        allowed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&allowed.stderr)
+    );
+    std::fs::remove_dir_all(&data).unwrap();
+}
+
+/// A dataset whose frames claim to come from vehicle `*`.
+struct WildcardVehicle(DirDataset);
+
+impl Dataset for WildcardVehicle {
+    fn name(&self) -> &str {
+        self.0.name()
+    }
+    fn len(&self) -> usize {
+        self.0.len()
+    }
+    fn camera(&self) -> farsight_proto::Camera {
+        self.0.camera()
+    }
+    fn frame(
+        &mut self,
+        index: usize,
+    ) -> Result<farsight_client::datasets::LabeledFrame, farsight_client::datasets::DatasetError>
+    {
+        let mut frame = self.0.frame(index)?;
+        frame.frame.vehicle = "*".into();
+        Ok(frame)
+    }
+}
+
+#[test]
+fn the_replay_refuses_a_wildcard_vehicle() {
+    let data = scratch_dir("replay-wildcard");
+    write_tiny_dataset(&data, 1);
+    let mut dataset = WildcardVehicle(DirDataset::open(&data).unwrap());
+    let rows = vec![Row::new(Labeling::Basic, farsight_proto::Weighting::None)];
+    let refused = run_dataset(
+        &mut dataset,
+        &mut PlaneProcessor { fail_seq: None },
+        &config(rows, None, None),
+        &mut |_| {},
+    )
+    .unwrap_err();
+    assert!(refused.to_string().contains("`*`"), "{refused}");
+    std::fs::remove_dir_all(&data).unwrap();
 }

@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 ///
 /// `code` is a stable snake_case word (`undecodable`, `payload_too_large`,
 /// `unsupported_media_type`, `unprocessable`, `unauthorized`, `overloaded`, `timeout`,
-/// `internal`, `not_found`); `message` is for people and may change.
+/// `internal`, `not_found`, `method_not_allowed`); `message` is for people and may change.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct ErrorBody {

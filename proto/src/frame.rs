@@ -6,7 +6,11 @@ use serde::{Deserialize, Serialize};
 
 use crate::params::ParamValue;
 
-/// Rectified stereo camera geometry.
+/// Rectified pinhole stereo camera geometry.
+///
+/// Pixel coordinates put pixel centres on whole numbers: `(0, 0)` is the centre of the
+/// top-left pixel, so the image centre of a `w x h` image is `((w - 1) / 2, (h - 1) / 2)`
+/// (OpenCV's and ROS's `K` convention).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct Camera {
@@ -14,12 +18,46 @@ pub struct Camera {
     pub focal_px: f64,
     /// Stereo baseline in metres.
     pub baseline_m: f64,
+    /// Principal point, column in pixels (default: the image centre, `(width - 1) / 2`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cx_px: Option<f64>,
+    /// Principal point, row in pixels (default: the image centre, `(height - 1) / 2`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cy_px: Option<f64>,
 }
 
 impl Camera {
+    /// A camera with the principal point at the image centre.
+    pub const fn new(focal_px: f64, baseline_m: f64) -> Self {
+        Camera {
+            focal_px,
+            baseline_m,
+            cx_px: None,
+            cy_px: None,
+        }
+    }
+
+    /// The same camera with its principal point at `(cx_px, cy_px)`.
+    pub const fn with_principal_point(self, cx_px: f64, cy_px: f64) -> Self {
+        Camera {
+            cx_px: Some(cx_px),
+            cy_px: Some(cy_px),
+            ..self
+        }
+    }
+
     /// Disparity (px) of a point at `range_m` metres: `focal_px * baseline_m / range_m`.
     pub fn disparity_at(&self, range_m: f64) -> f64 {
         self.focal_px * self.baseline_m / range_m
+    }
+
+    /// The principal point `(cx, cy)` for an image of `width x height` pixels: the given
+    /// one, or the image centre where it is not given.
+    pub fn principal_point(&self, width: usize, height: usize) -> (f64, f64) {
+        (
+            self.cx_px.unwrap_or((width as f64 - 1.0) / 2.0),
+            self.cy_px.unwrap_or((height as f64 - 1.0) / 2.0),
+        )
     }
 }
 

@@ -7,10 +7,12 @@
 //!   parameter overrides.
 //! - [`FrameResult`]: what comes back — status, the traversability mask, per-patch
 //!   decision values, support-vector count, the 38 feature weights, the ground plane,
-//!   label counts and per-stage [`Timings`].
+//!   label counts, per-stage [`Timings`] and the bird's-eye [`Costmap`] in the vehicle's
+//!   ground frame ([`costmap`] documents the frame and the grid).
 //! - [`Params`]: every parameter of the learning cycle with its documented default.
 //! - Label codes [`GROUND`], [`OBSTACLE`], [`UNKNOWN`] and the [`FEATURE_NAMES`].
 //! - [`score`]: confusion counts and G-means of a mask against hand labels (eq. 7-8).
+//! - [`validate_vehicle`]: the rule every vehicle name keeps (one plain key chunk).
 //! - [`ErrorBody`]: the `{"error": {"code", "message"}}` body of every refused request.
 //! - `zenoh_config` (feature `zenoh`): the one builder of every Zenoh configuration.
 //! - Feature `schema`: `schemars::JsonSchema` on every wire type, from which the server
@@ -28,7 +30,7 @@
 //!     vehicle: "ugv1".into(),
 //!     seq: 7,
 //!     timestamp_ns: 0,
-//!     camera: Camera { focal_px: 500.0, baseline_m: 0.12 },
+//!     camera: Camera::new(500.0, 0.12),
 //!     images: FrameImages::Disparity {
 //!         image: ImageData::Gray8 { width: 2, height: 1, data: vec![10, 20] },
 //!         disparity: pixels::disparity_f32_le(2, 1, &[8.0, f32::NAN]),
@@ -42,6 +44,7 @@
 #![deny(missing_docs)]
 
 mod api_error;
+pub mod costmap;
 mod frame;
 mod labels;
 mod params;
@@ -50,15 +53,21 @@ mod result;
 #[cfg(feature = "schema")]
 mod schema;
 pub mod score;
+mod vehicle;
 #[cfg(feature = "zenoh")]
 pub mod zenoh_config;
 
 pub use api_error::{ErrorBody, ErrorDetail};
+pub use costmap::Costmap;
 pub use frame::{Camera, Frame, FrameImages, ImageData};
 pub use labels::{
     FEATURE_COUNT, FEATURE_NAMES, GABOR_ORIENTATIONS, GABOR_SCALES, GROUND, OBSTACLE, UNKNOWN,
 };
-pub use params::{Kernel, Labeling, ParamError, ParamValue, Params, Weighting};
+pub use params::{
+    COSTMAP_MAX_CELLS, Kernel, Labeling, MAX_TRAINING_PATCHES_LIMIT, ParamError, ParamValue,
+    Params, SGM_P2_MAX, Weighting,
+};
 pub use result::{
     Degenerate, DegenerateReason, FrameResult, GroundPlane, LabelCounts, Status, Timings,
 };
+pub use vehicle::{MAX_VEHICLE_LEN, VehicleNameError, validate_vehicle};

@@ -150,8 +150,14 @@ macro_rules! params {
             /// Every parameter name, in declaration order.
             pub const NAMES: &'static [&'static str] = &[$(stringify!($name)),*];
 
-            /// Sets one parameter from its text form and re-validates.
+            /// Sets one parameter from its text form and re-validates the whole set; on
+            /// an error `self` is left unchanged.
             pub fn set(&mut self, key: &str, value: &str) -> Result<(), ParamError> {
+                self.apply_all([(key, value)])
+            }
+
+            /// Parses one parameter from its text form into `self`, without validating.
+            fn assign(&mut self, key: &str, value: &str) -> Result<(), ParamError> {
                 let bad = |reason: String| ParamError::BadValue {
                     key: key.to_owned(),
                     value: value.to_owned(),
@@ -163,7 +169,7 @@ macro_rules! params {
                     } )*
                     _ => return Err(ParamError::Unknown(key.to_owned())),
                 }
-                self.validate()
+                Ok(())
             }
 
             /// The current value of a parameter in its text form.
@@ -178,25 +184,29 @@ macro_rules! params {
 }
 
 params! {
-    /// Near-field limit in metres (default 7.0, the paper's stereo range). Pixels nearer
-    /// than this, i.e. with disparity `>= focal_px * baseline_m / near_range_m`, are labelled.
+    /// Near-field limit in metres, in `(0, 1000]` (default 7.0, the paper's stereo range).
+    /// Pixels nearer than this, i.e. with disparity `>= focal_px * baseline_m /
+    /// near_range_m`, are labelled.
     near_range_m: f64 = 7.0,
-    /// Eq. 1 threshold in disparity pixels (default 0.5): a pixel whose measured
+    /// Eq. 1 threshold in disparity pixels, in `-256..=256` (default 0.5): a pixel whose measured
     /// disparity exceeds the ground plane's by at least this much is an obstacle. Chosen by
     /// validation, as the paper does: over synth:ds1 and synth:ds3 (20 frames each) and
     /// the LAGR fixture, the default cycle's mean G-means was 0.937 at 0.5 px, 0.933 at 1,
     /// 0.930 at 1.5, 0.929 at 2 and 0.926 at 3 (README, "Choosing eps").
     eps_px: f32 = 0.5,
-    /// Side of the square, non-overlapping patches in pixels (default 10).
+    /// Side of the square, non-overlapping patches in pixels, in `4..=64` (default 10).
+    /// The floor bounds the patch count, and with it the feature memory, at
+    /// `max_pixels / 16`.
     patch_size: u32 = 10,
     /// Fraction of a patch's pixels that must carry a kept label for the patch to be a
-    /// training sample (default 0.5); its label is then their majority.
+    /// training sample, in `(0, 1]` (default 0.5); its label is then their majority.
     min_label_fraction: f32 = 0.5,
-    /// Fewest training patches for a model to be trained (default 10); fewer makes the
-    /// frame degenerate.
+    /// Fewest training patches for a model to be trained, at least 2 (default 10); fewer
+    /// makes the frame degenerate.
     min_training_patches: u32 = 10,
-    /// Most training patches used (default 2000); above it an evenly spaced subset is
-    /// taken, which bounds SVM training time on large frames.
+    /// Most training patches used, `min_training_patches..=5000` (default 2000); above it
+    /// an evenly spaced subset is taken, which bounds SVM training time on large frames.
+    /// The ceiling is [`MAX_TRAINING_PATCHES_LIMIT`].
     max_training_patches: u32 = 2000,
     /// `basic` (eq. 1) or `confidence` (eq. 1-3, default).
     labeling: Labeling = Labeling::Confidence,
@@ -204,165 +214,251 @@ params! {
     weighting: Weighting = Weighting::Saliency,
     /// SVM kernel, `linear` or `rbf` (default).
     kernel: Kernel = Kernel::Rbf,
-    /// SVM soft-margin cost C of eq. 6 (default 1.0).
+    /// SVM soft-margin cost C of eq. 6, in `1e-6..=1e6` (default 1.0).
     svm_c: f64 = 1.0,
-    /// RBF width gamma; `0` (default) means `1 / (38 * variance of the training features)`,
-    /// scikit-learn's `"scale"` rule.
+    /// RBF width gamma, in `0..=1e6`; `0` (default) means `1 / (38 * variance of the
+    /// training features)`, scikit-learn's `"scale"` rule.
     svm_gamma: f64 = 0.0,
-    /// SVM stopping tolerance on the KKT violation (default 1e-3, libsvm's).
+    /// SVM stopping tolerance on the KKT violation, in `1e-6..=1` (default 1e-3, libsvm's).
+    /// The solver also stops after a fixed amount of work, whatever the tolerance.
     svm_tolerance: f64 = 1e-3,
-    /// RANSAC hypotheses drawn (default 300).
+    /// RANSAC hypotheses drawn, in `1..=100000` (default 300).
     ransac_iterations: u32 = 300,
-    /// RANSAC inlier band in disparity pixels (default 1.0).
+    /// RANSAC inlier band in disparity pixels, in `(0, 256]` (default 1.0).
     ransac_inlier_px: f32 = 1.0,
     /// RANSAC random seed; a given seed and frame give the same plane (default 1).
     ransac_seed: u64 = 1,
     /// Largest accepted angle between the plane normal and the camera's down axis, in
-    /// degrees (default 20): walls and car sides are rejected, and so is the slanted face
+    /// degrees, in `0..=90` (default 20): walls and car sides are rejected, and so is the slanted face
     /// of a hedge, which wins on KITTI frame 000001 with a 25 degree bound.
     max_plane_tilt_deg: f64 = 20.0,
-    /// Smallest plausible camera height above the plane in metres (default 0.3).
+    /// Smallest plausible camera height above the plane in metres, `>= 0` and below
+    /// `camera_height_max_m` (default 0.3).
     camera_height_min_m: f64 = 0.3,
-    /// Largest plausible camera height above the plane in metres (default 4.0).
+    /// Largest plausible camera height above the plane in metres, at most 100 (default 4.0).
     camera_height_max_m: f64 = 4.0,
     /// Largest disparity the stereo matcher searches, in pixels: a multiple of 32 up to 256
     /// (default 128).
     max_disparity: u32 = 128,
-    /// SGM small-change penalty P1 in census-bit units (default 8).
+    /// SGM small-change penalty P1 in census-bit units, `1..=sgm_p2` (default 8).
     sgm_p1: u32 = 8,
-    /// SGM large-change penalty P2 in census-bit units, at most 238; shrunk at grey-level
-    /// edges (default 128, best of 64..160 on the stereo fixtures).
+    /// SGM large-change penalty P2 in census-bit units, `1..=238` ([`SGM_P2_MAX`]); shrunk
+    /// at grey-level edges (default 128, best of 64..160 on the stereo fixtures).
     sgm_p2: u32 = 128,
     /// SGM aggregation paths, 4 or 8 (default 4: on the stereo fixtures 4 paths scored
     /// better than 8 on KITTI and at half the time).
     sgm_directions: u32 = 4,
-    /// SGM uniqueness ratio in percent (default 0 = off): the best cost must beat the second
+    /// SGM uniqueness ratio in percent, `0..=99` (default 0 = off): the best cost must beat the second
     /// best, outside its neighbours, by this margin.
     sgm_uniqueness: u32 = 0,
-    /// Largest left-right disagreement in pixels before a disparity is dropped (default 128,
+    /// Largest left-right disagreement in pixels before a disparity is dropped, `0..=256`
+    /// (default 128,
     /// which at the default range turns the check off: a missing estimate scores as badly as
     /// a wrong one, and the check dropped more right than wrong pixels on the fixtures).
     sgm_lr_max_diff: u32 = 128,
     /// Speckle filter: connected regions smaller than this many pixels are dropped
-    /// (default 0 = off; 100 is a typical value when holes are better than outliers).
+    /// (`0..=16777216`, default 0 = off; 100 is a typical value when holes are better than
+    /// outliers).
     sgm_speckle_size: u32 = 0,
-    /// Speckle filter: neighbours closer than this in disparity are one region (default 1.0).
+    /// Speckle filter: neighbours closer than this in disparity are one region, `0..=256`
+    /// (default 1.0).
     sgm_speckle_range: f32 = 1.0,
+    /// Whether each result carries the bird's-eye cost grid (default true).
+    costmap_enabled: bool = true,
+    /// Cost-grid cell side in metres (default 0.2), in 0.05..=5.
+    costmap_resolution_m: f64 = 0.2,
+    /// Cost-grid extent forward: x from 0 to this many metres (default 40), in 1..=200.
+    costmap_range_m: f64 = 40.0,
+    /// Cost-grid extent sideways: y from minus to plus this many metres (default 20), in
+    /// 1..=100. The grid has at most `COSTMAP_MAX_CELLS` cells.
+    costmap_half_width_m: f64 = 20.0,
+}
+
+/// Most cells a cost grid may have (4 Mi: 16 MiB at most in JSON); larger extents at a
+/// finer resolution are refused.
+pub const COSTMAP_MAX_CELLS: u64 = 1 << 22;
+
+/// Largest SGM P2: census costs (at most 17 bits of a 7x5 census) plus P2 must fit the
+/// matcher's `u8` path costs, `255 - 17`. The server's matcher asserts that it agrees.
+pub const SGM_P2_MAX: u32 = 238;
+
+/// Most training patches a frame may use: up to here the RBF solver's kernel-row cache
+/// holds the whole `n x n` matrix, so training costs one kernel row per patch.
+pub const MAX_TRAINING_PATCHES_LIMIT: u32 = 5_000;
+
+/// Checks `value` against an inclusive range whose bounds also write the message.
+fn in_range<T: PartialOrd + fmt::Display>(
+    key: &'static str,
+    value: T,
+    lo: T,
+    hi: T,
+) -> Result<(), ParamError> {
+    if lo <= value && value <= hi {
+        Ok(())
+    } else {
+        Err(ParamError::OutOfRange {
+            key,
+            reason: format!("{value} is not in {lo}..={hi}"),
+        })
+    }
+}
+
+/// Checks one rule that is not a plain range.
+fn rule(ok: bool, key: &'static str, reason: &str) -> Result<(), ParamError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(ParamError::OutOfRange {
+            key,
+            reason: reason.to_owned(),
+        })
+    }
 }
 
 impl Params {
-    /// Checks every range rule; returns the first violation.
+    /// Checks every range rule of the whole set (the ranges are in the field docs and in
+    /// the README's parameter table); returns the first violation. NaN is outside every
+    /// range and infinities outside every bounded one, so non-finite numbers are refused.
     pub fn validate(&self) -> Result<(), ParamError> {
-        fn check(ok: bool, key: &'static str, reason: &str) -> Result<(), ParamError> {
-            if ok {
-                Ok(())
-            } else {
-                Err(ParamError::OutOfRange {
-                    key,
-                    reason: reason.to_owned(),
-                })
-            }
-        }
-        check(self.near_range_m > 0.0, "near_range_m", "must be > 0")?;
-        check(self.eps_px.is_finite(), "eps_px", "must be finite")?;
-        check(
-            (2..=64).contains(&self.patch_size),
-            "patch_size",
-            "must be in 2..=64",
-        )?;
-        check(
-            self.min_label_fraction > 0.0 && self.min_label_fraction <= 1.0,
+        in_range("near_range_m", self.near_range_m, 0.0, 1000.0)?;
+        rule(self.near_range_m > 0.0, "near_range_m", "must be > 0")?;
+        in_range("eps_px", self.eps_px, -256.0, 256.0)?;
+        in_range("patch_size", self.patch_size, 4, 64)?;
+        in_range("min_label_fraction", self.min_label_fraction, 0.0, 1.0)?;
+        rule(
+            self.min_label_fraction > 0.0,
             "min_label_fraction",
-            "must be in (0, 1]",
+            "must be > 0",
         )?;
-        check(
-            self.min_training_patches >= 2,
+        in_range(
             "min_training_patches",
-            "must be >= 2",
+            self.min_training_patches,
+            2,
+            MAX_TRAINING_PATCHES_LIMIT,
         )?;
-        check(
-            self.max_training_patches >= self.min_training_patches,
+        in_range(
             "max_training_patches",
-            "must be >= min_training_patches",
+            self.max_training_patches,
+            self.min_training_patches,
+            MAX_TRAINING_PATCHES_LIMIT,
         )?;
-        check(self.svm_c > 0.0, "svm_c", "must be > 0")?;
-        check(
-            self.svm_gamma >= 0.0,
-            "svm_gamma",
-            "must be >= 0 (0 = scale rule)",
-        )?;
-        check(self.svm_tolerance > 0.0, "svm_tolerance", "must be > 0")?;
-        check(
-            (1..=100_000).contains(&self.ransac_iterations),
-            "ransac_iterations",
-            "must be in 1..=100000",
-        )?;
-        check(
+        in_range("svm_c", self.svm_c, 1e-6, 1e6)?;
+        in_range("svm_gamma", self.svm_gamma, 0.0, 1e6)?;
+        in_range("svm_tolerance", self.svm_tolerance, 1e-6, 1.0)?;
+        in_range("ransac_iterations", self.ransac_iterations, 1, 100_000)?;
+        in_range("ransac_inlier_px", self.ransac_inlier_px, 0.0, 256.0)?;
+        rule(
             self.ransac_inlier_px > 0.0,
             "ransac_inlier_px",
             "must be > 0",
         )?;
-        check(
-            (0.0..=90.0).contains(&self.max_plane_tilt_deg),
-            "max_plane_tilt_deg",
-            "must be in 0..=90",
-        )?;
-        check(
-            self.camera_height_min_m >= 0.0 && self.camera_height_min_m < self.camera_height_max_m,
+        in_range("max_plane_tilt_deg", self.max_plane_tilt_deg, 0.0, 90.0)?;
+        in_range("camera_height_max_m", self.camera_height_max_m, 0.0, 100.0)?;
+        in_range(
             "camera_height_min_m",
-            "must be >= 0 and below camera_height_max_m",
+            self.camera_height_min_m,
+            0.0,
+            self.camera_height_max_m,
         )?;
-        check(
-            (32..=256).contains(&self.max_disparity) && self.max_disparity.is_multiple_of(32),
+        rule(
+            self.camera_height_min_m < self.camera_height_max_m,
+            "camera_height_min_m",
+            "must be below camera_height_max_m",
+        )?;
+        in_range("costmap_resolution_m", self.costmap_resolution_m, 0.05, 5.0)?;
+        in_range("costmap_range_m", self.costmap_range_m, 1.0, 200.0)?;
+        in_range(
+            "costmap_half_width_m",
+            self.costmap_half_width_m,
+            1.0,
+            100.0,
+        )?;
+        let (cols, rows) = self.costmap_cells();
+        rule(
+            cols as u64 * rows as u64 <= COSTMAP_MAX_CELLS,
+            "costmap_resolution_m",
+            "too fine for the grid's extent: over COSTMAP_MAX_CELLS (4194304) cells",
+        )?;
+        self.validate_stereo()
+    }
+
+    /// Checks the stereo matcher's rules alone (`max_disparity` and `sgm_*`): the one
+    /// rule set both [`Params::validate`] and the server's matcher apply.
+    pub fn validate_stereo(&self) -> Result<(), ParamError> {
+        in_range("max_disparity", self.max_disparity, 32, 256)?;
+        rule(
+            self.max_disparity.is_multiple_of(32),
             "max_disparity",
-            "must be a multiple of 32 in 32..=256",
+            "must be a multiple of 32",
         )?;
-        check(
-            self.sgm_p1 > 0 && self.sgm_p1 < self.sgm_p2,
-            "sgm_p1",
-            "must be in 1..sgm_p2",
-        )?;
-        check(self.sgm_p2 <= 4096, "sgm_p2", "must be <= 4096")?;
-        check(
+        in_range("sgm_p2", self.sgm_p2, 1, SGM_P2_MAX)?;
+        in_range("sgm_p1", self.sgm_p1, 1, self.sgm_p2)?;
+        rule(
             self.sgm_directions == 4 || self.sgm_directions == 8,
             "sgm_directions",
             "must be 4 or 8",
         )?;
-        check(
-            self.sgm_uniqueness <= 100,
-            "sgm_uniqueness",
-            "must be in 0..=100",
-        )?;
-        check(
-            self.sgm_speckle_range >= 0.0,
-            "sgm_speckle_range",
-            "must be >= 0",
-        )?;
+        in_range("sgm_uniqueness", self.sgm_uniqueness, 0, 99)?;
+        in_range("sgm_lr_max_diff", self.sgm_lr_max_diff, 0, 256)?;
+        in_range("sgm_speckle_size", self.sgm_speckle_size, 0, 1 << 24)?;
+        in_range("sgm_speckle_range", self.sgm_speckle_range, 0.0, 256.0)?;
         Ok(())
     }
 
-    /// Applies `KEY=VALUE` assignments, as given to `--set`.
+    /// The cost grid's `(width, height)` in cells: along x (`costmap_range_m`) and along
+    /// y (twice `costmap_half_width_m`), rounded up to whole cells.
+    pub fn costmap_cells(&self) -> (u32, u32) {
+        let cells =
+            |extent: f64| (extent / self.costmap_resolution_m - 1e-9).ceil().max(1.0) as u32;
+        (
+            cells(self.costmap_range_m),
+            cells(2.0 * self.costmap_half_width_m),
+        )
+    }
+
+    /// Applies `KEY=VALUE` assignments, as given to `--set`: all of them first, then one
+    /// validation of the whole set, so that `sgm_p1=150 sgm_p2=200` works in either
+    /// order. On an error `self` is left unchanged.
     pub fn apply_assignments<'a>(
         &mut self,
         assignments: impl IntoIterator<Item = &'a str>,
     ) -> Result<(), ParamError> {
-        for assignment in assignments {
-            let (key, value) = assignment
-                .split_once('=')
-                .ok_or_else(|| ParamError::NotAnAssignment(assignment.to_owned()))?;
-            self.set(key.trim(), value)?;
-        }
-        Ok(())
+        let pairs = assignments
+            .into_iter()
+            .map(|assignment| {
+                let (key, value) = assignment
+                    .split_once('=')
+                    .ok_or_else(|| ParamError::NotAnAssignment(assignment.to_owned()))?;
+                Ok((key.trim(), value))
+            })
+            .collect::<Result<Vec<_>, ParamError>>()?;
+        self.apply_all(pairs)
     }
 
-    /// Applies a frame's overrides on top of these parameters.
+    /// Applies a frame's overrides on top of these parameters: all of them first, then
+    /// one validation of the whole set. On an error `self` is left unchanged.
     pub fn apply_overrides(
         &mut self,
         overrides: &BTreeMap<String, ParamValue>,
     ) -> Result<(), ParamError> {
-        for (key, value) in overrides {
-            self.set(key, &value.to_string())?;
+        let texts: Vec<(&str, String)> = overrides
+            .iter()
+            .map(|(key, value)| (key.as_str(), value.to_string()))
+            .collect();
+        self.apply_all(texts.iter().map(|(key, value)| (*key, value.as_str())))
+    }
+
+    /// Parses every `(key, value)` into a copy, validates the copy once, then keeps it.
+    fn apply_all<'a>(
+        &mut self,
+        pairs: impl IntoIterator<Item = (&'a str, &'a str)>,
+    ) -> Result<(), ParamError> {
+        let mut next = self.clone();
+        for (key, value) in pairs {
+            next.assign(key, value)?;
         }
+        next.validate()?;
+        *self = next;
         Ok(())
     }
 }
@@ -440,5 +536,96 @@ mod tests {
         assert_eq!(p.labeling, Labeling::Basic);
         assert_eq!(p.patch_size, 10);
         assert!(serde_json::from_str::<Params>(r#"{"bogus":1}"#).is_err());
+    }
+
+    #[test]
+    fn overrides_are_validated_as_a_whole_set() {
+        // Each of these is invalid one key at a time on top of the defaults, in map order.
+        for pairs in [
+            [("sgm_p1", 150), ("sgm_p2", 200)],
+            [("max_training_patches", 5), ("min_training_patches", 3)],
+        ] {
+            let overrides: BTreeMap<String, ParamValue> = pairs
+                .iter()
+                .map(|&(k, v)| (k.to_owned(), ParamValue::Integer(v)))
+                .collect();
+            let mut p = Params::default();
+            p.apply_overrides(&overrides).unwrap();
+            let assignments: Vec<String> = pairs.iter().map(|(k, v)| format!("{k}={v}")).collect();
+            let mut q = Params::default();
+            q.apply_assignments(assignments.iter().map(String::as_str))
+                .unwrap();
+            assert_eq!(p, q);
+        }
+        let overrides: BTreeMap<String, ParamValue> = [
+            ("camera_height_max_m".to_owned(), ParamValue::Float(0.25)),
+            ("camera_height_min_m".to_owned(), ParamValue::Float(0.1)),
+        ]
+        .into();
+        let mut p = Params::default();
+        p.apply_overrides(&overrides).unwrap();
+        assert_eq!((p.camera_height_min_m, p.camera_height_max_m), (0.1, 0.25));
+    }
+
+    #[test]
+    fn a_refused_set_leaves_the_parameters_unchanged() {
+        let mut p = Params::default();
+        assert!(p.apply_assignments(["svm_c=2", "sgm_p2=300"]).is_err());
+        assert!(p.set("svm_c", "0").is_err());
+        assert_eq!(p, Params::default());
+    }
+
+    #[test]
+    fn non_finite_numbers_are_refused() {
+        for key in [
+            "svm_c",
+            "svm_gamma",
+            "svm_tolerance",
+            "near_range_m",
+            "eps_px",
+        ] {
+            for value in ["inf", "-inf", "NaN"] {
+                let mut p = Params::default();
+                assert!(
+                    matches!(p.set(key, value), Err(ParamError::OutOfRange { .. })),
+                    "{key}={value}"
+                );
+                let overrides = [(key.to_owned(), ParamValue::Float(value.parse().unwrap()))];
+                assert!(
+                    p.apply_overrides(&overrides.into()).is_err(),
+                    "{key}={value}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn every_client_settable_number_has_a_ceiling() {
+        for (key, over, at) in [
+            ("svm_c", "1e7", "1e6"),
+            ("svm_tolerance", "1e-300", "1e-6"),
+            ("svm_gamma", "1e7", "1e6"),
+            ("max_training_patches", "1000000000", "5000"),
+            ("patch_size", "2", "4"),
+            ("max_disparity", "512", "256"),
+            ("ransac_iterations", "100001", "100000"),
+            ("sgm_speckle_size", "16777217", "16777216"),
+            ("near_range_m", "1e9", "1000"),
+        ] {
+            let mut p = Params::default();
+            assert!(p.set(key, over).is_err(), "{key}={over}");
+            p.set(key, at).unwrap_or_else(|e| panic!("{key}={at}: {e}"));
+        }
+    }
+
+    #[test]
+    fn stereo_ranges_are_the_matchers() {
+        let mut p = Params::default();
+        assert!(p.set("sgm_p2", "238").is_ok());
+        assert!(p.set("sgm_p2", "239").is_err());
+        assert!(p.set("sgm_uniqueness", "99").is_ok());
+        assert!(p.set("sgm_uniqueness", "100").is_err());
+        assert!(p.apply_assignments(["sgm_p1=100", "sgm_p2=100"]).is_ok());
+        assert!(p.set("sgm_p1", "0").is_err());
     }
 }

@@ -126,6 +126,20 @@ fn raw_len_ok(
     Ok(())
 }
 
+/// Whether a JPEG file has an end-of-image marker (`FF D9`) after its last start-of-scan
+/// (`FF DA`). Inside entropy-coded data `FF` is followed only by `00` or a restart marker,
+/// so a marker found there is real; a file cut inside a scan has none.
+fn jpeg_is_complete(bytes: &[u8]) -> bool {
+    let marker = |at: usize, code: u8| bytes[at] == 0xFF && bytes[at + 1] == code;
+    let Some(last_scan) = (0..bytes.len().saturating_sub(1))
+        .rev()
+        .find(|&i| marker(i, 0xDA))
+    else {
+        return false;
+    };
+    (last_scan + 2..bytes.len().saturating_sub(1)).any(|i| marker(i, 0xD9))
+}
+
 fn decode_file(
     bytes: &[u8],
     format: ImageFormat,
@@ -140,6 +154,13 @@ fn decode_file(
         format: name,
         reason: e.to_string(),
     };
+    if format == ImageFormat::Jpeg && !jpeg_is_complete(bytes) {
+        // The decoder fills a cut-off scan with grey and reports success.
+        return Err(PixelError::Undecodable {
+            format: name,
+            reason: "the file is truncated: no end-of-image marker after its last scan".into(),
+        });
+    }
     let mut reader = ImageReader::with_format(Cursor::new(bytes), format);
     let mut limits = Limits::default();
     limits.max_alloc = Some(max_pixels.saturating_mul(8));
@@ -361,6 +382,31 @@ mod tests {
         assert_eq!(back.data[2], 1.5);
         assert_eq!(back.data[3], 63.75);
         assert!((back.data[4] - 100.1).abs() <= 0.5 / 256.0);
+    }
+
+    #[test]
+    fn a_truncated_jpeg_is_refused() {
+        let (w, h) = (64u32, 48u32);
+        let rgb: Vec<u8> = (0..w * h * 3).map(|i| (i * 7 % 251) as u8).collect();
+        let mut jpeg = Vec::new();
+        image::codecs::jpeg::JpegEncoder::new(&mut jpeg)
+            .encode(&rgb, w, h, image::ExtendedColorType::Rgb8)
+            .unwrap();
+        let whole = decode_rgb(&ImageData::Jpeg { data: jpeg.clone() }, DEFAULT_MAX_PIXELS);
+        assert_eq!(whole.unwrap().width, w as usize);
+        for cut in [jpeg.len() / 3, jpeg.len() - 2] {
+            let truncated = ImageData::Jpeg {
+                data: jpeg[..cut].to_vec(),
+            };
+            assert!(
+                matches!(
+                    decode_rgb(&truncated, DEFAULT_MAX_PIXELS),
+                    Err(PixelError::Undecodable { .. })
+                ),
+                "cut at {cut} of {}",
+                jpeg.len()
+            );
+        }
     }
 
     #[test]

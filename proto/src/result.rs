@@ -96,13 +96,16 @@ pub struct Timings {
     pub svm_train: f64,
     /// Classification of every patch and the mask.
     pub classify: f64,
+    /// Placing the classified patches on the ground: the cost grid.
+    #[serde(default)]
+    pub costmap: f64,
     /// The whole cycle.
     pub total: f64,
 }
 
 impl Timings {
     /// `(stage name, milliseconds)` in pipeline order, `total` last.
-    pub fn stages(&self) -> [(&'static str, f64); 9] {
+    pub fn stages(&self) -> [(&'static str, f64); 10] {
         [
             ("decode", self.decode),
             ("stereo", self.stereo),
@@ -112,6 +115,7 @@ impl Timings {
             ("saliency", self.saliency),
             ("svm_train", self.svm_train),
             ("classify", self.classify),
+            ("costmap", self.costmap),
             ("total", self.total),
         ]
     }
@@ -153,9 +157,16 @@ pub struct FrameResult {
     pub feature_names: Vec<String>,
     /// The 38 feature weights used for training (all 1 without saliency weighting).
     pub feature_weights: Vec<f32>,
-    /// The ground plane, when one was found.
+    /// The ground plane fitted over the near field (the auto labels' plane), when one
+    /// was found.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ground_plane: Option<GroundPlane>,
+    /// The same fit (RANSAC with the same plausibility bounds) over every valid pixel of
+    /// the frame, seeded once the near field has a plane: it fixes the ground frame and
+    /// the cost grid, and its camera height and tilt are the camera's. Where the frame has
+    /// no disparity beyond the near field it is the near-field plane.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frame_plane: Option<GroundPlane>,
     /// Label counts through the stages.
     pub label_counts: LabelCounts,
     /// Time per stage.
@@ -163,4 +174,8 @@ pub struct FrameResult {
     /// Older frames of this vehicle dropped unprocessed since the previous result.
     #[serde(default)]
     pub skipped_frames: u32,
+    /// The cost grid in the vehicle's ground frame, whenever the frame has a ground plane
+    /// and `costmap_enabled` is on.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub costmap: Option<crate::Costmap>,
 }

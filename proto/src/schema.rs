@@ -30,3 +30,23 @@ pub(crate) fn bytes(_: &mut SchemaGenerator) -> Schema {
         ]
     })
 }
+
+/// The schema of [`crate::Costmap::data`]: int8 cells as a CBOR byte string, or the same
+/// cells as the JSON array of integers that JSON answers carry (`-1` unknown, `0..=100`
+/// cost).
+pub(crate) fn int8_cells(_: &mut SchemaGenerator) -> Schema {
+    json_schema!({
+        "oneOf": [
+            {
+                "type": "string",
+                "contentMediaType": "application/octet-stream",
+                "description": "int8 cells as bytes (a CBOR byte string, two's complement)"
+            },
+            {
+                "type": "array",
+                "items": { "type": "integer", "minimum": -1, "maximum": 100 },
+                "description": "the cells as JSON answers carry them"
+            }
+        ]
+    })
+}

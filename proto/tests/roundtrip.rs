@@ -18,10 +18,7 @@ fn frame(images: FrameImages) -> Frame {
         vehicle: "ugv-7".into(),
         seq: 42,
         timestamp_ns: 1_700_000_000_000_000_000,
-        camera: Camera {
-            focal_px: 721.5,
-            baseline_m: 0.54,
-        },
+        camera: Camera::new(721.5, 0.54),
         images,
         overrides: [
             ("labeling".to_string(), ParamValue::Text("basic".into())),
@@ -89,6 +86,7 @@ fn results_and_params_round_trip() {
             camera_height_m: 1.6,
             tilt_deg: 2.0,
         }),
+        frame_plane: None,
         label_counts: LabelCounts {
             near_field_pixels: 10,
             basic_ground: 6,
@@ -103,6 +101,7 @@ fn results_and_params_round_trip() {
             ..Default::default()
         },
         skipped_frames: 1,
+        costmap: None,
     };
     check(&result);
     check(&Params::default());

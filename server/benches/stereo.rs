@@ -8,7 +8,7 @@
 use std::time::Instant;
 
 use farsight_proto::Params;
-use farsight_server::stereo::aggregate::Isa;
+use farsight_server::stereo::aggregate::{Isa, IsaLevel};
 use farsight_server::stereo::{SgmMatcher, SgmParams, rgb_to_grey};
 
 const KITTI: &str = concat!(
@@ -77,7 +77,7 @@ fn main() {
         .into();
     println!(
         "stereo matcher, median of {RUNS} runs (scalar: 3), ms; kernels: {:?}",
-        Isa::detect()
+        Isa::detect().level()
     );
     println!(
         "| size | max disp | scalar 1 thread | AVX2 1 thread | SIMD 1 thread | SIMD 2 threads | SIMD speed-up | 2-thread speed-up | buffers MiB |"
@@ -98,10 +98,10 @@ fn main() {
             height,
         };
 
-        let mut scalar = SgmMatcher::with_isa(Isa::Scalar);
+        let mut scalar = SgmMatcher::with_isa(Isa::scalar());
         scalar.set_threads(1);
         let scalar_ms = median_ms(&mut scalar, &pools[0], 3, &frame);
-        let mut avx2 = SgmMatcher::with_isa(Isa::Avx2);
+        let mut avx2 = SgmMatcher::with_isa(Isa::at_most(IsaLevel::Avx2));
         avx2.set_threads(1);
         let avx2_ms = median_ms(&mut avx2, &pools[0], RUNS, &frame);
         let mut simd = SgmMatcher::default();

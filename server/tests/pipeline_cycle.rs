@@ -10,10 +10,7 @@ use farsight_server::pipeline::{FrameError, Pipeline};
 
 const W: usize = 320;
 const H: usize = 240;
-const CAMERA: Camera = Camera {
-    focal_px: 300.0,
-    baseline_m: 0.2,
-};
+const CAMERA: Camera = Camera::new(300.0, 0.2);
 const CAMERA_HEIGHT: f64 = 1.2;
 
 /// A box standing on the ground: `depth` metres ahead, columns `x0..x1`, `height_m` tall.
@@ -298,4 +295,94 @@ fn overrides_apply_per_frame_and_runs_are_deterministic() {
     let c = p.run(&f, &Params::default()).unwrap();
     assert!(c.feature_weights.iter().all(|&w| w == 1.0));
     assert!(a.feature_weights.iter().any(|&w| w != 1.0));
+}
+
+#[test]
+fn the_cost_grid_puts_near_and_far_obstacles_at_their_distance() {
+    // A LAGR-style frame: disparity inside the 7 m near field only, so the far block at
+    // 14 m is placed by the flat-ground rule and the near one at 5 m by its disparity.
+    let s = scene(&two_blocks());
+    let near_d = CAMERA.disparity_at(7.0) as f32;
+    let near_only: Vec<f32> = s
+        .disparity
+        .iter()
+        .map(|&d| if d >= near_d { d } else { f32::NAN })
+        .collect();
+    let r = Pipeline::new()
+        .run(&frame(s.rgb.clone(), &near_only), &Params::default())
+        .unwrap();
+    assert_eq!(r.status, Status::Ok, "{:?}", r.degenerate);
+    let grid = r.costmap.expect("a frame with a ground plane has a grid");
+    assert_eq!(grid.frame_id, "test/ground");
+    assert_eq!(
+        (grid.width, grid.height, grid.resolution_m),
+        (200, 200, 0.2)
+    );
+    assert_eq!((grid.origin_x_m, grid.origin_y_m), (0.0, -20.0));
+    assert!(r.timings_ms.costmap > 0.0);
+    // Block columns in the ground frame (y = -X, X = (u - cx) Z / f): the near block
+    // (u 40..120 at 5 m) spans y 0.66..1.99, the far one (u 200..260 at 14 m) y -4.69..-1.89.
+    let near_block = |x: f64, y: f64| (4.4..5.6).contains(&x) && (0.4..2.2).contains(&y);
+    // The far block's foot is found to within a patch row: 10 rows at 14 m span 12..18 m.
+    let far_block = |x: f64, y: f64| (11.5..18.5).contains(&x) && (-5.2..-1.4).contains(&y);
+    let (mut near, mut far, mut elsewhere, mut free) = (0, 0, Vec::new(), 0);
+    for row in 0..grid.height as usize {
+        for col in 0..grid.width as usize {
+            let (x, y) = (
+                grid.origin_x_m + (col as f64 + 0.5) * grid.resolution_m,
+                grid.origin_y_m + (row as f64 + 0.5) * grid.resolution_m,
+            );
+            match grid.get(col, row) {
+                c if c >= 50 && near_block(x, y) => near += 1,
+                c if c >= 50 && far_block(x, y) => far += 1,
+                c if c >= 50 => elsewhere.push((x, y, c)),
+                c if c >= 0 => free += 1,
+                _ => {}
+            }
+        }
+    }
+    assert!(near >= 5, "near block cells: {near}");
+    assert!(far >= 5, "far block cells: {far}");
+    assert!(elsewhere.is_empty(), "obstacles elsewhere: {elsewhere:?}");
+    // Ground seen between and beyond the blocks is free.
+    for (x, y) in [(3.0, 0.0), (10.0, 0.0), (10.0, -3.0), (25.0, 3.0)] {
+        let (col, row) = grid.cell_of(x, y).unwrap();
+        assert!(
+            (0..50).contains(&grid.get(col, row)),
+            "({x}, {y}) = {}",
+            grid.get(col, row)
+        );
+    }
+    assert!(free > 1000, "{free} free cells");
+}
+
+#[test]
+fn the_cost_grid_follows_its_parameters_and_can_be_off() {
+    let s = scene(&two_blocks());
+    let mut params = Params::default();
+    params
+        .apply_assignments([
+            "costmap_resolution_m=0.5",
+            "costmap_range_m=30",
+            "costmap_half_width_m=10",
+        ])
+        .unwrap();
+    let r = Pipeline::new()
+        .run(&frame(s.rgb.clone(), &s.disparity), &params)
+        .unwrap();
+    let grid = r.costmap.unwrap();
+    assert_eq!(
+        (grid.width, grid.height, grid.resolution_m, grid.origin_y_m),
+        (60, 40, 0.5, -10.0)
+    );
+    params.set("costmap_enabled", "false").unwrap();
+    let r = Pipeline::new()
+        .run(&frame(s.rgb.clone(), &s.disparity), &params)
+        .unwrap();
+    assert_eq!(r.costmap, None);
+    // A frame without a ground plane has no grid.
+    let r = Pipeline::new()
+        .run(&frame(s.rgb, &vec![f32::NAN; W * H]), &Params::default())
+        .unwrap();
+    assert_eq!((r.status, r.costmap), (Status::Degenerate, None));
 }

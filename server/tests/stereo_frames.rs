@@ -21,10 +21,7 @@ fn a_kitti_stereo_pair_is_matched_then_classified() {
         vehicle: "kitti".into(),
         seq: 0,
         timestamp_ns: 0,
-        camera: Camera {
-            focal_px: 721.5377,
-            baseline_m: 0.5327,
-        },
+        camera: Camera::new(721.5377, 0.5327),
         images: FrameImages::Stereo {
             left: png("image_2/000000_10.png"),
             right: png("image_3/000000_10.png"),

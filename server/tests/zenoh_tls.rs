@@ -37,10 +37,7 @@ fn frame() -> Frame {
         vehicle: "ugv1".into(),
         seq: 3,
         timestamp_ns: 0,
-        camera: Camera {
-            focal_px: 400.0,
-            baseline_m: 0.3,
-        },
+        camera: Camera::new(400.0, 0.3),
         images: FrameImages::Disparity {
             image: ImageData::Gray8 {
                 width: 40,

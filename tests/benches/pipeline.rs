@@ -27,10 +27,7 @@ fn main() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(31);
-    let camera = Camera {
-        focal_px: 430.0,
-        baseline_m: 0.12,
-    };
+    let camera = Camera::new(430.0, 0.12);
     let mut dataset = LagrDataset::open(Path::new(LAGR), camera).expect("LAGR fixture");
     let frame = dataset.frame(0).expect("frame001.mat").frame;
     let mut pipeline = Pipeline::new();

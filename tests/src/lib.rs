@@ -35,10 +35,7 @@ pub fn free_port() -> u16 {
 }
 
 /// The camera of [`scene`]: focal 500 px, baseline 0.12 m.
-pub const CAMERA: Camera = Camera {
-    focal_px: 500.0,
-    baseline_m: 0.12,
-};
+pub const CAMERA: Camera = Camera::new(500.0, 0.12);
 
 /// A synthetic road scene of `width` x `height`: sky (no disparity) above the middle
 /// row, a textured ground plane below it seen from 1.2 m, and a box obstacle standing
@@ -209,6 +206,12 @@ pub async fn open_zenoh_client(args: &ZenohArgs) -> Result<ZenohClient, ZenohErr
     within("zenoh client open", ZenohClient::open(args)).await
 }
 
+/// A zenoh setting for sessions of tests that count every frame: a full transmit queue
+/// waits up to 200 ms (not zenoh's 1 ms) before it drops a publication, so that a
+/// loaded test machine does not lose frames in bursts.
+pub const PATIENT_TX: &str =
+    "transport/link/tx/queue/congestion_control/drop/wait_before_drop=200000";
+
 /// A Zenoh router listening on `endpoint` (scouting off), for topology tests.
 pub async fn zenoh_router(endpoint: &str) -> zenoh::Session {
     let args = ZenohArgs {
@@ -247,9 +250,11 @@ pub fn fake_processor(delay: Duration) -> ProcessorFactory {
                 feature_names: Vec::new(),
                 feature_weights: Vec::new(),
                 ground_plane: None,
+                frame_plane: None,
                 label_counts: Default::default(),
                 timings_ms: Timings::default(),
                 skipped_frames: 0,
+                costmap: None,
             })
         })
     })

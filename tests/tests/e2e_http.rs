@@ -13,9 +13,9 @@ const W: usize = 320;
 const H: usize = 240;
 
 fn multipart_form(frame: &farsight_proto::Frame) -> Form {
+    // The camera as a person writes it, principal point only when it is given.
     let meta = serde_json::json!({
-        "vehicle": frame.vehicle, "seq": frame.seq,
-        "camera": { "focal_px": frame.camera.focal_px, "baseline_m": frame.camera.baseline_m },
+        "vehicle": frame.vehicle, "seq": frame.seq, "camera": frame.camera,
     });
     let file = |image: &ImageData| match image {
         ImageData::Png { data } => data.clone(),
@@ -69,7 +69,35 @@ async fn multipart_and_cbor_give_the_in_process_result() {
     .unwrap();
     assert_eq!(answer.status(), 200);
     let json: serde_json::Value = within("json body", answer.json()).await.unwrap();
+    // The cost grid's cells are a JSON array of integers, -1 (unknown) to 100.
+    let cells = json["costmap"]["data"]
+        .as_array()
+        .expect("a grid with cells");
+    assert_eq!(cells.len(), 200 * 200);
+    assert!(
+        cells
+            .iter()
+            .all(|c| c.as_i64().is_some_and(|c| (-1..=100).contains(&c)))
+    );
+    assert!(cells.iter().any(|c| c == -1) && cells.iter().any(|c| c.as_i64() >= Some(50)));
+    assert_eq!(json["costmap"]["frame_id"], "ugv1/ground");
     assert_eq!(untimed(from_json(json)), expected, "multipart + JSON");
+
+    // The principal point travels in the multipart camera and moves the grid.
+    let mut shifted = frame.clone();
+    shifted.camera = shifted.camera.with_principal_point(140.0, 100.0);
+    let answer = within(
+        "multipart frame with a principal point",
+        http.post(format!("{}/v1/frames", server.url()))
+            .multipart(multipart_form(&shifted))
+            .send(),
+    )
+    .await
+    .unwrap();
+    let json: serde_json::Value = within("json body", answer.json()).await.unwrap();
+    let shifted_result = untimed(from_json(json));
+    assert_eq!(shifted_result, in_process(&shifted));
+    assert_ne!(shifted_result.costmap, expected.costmap);
 
     let client = HttpClient::new(&server.url()).unwrap();
     let cbor = within("cbor frame", client.process(&frame)).await.unwrap();
@@ -94,6 +122,7 @@ async fn each_bad_input_gets_its_status_and_code() {
     let mut config = test_config(1);
     config.max_body_bytes = 1 << 20;
     config.max_pixels = (W * H) as u64;
+    config.client_overrides.retain(|name| name != "svm_gamma");
     let server = start_with(config, pipeline_factory(), None).await;
 
     let mut mismatched = png_frame("ugv1", 1, W, H);
@@ -110,7 +139,61 @@ async fn each_bad_input_gets_its_status_and_code() {
             data: b"\x89PNG\r\n\x1a\n-not-really".to_vec(),
         };
     }
+    let with_override = |key: &str, value: ParamValue| {
+        let mut frame = raw_frame("ugv1", 1, W, H);
+        frame.overrides.insert(key.into(), value);
+        cbor(&frame)
+    };
     let cases = [
+        Case {
+            name: "wildcard vehicle",
+            content_type: "application/cbor",
+            body: cbor(&raw_frame("*", 1, W, H)),
+            status: 422,
+            code: "unprocessable",
+        },
+        Case {
+            name: "vehicle with a separator",
+            content_type: "application/cbor",
+            body: cbor(&raw_frame("a/b", 1, W, H)),
+            status: 422,
+            code: "unprocessable",
+        },
+        Case {
+            name: "10 kB vehicle name",
+            content_type: "application/cbor",
+            body: cbor(&raw_frame(&"v".repeat(10_000), 1, W, H)),
+            status: 422,
+            code: "unprocessable",
+        },
+        Case {
+            name: "infinite svm_c",
+            content_type: "application/cbor",
+            body: with_override("svm_c", ParamValue::Float(f64::INFINITY)),
+            status: 422,
+            code: "unprocessable",
+        },
+        Case {
+            name: "NaN svm_tolerance",
+            content_type: "application/cbor",
+            body: with_override("svm_tolerance", ParamValue::Float(f64::NAN)),
+            status: 422,
+            code: "unprocessable",
+        },
+        Case {
+            name: "svm_tolerance under its floor",
+            content_type: "application/cbor",
+            body: with_override("svm_tolerance", ParamValue::Float(1e-300)),
+            status: 422,
+            code: "unprocessable",
+        },
+        Case {
+            name: "override the operator does not allow",
+            content_type: "application/cbor",
+            body: with_override("svm_gamma", ParamValue::Float(0.5)),
+            status: 422,
+            code: "unprocessable",
+        },
         Case {
             name: "garbage CBOR",
             content_type: "application/cbor",
@@ -505,4 +588,85 @@ async fn graceful_shutdown_finishes_frames_in_flight() {
         within("after shutdown", after.ready()).await,
         Err(HttpError::Transport(_))
     ));
+}
+
+/// Incompressible RGB bytes (a PNG of them is slightly larger than the raw pixels).
+fn noise(len: usize, seed: u64) -> Vec<u8> {
+    let mut x = seed;
+    (0..len)
+        .map(|_| {
+            x = x
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            (x >> 56) as u8
+        })
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn multipart_bodies_honour_max_body_bytes() {
+    let mut config = test_config(1);
+    config.max_body_bytes = 8 << 20;
+    let server = start_with(config, fake_processor(Duration::ZERO), None).await;
+    let (w, h) = (1200, 1000);
+    let left = pixels::encode_rgb_png(w, h, noise(w * h * 3, 1));
+    let right = pixels::encode_rgb_png(w, h, noise(w * h * 3, 2));
+    // Over axum's default multipart limit of 2 MiB, under the server's 8 MiB.
+    assert!(left.len() + right.len() > 6 << 20 && left.len() + right.len() < 8 << 20);
+    let meta = r#"{"vehicle": "ugv1", "camera": {"focal_px": 500, "baseline_m": 0.12}}"#;
+    let form = |parts: &[(&'static str, &Vec<u8>)]| {
+        parts
+            .iter()
+            .fold(Form::new().text("meta", meta), |form, (name, data)| {
+                form.part(*name, Part::bytes((*data).clone()).file_name("x.png"))
+            })
+    };
+    let http = reqwest::Client::new();
+    let post = |form: Form| {
+        http.post(format!("{}/v1/frames", server.url()))
+            .multipart(form)
+            .send()
+    };
+    let answer = within(
+        "multipart under the limit",
+        post(form(&[("left", &left), ("right", &right)])),
+    )
+    .await
+    .unwrap();
+    assert_eq!(answer.status(), 200, "{:?}", answer.text().await);
+    let answer = within(
+        "multipart over the limit",
+        post(form(&[
+            ("left", &left),
+            ("right", &right),
+            ("image", &left),
+        ])),
+    )
+    .await
+    .unwrap();
+    assert_eq!(answer.status(), 413);
+    let body: serde_json::Value = answer.json().await.unwrap();
+    assert_eq!(body["error"]["code"], "payload_too_large", "{body}");
+    assert!(
+        body["error"]["message"]
+            .as_str()
+            .is_some_and(|m| m.contains(&(8u64 << 20).to_string())),
+        "{body}"
+    );
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_wrong_method_gets_the_json_error_body() {
+    let server = start_with(test_config(1), fake_processor(Duration::ZERO), None).await;
+    let answer = within(
+        "GET /v1/frames",
+        reqwest::get(format!("{}/v1/frames", server.url())),
+    )
+    .await
+    .unwrap();
+    assert_eq!(answer.status(), 405);
+    let body: serde_json::Value = answer.json().await.unwrap();
+    assert_eq!(body["error"]["code"], "method_not_allowed", "{body}");
+    server.shutdown().await;
 }

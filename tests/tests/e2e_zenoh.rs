@@ -44,8 +44,21 @@ async fn pubsub_and_query_give_the_in_process_result() {
     assert_eq!(untimed(replied), expected, "request/reply");
 
     let results = client.subscribe("ugv1").await.unwrap();
+    let grids = within(
+        "costmap subscriber",
+        client.session().declare_subscriber("farsight/ugv1/costmap"),
+    )
+    .await
+    .unwrap();
     let published = first_result(&client, &results, &frame).await;
     assert_eq!(untimed(published), expected, "pub/sub");
+    // Each published result's grid goes out beside it, as CBOR `Costmap`.
+    let sample = within("a published cost grid", grids.recv_async())
+        .await
+        .unwrap();
+    let grid: farsight_proto::Costmap =
+        ciborium::from_reader(sample.payload().to_bytes().as_ref()).unwrap();
+    assert_eq!(Some(grid), expected.costmap, "cost grid");
 
     within("client close", client.close()).await.unwrap();
     server.shutdown().await;
@@ -55,12 +68,25 @@ async fn pubsub_and_query_give_the_in_process_result() {
 async fn query_errors_come_back_as_error_replies() {
     let (mut config, endpoint) = with_zenoh_listener(test_config(1));
     config.max_pixels = 100;
+    config.max_body_bytes = 8192;
     let server = start_with(config, pipeline_factory(), Some(endpoint.clone())).await;
     let client = zenoh_client(&endpoint, Duration::from_secs(20)).await;
 
     let mut wrong_vehicle = raw_frame("ugv2", 1, 4, 4);
     wrong_vehicle.vehicle = "someone-else".into();
-    let cases: [(&str, &str, Vec<u8>, &str); 3] = [
+    let cases: [(&str, &str, Vec<u8>, &str); 5] = [
+        (
+            "wildcard vehicle",
+            "farsight/*/process",
+            cbor(&raw_frame("*", 1, 4, 4)),
+            "unprocessable",
+        ),
+        (
+            "payload over max_body_bytes",
+            "farsight/ugv1/process",
+            vec![0; 10_000],
+            "payload_too_large",
+        ),
         (
             "garbage",
             "farsight/ugv1/process",
@@ -278,5 +304,57 @@ async fn a_user_dictionary_admits_known_users_only() {
             within("client close", stranger.close()).await.unwrap();
         }
     }
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_wildcard_vehicle_does_not_reach_other_vehicles_subscribers() {
+    let server = start(1).await;
+    let endpoint = server.zenoh_endpoint.clone().unwrap();
+    let client = zenoh_client(&endpoint, Duration::from_secs(20)).await;
+    let results = client.subscribe("victim").await.unwrap();
+    // The subscription is known to the server once a frame of `victim` comes back.
+    first_result(&client, &results, &raw_frame("victim", 1, 64, 48)).await;
+    for key in [
+        "farsight/*/frame",
+        "farsight/**/frame",
+        "farsight/ugv$*/frame",
+    ] {
+        let vehicle = key.split('/').nth(1).unwrap();
+        within(
+            key,
+            client
+                .session()
+                .put(key, cbor(&raw_frame(vehicle, 2, 64, 48))),
+        )
+        .await
+        .unwrap();
+    }
+    // Late answers to the probe (seq 1) may still come; anything else is a leak.
+    let leaked = tokio::time::timeout(Duration::from_secs(3), async {
+        loop {
+            match results.recv().await {
+                Ok(result) if result.seq == 1 && result.vehicle == "victim" => continue,
+                other => return other,
+            }
+        }
+    })
+    .await;
+    assert!(leaked.is_err(), "a result reached `victim`: {leaked:?}");
+    let metrics = reqwest::get(format!("{}/metrics", server.url()))
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let refused = metrics
+        .lines()
+        .find(|l| {
+            l.starts_with(r#"farsight_errors_total{transport="zenoh_pubsub",code="unprocessable"}"#)
+        })
+        .and_then(|l| l.split(' ').nth(1))
+        .and_then(|n| n.parse::<u64>().ok());
+    assert!(refused >= Some(1), "{metrics}");
+    within("client close", client.close()).await.unwrap();
     server.shutdown().await;
 }

@@ -1,7 +1,8 @@
 //! `farsight-replay`: replays datasets through the farsight pipeline — in-process, or
 //! on a running service with `--server URL` or `--zenoh ENDPOINT` — and scores the
 //! results against hand labels; `farsight-replay synth ds1 --out DIR` writes a synthetic
-//! dataset. See `farsight_client::replay`.
+//! dataset. See `farsight_client::replay`. Exits 1 when a frame failed, unless
+//! `--allow-failures`.
 
 use anyhow::Context;
 use clap::Parser;
@@ -42,7 +43,8 @@ fn main() -> anyhow::Result<()> {
         }
         None => match remote(&cli.replay)? {
             Some(mut processor) => {
-                run_replay(&cli.replay, &mut processor)?;
+                // The latency report comes before a failed replay's error.
+                let replayed = run_replay(&cli.replay, &mut processor);
                 if let Some(r) = processor.latency_report() {
                     eprintln!(
                         "{}: {} frames, latency p50 {:.1} ms, p95 {:.1} ms, p99 {:.1} ms, throughput {:.1} frames/s",
@@ -54,6 +56,7 @@ fn main() -> anyhow::Result<()> {
                         r.throughput_hz
                     );
                 }
+                replayed?;
             }
             None => {
                 run_replay(&cli.replay, &mut EmbeddedProcessor::new())?;

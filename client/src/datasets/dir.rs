@@ -2,7 +2,8 @@
 //!
 //! ```text
 //! DATASET/
-//!   dataset.toml          name; [camera] focal_px, baseline_m; optional [pipeline] overrides
+//!   dataset.toml          name; [camera] focal_px, baseline_m (and optionally the principal
+//!                         point cx_px, cy_px; default the image centre); optional [pipeline]
 //!   NNNNNN.left.png       reference colour image (required)
 //!   NNNNNN.right.png      right image (a stereo frame) ...
 //!   NNNNNN.disp.png       ... or its disparity (16-bit, value = d x 256, 0 = invalid)
@@ -15,6 +16,8 @@
 //! [camera]
 //! focal_px = 500.0
 //! baseline_m = 0.12
+//! cx_px = 319.5         # optional, with cy_px: the principal point
+//! cy_px = 239.5
 //!
 //! [pipeline]            # optional; any parameter name of `Params`
 //! eps_px = 1.5

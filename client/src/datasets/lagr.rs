@@ -35,10 +35,7 @@ use super::mat::{self, MatArray, MatClass, MatValues};
 use super::{Dataset, DatasetError, LabeledFrame, vehicle_id};
 
 /// The camera assumed for LAGR files: focal length 430 px, baseline 0.12 m.
-pub const LAGR_DEFAULT_CAMERA: Camera = Camera {
-    focal_px: 430.0,
-    baseline_m: 0.12,
-};
+pub const LAGR_DEFAULT_CAMERA: Camera = Camera::new(430.0, 0.12);
 
 const IMAGE: &str = "im_rgb";
 const DISPARITY: &str = "im_disparity";

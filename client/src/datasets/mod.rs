@@ -82,11 +82,17 @@ pub trait Dataset: Send {
     }
 }
 
+/// Longest [`vehicle_id`], in bytes: room is left under `farsight_proto::MAX_VEHICLE_LEN`
+/// for the replay's `-lane<k>` suffix.
+pub const MAX_VEHICLE_ID_LEN: usize = farsight_proto::MAX_VEHICLE_LEN - 16;
+
 /// A vehicle id for a dataset's frames: its name in lower case, every character other
-/// than ASCII letters, digits, `-` and `_` replaced by `-` (Zenoh key expressions carry it).
+/// than ASCII letters, digits, `-` and `_` replaced by `-`, cut to [`MAX_VEHICLE_ID_LEN`]
+/// characters (Zenoh key expressions carry it: it passes `farsight_proto::validate_vehicle`).
 pub fn vehicle_id(dataset_name: &str) -> String {
     let id: String = dataset_name
         .chars()
+        .take(MAX_VEHICLE_ID_LEN)
         .map(|c| {
             if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
                 c.to_ascii_lowercase()
@@ -96,4 +102,24 @@ pub fn vehicle_id(dataset_name: &str) -> String {
         })
         .collect();
     if id.is_empty() { "replay".into() } else { id }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn vehicle_ids_are_valid_vehicle_names_with_room_for_a_lane() {
+        for name in [
+            "DS1A",
+            "synth:ds1",
+            "a/b*c$d",
+            "",
+            &"long name ".repeat(100),
+        ] {
+            let id = vehicle_id(name);
+            assert!(id.len() <= MAX_VEHICLE_ID_LEN, "{id}");
+            farsight_proto::validate_vehicle(&format!("{id}-lane99")).unwrap();
+        }
+    }
 }

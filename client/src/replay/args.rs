@@ -78,6 +78,13 @@ pub struct ReplayArgs {
     /// Stereo baseline in metres assumed for LAGR files.
     #[arg(long, value_name = "M", default_value_t = LAGR_DEFAULT_CAMERA.baseline_m)]
     pub lagr_baseline_m: f64,
+    /// Principal point column in pixels assumed for LAGR files (default: the image
+    /// centre). Dir datasets give theirs in `dataset.toml` (`cx_px`, `cy_px`).
+    #[arg(long, value_name = "PX", requires = "lagr_cy_px")]
+    pub lagr_cx_px: Option<f64>,
+    /// Principal point row in pixels assumed for LAGR files (default: the image centre).
+    #[arg(long, value_name = "PX", requires = "lagr_cx_px")]
+    pub lagr_cy_px: Option<f64>,
     /// What synthetic frames carry: `disparity` (image + noisy disparity, like LAGR) or
     /// `stereo` (a rendered pair for the server's matcher).
     #[arg(long, value_name = "KIND", default_value = "disparity", value_parser = parse_kind)]
@@ -88,6 +95,10 @@ pub struct ReplayArgs {
     /// No progress bar (it is drawn only on a terminal anyway).
     #[arg(long)]
     pub no_progress: bool,
+    /// Exit 0 even when frames failed (by default a replay with failed frames prints the
+    /// first failure's causes and exits 1, after its tables and reports).
+    #[arg(long)]
+    pub allow_failures: bool,
     /// Send frames to the farsight HTTP service at URL (e.g. `http://127.0.0.1:8080`)
     /// instead of running the pipeline in-process.
     #[arg(long, value_name = "URL", conflicts_with = "zenoh")]
@@ -236,8 +247,9 @@ impl ReplayArgs {
     /// The camera assumed for LAGR folders.
     pub fn lagr_camera(&self) -> Camera {
         Camera {
-            focal_px: self.lagr_focal_px,
-            baseline_m: self.lagr_baseline_m,
+            cx_px: self.lagr_cx_px,
+            cy_px: self.lagr_cy_px,
+            ..Camera::new(self.lagr_focal_px, self.lagr_baseline_m)
         }
     }
 

@@ -6,7 +6,7 @@ use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::args::{ReplayArgs, SynthArgs};
-use super::{FrameProcessor, run_dataset};
+use super::{FrameProcessor, FrameRecord, Outcome, run_dataset};
 use crate::datasets::Dataset;
 use crate::datasets::dir::write_dataset;
 use crate::datasets::synth::SynthDataset;
@@ -37,7 +37,9 @@ fn progress_bar(total: u64, hidden: bool) -> ProgressBar {
 }
 
 /// Replays every dataset of `args` through `processor`: prints the tables (or, with
-/// `--json`, the JSON summary) on stdout and writes the reports with `--out`.
+/// `--json`, the JSON summary) on stdout and writes the reports with `--out`. Then, if
+/// any frame failed and `--allow-failures` is not given, returns an error naming how many
+/// and the first failure with its causes (the binary exits 1).
 pub fn run_replay(
     args: &ReplayArgs,
     processor: &mut dyn FrameProcessor,
@@ -79,6 +81,23 @@ pub fn run_replay(
         text
     };
     print_stdout(&text)?;
+    let failed: Vec<&FrameRecord> = runs
+        .iter()
+        .flat_map(|run| &run.records)
+        .filter(|r| matches!(r.outcome, Outcome::Error(_)))
+        .collect();
+    if let (Some(first), false) = (failed.first(), args.allow_failures) {
+        let total: usize = runs.iter().map(|run| run.records.len()).sum();
+        anyhow::bail!(
+            "{} of {total} frame runs failed (--allow-failures to exit 0 anyway); the first, \
+             {} {} ({}): {}",
+            failed.len(),
+            first.dataset,
+            first.frame,
+            first.row,
+            first.outcome.detail(),
+        );
+    }
     Ok(summary)
 }
 

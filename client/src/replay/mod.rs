@@ -12,6 +12,13 @@
 //! far-field score (`far_field_source = none`): the server does not return its matcher's
 //! disparity.
 //!
+//! **Scoring in the ground frame.** Where the dataset has a reference disparity (the
+//! geometry of the hand labels: a synthetic scene's exact disparity, a dir dataset's
+//! `disp.png` beside a stereo pair) and the result carries a cost grid, the hand labels are
+//! placed on the result's grid ([`metrics::truth_grid`]) and the grid is scored per cell:
+//! G-means over the cells both know, coverage = the share of the labels' cells the grid
+//! knows ([`FrameRecord::grid_score`]).
+//!
 //! **Parameters.** The base [`Params`] are the defaults with the command line's `--set`
 //! applied; each row then sets `labeling` and `weighting`. A dataset's own per-frame
 //! overrides (a dir dataset's `[pipeline]` table) apply on top, except for the keys the
@@ -132,6 +139,23 @@ impl Outcome {
     }
 }
 
+/// `error` and its causes, `outer: cause: root cause`, each written once (a cause whose
+/// text ends its parent's is not repeated): "HTTP transport: error sending request" alone
+/// does not say that the connection was refused.
+pub fn error_chain(error: &dyn std::error::Error) -> String {
+    let mut text = error.to_string();
+    let mut source = error.source();
+    while let Some(cause) = source {
+        let part = cause.to_string();
+        if !text.ends_with(&part) {
+            text.push_str(": ");
+            text.push_str(&part);
+        }
+        source = cause.source();
+    }
+    text
+}
+
 /// One frame processed with one row.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct FrameRecord {
@@ -155,6 +179,9 @@ pub struct FrameRecord {
     pub score: Option<FrameScore>,
     /// Where the far field came from.
     pub far_field_source: FarFieldSource,
+    /// Per-cell score of the cost grid against the hand labels placed on it, when the
+    /// dataset has a reference disparity and the result a grid.
+    pub grid_score: Option<metrics::Confusion>,
 }
 
 /// Settings of one replay.
@@ -269,6 +296,24 @@ fn outcome_of(result: &FrameResult) -> Outcome {
     }
 }
 
+/// The per-cell score of a result's grid against a frame's hand labels placed on it,
+/// when the frame has a reference disparity and the result a grid and a plane.
+fn grid_score(
+    reference: Option<&[f32]>,
+    camera: &farsight_proto::Camera,
+    labels: &[u8],
+    result: &FrameResult,
+) -> Option<metrics::Confusion> {
+    let (reference, grid, plane) = (
+        reference?,
+        result.costmap.as_ref()?,
+        result.frame_plane.as_ref()?,
+    );
+    let width = result.width as usize;
+    let truth = metrics::truth_grid(labels, reference, width, camera, plane, grid)?;
+    Some(metrics::score_grid(&truth, grid))
+}
+
 /// One frame and row handed to a lane.
 struct Job {
     index: usize,
@@ -293,6 +338,8 @@ struct PendingFrame {
     labels: Option<Vec<u8>>,
     far_field: Vec<bool>,
     source: FarFieldSource,
+    /// The reference disparity, when the far field came from one (for grid scoring).
+    reference: Option<Vec<f32>>,
     /// Per row, once answered.
     done: Vec<Option<Done>>,
 }
@@ -471,6 +518,8 @@ impl<'a> Replay<'a> {
             .frame
             .overrides
             .retain(|key, _| !config.explicit_keys.iter().any(|k| k == key));
+        farsight_proto::validate_vehicle(&labeled.frame.vehicle)
+            .map_err(|e| self.frame_error(&labeled.name, e.to_string()))?;
         let mut effective = config.params.clone();
         effective
             .apply_overrides(&labeled.frame.overrides)
@@ -493,6 +542,7 @@ impl<'a> Replay<'a> {
             (Some(d), _) => metrics::far_field_mask(d, near, &mut far_field),
             (None, n) => far_field.resize(n.unwrap_or(0), false),
         }
+        let reference = disparity.filter(|_| source == FarFieldSource::Reference);
         Ok(PendingFrame {
             index,
             name: labeled.name,
@@ -500,6 +550,7 @@ impl<'a> Replay<'a> {
             labels: labeled.labels,
             far_field,
             source,
+            reference,
             done: (0..config.rows.len()).map(|_| None).collect(),
         })
     }
@@ -528,6 +579,7 @@ impl<'a> Replay<'a> {
     fn record(&mut self, pending: PendingFrame) -> Result<(), ReplayError> {
         let sampled = self.sampled.contains(&pending.index);
         let mut masks: Vec<(String, Vec<u8>)> = Vec::new();
+        let mut grids: Vec<(String, farsight_proto::Costmap)> = Vec::new();
         for (row, done) in self.config.rows.iter().zip(pending.done) {
             let done = done.expect("every row answered");
             let mut record = FrameRecord {
@@ -541,6 +593,7 @@ impl<'a> Replay<'a> {
                 wall_ms: done.wall_ms,
                 score: None,
                 far_field_source: pending.source,
+                grid_score: None,
             };
             match done.result {
                 Ok(result) => {
@@ -563,12 +616,19 @@ impl<'a> Replay<'a> {
                             &result.mask,
                             &pending.far_field,
                         ));
+                        record.grid_score = grid_score(
+                            pending.reference.as_deref(),
+                            &pending.frame.camera,
+                            labels,
+                            &result,
+                        );
                     }
                     if sampled {
+                        grids.extend(result.costmap.map(|grid| (row.name.clone(), grid)));
                         masks.push((row.name.clone(), result.mask));
                     }
                 }
-                Err(e) => record.outcome = Outcome::Error(e.to_string()),
+                Err(e) => record.outcome = Outcome::Error(error_chain(&e)),
             }
             (self.on_record)(&record);
             self.records.push(record);
@@ -587,7 +647,7 @@ impl<'a> Replay<'a> {
                     .then_some(pending.far_field.as_slice()),
                 results: &masks,
             };
-            let written = overlay::write_figure(dir, &self.name, &pending.name, &figure)
+            let written = overlay::write_figure(dir, &self.name, &pending.name, &figure, &grids)
                 .map_err(|(path, source)| ReplayError::Write { path, source })?;
             self.overlays.push(written);
         }

@@ -328,10 +328,7 @@ mod tests {
             vehicle: "v".into(),
             seq: 1,
             timestamp_ns: 0,
-            camera: Camera {
-                focal_px: 1.0,
-                baseline_m: 1.0,
-            },
+            camera: Camera::new(1.0, 1.0),
             images: FrameImages::Disparity {
                 image: ImageData::Png { data: vec![] },
                 disparity: ImageData::Png { data: vec![] },

@@ -3,7 +3,8 @@
 //! Columns: `dataset, frame, index, row, status, detail, support_vectors, server_ms,
 //! wall_ms, far_field_source`, then for the region `all` and the region `far` the counts
 //! `tp, fn, tn, fp, labelled, decided` and the frame's `g_mean` (empty when undefined or
-//! when the frame has no hand labels).
+//! when the frame has no hand labels), and the same for the cost grid's cells in the
+//! ground frame (`grid_*`, empty when the grid was not scored).
 
 use std::fmt::Write;
 
@@ -13,7 +14,8 @@ use crate::replay::FrameRecord;
 /// The header line (without newline).
 pub const HEADER: &str = "dataset,frame,index,row,status,detail,support_vectors,server_ms,wall_ms,\
 far_field_source,tp,fn,tn,fp,labelled,decided,g_mean,far_tp,far_fn,far_tn,far_fp,\
-far_labelled,far_decided,far_g_mean";
+far_labelled,far_decided,far_g_mean,grid_tp,grid_fn,grid_tn,grid_fp,grid_labelled,grid_decided,\
+grid_g_mean";
 
 /// Quotes a field when it holds a comma, quote or line break (RFC 4180).
 pub fn field(text: &str) -> String {
@@ -64,6 +66,7 @@ pub fn render(records: &[FrameRecord]) -> String {
         );
         region(&mut out, r.score.as_ref().map(|s| &s.all));
         region(&mut out, r.score.as_ref().map(|s| &s.far));
+        region(&mut out, r.grid_score.as_ref());
         out.push('\n');
     }
     out
@@ -95,6 +98,7 @@ mod tests {
             wall_ms: 1.0,
             score,
             far_field_source: FarFieldSource::None,
+            grid_score: None,
         };
         let text = render(&[record(None), record(Some(FrameScore::default()))]);
         let columns = HEADER.split(',').count();

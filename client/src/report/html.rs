@@ -24,6 +24,8 @@ pub fn render(summary: &Summary) -> String {
          td,th{border:1px solid #ccc;padding:4px 8px;text-align:right}\
          td.l,th.l{text-align:left}tr.c td{background:#eee;text-align:left;font-weight:bold}\
          figure{margin:0 0 2em 0}img{max-width:100%}\
+         figure.grid{display:inline-block;margin:0 1em 2em 0}\
+         figure.grid img{width:300px;image-rendering:pixelated}\
          </style></head><body>\n<h1>farsight replay</h1>\n",
     );
     let _ = writeln!(
@@ -81,7 +83,10 @@ pub fn render(summary: &Summary) -> String {
     }
     out.push_str("</table>\n");
     out.push_str(
-        "<h2>Overlays</h2>\n<p>Ground green, obstacle red, unknown dimmed; far field blue.</p>\n",
+        "<h2>Overlays</h2>\n<p>Ground green, obstacle red, unknown dimmed; far field blue. \
+         Cost grids: the vehicle's ground frame seen from above, forward up, the vehicle \
+         (red) at the bottom centre; unknown grey, free white, obstacles dark to black by \
+         cost.</p>\n",
     );
     for dataset in &summary.datasets {
         for figure in &dataset.overlays {
@@ -95,6 +100,18 @@ pub fn render(summary: &Summary) -> String {
                 escape(&figure.frame),
                 escape(&figure.tiles.join(" | "))
             );
+            for grid in &figure.grids {
+                let _ = writeln!(
+                    out,
+                    "<figure class=\"grid\"><img src=\"{}\" alt=\"cost grid {}\">\
+                     <figcaption>{} {}, {}: cost grid</figcaption></figure>",
+                    escape(&grid.path),
+                    escape(&grid.row),
+                    escape(&figure.dataset),
+                    escape(&figure.frame),
+                    escape(&grid.row)
+                );
+            }
         }
     }
     out.push_str("</body></html>\n");

@@ -4,11 +4,13 @@
 //! Tiles are laid out three per line, in this order: input, hand labels, far field (the
 //! scored far-field region tinted blue), then one tile per row (`basic`, `confidence`, ...).
 //! In label tiles ground is tinted green, obstacles red, and unknown pixels are dimmed.
+//! Beside each figure, each row's cost grid is drawn as its own picture
+//! ([`farsight_proto::Costmap::picture`]: forward up, the vehicle at the bottom centre).
 
 use std::path::{Path, PathBuf};
 
 use farsight_proto::pixels::{self, Pixels};
-use farsight_proto::{GROUND, OBSTACLE};
+use farsight_proto::{Costmap, GROUND, OBSTACLE};
 use serde::Serialize;
 
 use crate::datasets::vehicle_id;
@@ -46,6 +48,17 @@ pub struct OverlayRef {
     pub path: String,
     /// Tile captions, in layout order.
     pub tiles: Vec<String>,
+    /// Each row's cost grid as a picture, where the result had one.
+    pub grids: Vec<GridRef>,
+}
+
+/// A cost-grid picture written to disk.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct GridRef {
+    /// Row name.
+    pub row: String,
+    /// The PNG's path relative to the output directory.
+    pub path: String,
 }
 
 /// Blends `tint` over `rgb` at half strength.
@@ -117,23 +130,46 @@ pub fn render(figure: &Figure<'_>) -> (usize, usize, Vec<u8>, Vec<String>) {
 
 /// Writes the figure of `frame` of `dataset` as `overlays/<dataset>_<frame>.png` under
 /// `out_dir`.
+/// and each row's cost grid (`grids`: `(row name, grid)`) as
+/// `overlays/<dataset>_<frame>_<row>_grid.png`.
 pub fn write_figure(
     out_dir: &Path,
     dataset: &str,
     frame: &str,
     figure: &Figure<'_>,
+    grids: &[(String, Costmap)],
 ) -> Result<OverlayRef, (PathBuf, std::io::Error)> {
     let dir = out_dir.join("overlays");
     std::fs::create_dir_all(&dir).map_err(|e| (dir.clone(), e))?;
-    let file = format!("{}_{}.png", vehicle_id(dataset), vehicle_id(frame));
-    let path = dir.join(&file);
+    let stem = format!("{}_{}", vehicle_id(dataset), vehicle_id(frame));
+    let write = |file: &str,
+                 (w, h, rgb): (usize, usize, Vec<u8>)|
+     -> Result<String, (PathBuf, std::io::Error)> {
+        let path = dir.join(file);
+        std::fs::write(&path, pixels::encode_rgb_png(w, h, rgb)).map_err(|e| (path, e))?;
+        Ok(format!("overlays/{file}"))
+    };
     let (w, h, canvas, tiles) = render(figure);
-    std::fs::write(&path, pixels::encode_rgb_png(w, h, canvas)).map_err(|e| (path.clone(), e))?;
+    let path = write(&format!("{stem}.png"), (w, h, canvas))?;
+    let grids = grids
+        .iter()
+        .map(|(row, grid)| {
+            let path = write(
+                &format!("{stem}_{}_grid.png", vehicle_id(row)),
+                grid.picture(),
+            )?;
+            Ok::<_, (PathBuf, std::io::Error)>(GridRef {
+                row: row.clone(),
+                path,
+            })
+        })
+        .collect::<Result<Vec<_>, (PathBuf, std::io::Error)>>()?;
     Ok(OverlayRef {
         dataset: dataset.to_owned(),
         frame: frame.to_owned(),
-        path: format!("overlays/{file}"),
+        path,
         tiles,
+        grids,
     })
 }
 

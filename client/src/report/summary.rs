@@ -85,6 +85,14 @@ pub struct RowSummary {
     pub coverage_all: Option<f64>,
     /// Fraction of labelled far-field pixels classified.
     pub coverage_far: Option<f64>,
+    /// Frames whose cost grid was scored in the ground frame.
+    pub grid_scored: usize,
+    /// Per-cell confusion of the cost grids, pooled over those frames.
+    pub grid_score: crate::metrics::Confusion,
+    /// G-means of the pooled per-cell confusion.
+    pub g_mean_grid: Option<f64>,
+    /// Share of the hand labels' cells the grids know.
+    pub coverage_grid: Option<f64>,
     /// Mean of per-frame G-means (all pixels) where defined.
     pub mean_frame_g_mean_all: Option<f64>,
     /// Mean of per-frame G-means (far field) where defined.
@@ -140,6 +148,11 @@ pub fn summarize(processor: &str, params: &Params, rows: &[Row], runs: &[Dataset
                     for s in &scores {
                         score.merge(s);
                     }
+                    let mut grid_score = crate::metrics::Confusion::default();
+                    let grid_scores: Vec<_> = records.iter().filter_map(|r| r.grid_score).collect();
+                    for s in &grid_scores {
+                        grid_score.merge(s);
+                    }
                     let paper = column.and_then(|c| paper_row(&row.name).map(|p| p[c]));
                     RowSummary {
                         row: row.name.clone(),
@@ -155,6 +168,10 @@ pub fn summarize(processor: &str, params: &Params, rows: &[Row], runs: &[Dataset
                         specificity_all: score.all.specificity(),
                         coverage_all: score.all.coverage(),
                         coverage_far: score.far.coverage(),
+                        grid_scored: grid_scores.len(),
+                        g_mean_grid: grid_score.gmeans(),
+                        coverage_grid: grid_score.coverage(),
+                        grid_score,
                         mean_frame_g_mean_all: mean(scores.iter().filter_map(|s| s.all.gmeans())),
                         mean_frame_g_mean_far: mean(scores.iter().filter_map(|s| s.far.gmeans())),
                         mean_support_vectors: mean(

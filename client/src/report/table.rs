@@ -109,6 +109,8 @@ pub fn block_lines(summary: &Summary, row: &str) -> Vec<(&'static str, Vec<Strin
             }),
         ),
         ("G-means, far field", cells(&|r| percent(r.g_mean_far))),
+        ("G-means, ground grid", cells(&|r| percent(r.g_mean_grid))),
+        ("grid coverage", cells(&|r| percent(r.coverage_grid))),
         (
             "No. of SVs",
             cells(&|r| {

@@ -26,10 +26,7 @@ pub fn lagr_fixture() -> PathBuf {
 }
 
 /// Camera of the tiny scene: near field (7 m) starts at disparity 200 * 0.1 / 7 = 2.86 px.
-pub const TINY_CAMERA: Camera = Camera {
-    focal_px: 200.0,
-    baseline_m: 0.1,
-};
+pub const TINY_CAMERA: Camera = Camera::new(200.0, 0.1);
 /// Tiny scene width.
 pub const TINY_W: usize = 160;
 /// Tiny scene height.

@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use clap::Args;
-use farsight_server::stereo::aggregate::Isa;
+use farsight_server::stereo::aggregate::{Isa, IsaLevel};
 use farsight_server::stereo::{SgmMatcher, SgmParams, rgb_to_grey};
 
 use super::ParamArgs;
@@ -31,8 +31,8 @@ pub struct DisparityArgs {
     /// Run the matcher this many times and report the median time.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
     pub repeat: u32,
-    /// Threads (bands); 0 = every core.
-    #[arg(long, default_value_t = 0)]
+    /// Threads (bands), at most 256; 0 = every core.
+    #[arg(long, default_value_t = 0, value_parser = parse_threads)]
     pub threads: usize,
     /// Kernels: the best this CPU has, AVX2 at most, or the scalar reference.
     #[arg(long, value_enum, default_value_t = Kernels::Best)]
@@ -71,8 +71,8 @@ pub fn run(args: &DisparityArgs) -> anyhow::Result<()> {
 
     let mut matcher = SgmMatcher::with_isa(match args.kernels {
         Kernels::Best => Isa::detect(),
-        Kernels::Avx2 => Isa::Avx2,
-        Kernels::Scalar => Isa::Scalar,
+        Kernels::Avx2 => Isa::at_most(IsaLevel::Avx2),
+        Kernels::Scalar => Isa::scalar(),
     });
     let threads = if args.threads == 0 {
         std::thread::available_parallelism().map_or(1, |n| n.get())
@@ -122,7 +122,7 @@ pub fn run(args: &DisparityArgs) -> anyhow::Result<()> {
             "height": height,
             "max_disparity": sgm.max_disparity,
             "threads": threads,
-            "isa": format!("{:?}", matcher.isa()),
+            "isa": format!("{:?}", matcher.isa().level()),
             "runs": args.repeat,
             "median_ms": times_ms[times_ms.len() / 2],
             "min_ms": times_ms[0],
@@ -130,7 +130,7 @@ pub fn run(args: &DisparityArgs) -> anyhow::Result<()> {
             "density": valid as f64 / disparity.len() as f64,
             "buffer_bytes": matcher.buffer_bytes(),
         });
-        println!("{report}");
+        super::print_stdout(&format!("{report}\n"))?;
     }
     Ok(())
 }
@@ -151,6 +151,17 @@ fn read_grey(path: &Path) -> anyhow::Result<(usize, usize, Vec<u8>)> {
     let mut grey = Vec::new();
     rgb_to_grey(rgb.as_raw(), &mut grey);
     Ok((width, height, grey))
+}
+
+/// Most threads `--threads` may ask for.
+pub const MAX_THREADS: usize = 256;
+
+fn parse_threads(text: &str) -> Result<usize, String> {
+    let n: usize = text.parse().map_err(|e| format!("{e}"))?;
+    if n > MAX_THREADS {
+        return Err(format!("at most {MAX_THREADS} threads"));
+    }
+    Ok(n)
 }
 
 #[cfg(test)]
@@ -216,5 +227,20 @@ mod tests {
         })
         .unwrap_err();
         assert!(format!("{err:#}").contains("max_disparity"), "{err:#}");
+    }
+
+    #[test]
+    fn threads_have_a_ceiling() {
+        use clap::Parser;
+        #[derive(Parser)]
+        struct Cli {
+            #[command(flatten)]
+            args: DisparityArgs,
+        }
+        let parse = |threads: &str| {
+            Cli::try_parse_from(["x", "l.png", "r.png", "-o", "o.png", "--threads", threads])
+        };
+        assert_eq!(parse("256").unwrap().args.threads, 256);
+        assert!(parse("100000").is_err());
     }
 }

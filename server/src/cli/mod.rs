@@ -26,3 +26,14 @@ impl ParamArgs {
         Ok(params)
     }
 }
+
+/// Writes `text` to stdout; a closed pipe (`run-frame --json | head`) is a clean end, not
+/// a panic as with `println!`.
+pub fn print_stdout(text: &str) -> std::io::Result<()> {
+    use std::io::Write as _;
+    let mut out = std::io::stdout().lock();
+    match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        other => other,
+    }
+}

@@ -31,12 +31,22 @@ pub struct RunFrameArgs {
     /// Stereo baseline in metres.
     #[arg(long, value_name = "M")]
     pub baseline: f64,
+    /// Principal point column in pixels (default: the image centre, `(width - 1) / 2`).
+    #[arg(long, value_name = "PX", requires = "cy")]
+    pub cx: Option<f64>,
+    /// Principal point row in pixels (default: the image centre, `(height - 1) / 2`).
+    #[arg(long, value_name = "PX", requires = "cx")]
+    pub cy: Option<f64>,
     /// Pipeline parameter overrides.
     #[command(flatten)]
     pub params: ParamArgs,
     /// Write the mask (8-bit PNG of label codes) here.
     #[arg(long, value_name = "MASK.png")]
     pub mask_out: Option<PathBuf>,
+    /// Write the cost grid as a picture here: forward up, the vehicle at the bottom
+    /// centre (red), unknown grey, free white, obstacles dark grey to black by cost.
+    #[arg(long, value_name = "COSTMAP.png")]
+    pub costmap_out: Option<PathBuf>,
     /// Print one JSON object instead of text.
     #[arg(long)]
     pub json: bool,
@@ -65,8 +75,9 @@ pub fn run(args: &RunFrameArgs) -> anyhow::Result<()> {
         seq: 0,
         timestamp_ns: 0,
         camera: Camera {
-            focal_px: args.focal,
-            baseline_m: args.baseline,
+            cx_px: args.cx,
+            cy_px: args.cy,
+            ..Camera::new(args.focal, args.baseline)
         },
         images: FrameImages::Disparity {
             image: image_data(&args.image, read(&args.image)?)?,
@@ -117,14 +128,23 @@ pub fn run(args: &RunFrameArgs) -> anyhow::Result<()> {
             pixels::encode_mask_png(result.width as usize, result.height as usize, &result.mask);
         std::fs::write(path, png).with_context(|| format!("cannot write {}", path.display()))?;
     }
-    if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&json_report(&result, confusion.as_ref()))?
-        );
-    } else {
-        print!("{}", text_report(&result, confusion.as_ref()));
+    if let Some(path) = &args.costmap_out {
+        let Some(costmap) = &result.costmap else {
+            bail!(
+                "{}: no cost grid to write (the frame has no ground plane, or costmap_enabled is off)",
+                path.display()
+            );
+        };
+        let (width, height, rgb) = costmap.picture();
+        std::fs::write(path, pixels::encode_rgb_png(width, height, rgb))
+            .with_context(|| format!("cannot write {}", path.display()))?;
     }
+    let text = if args.json {
+        serde_json::to_string_pretty(&json_report(&result, confusion.as_ref()))? + "\n"
+    } else {
+        text_report(&result, confusion.as_ref())
+    };
+    super::print_stdout(&text)?;
     Ok(())
 }
 
@@ -151,6 +171,7 @@ fn json_report(result: &FrameResult, confusion: Option<&Confusion>) -> serde_jso
         "ground_plane": result.ground_plane,
         "label_counts": result.label_counts,
         "timings_ms": timings,
+        "costmap": result.costmap,
         "confusion": confusion,
         "sensitivity": confusion.and_then(Confusion::sensitivity),
         "specificity": confusion.and_then(Confusion::specificity),
@@ -195,6 +216,20 @@ fn text_report(result: &FrameResult, confusion: Option<&Confusion>) -> String {
         c.training_obstacle
     );
     let _ = writeln!(w, "support vectors: {}", result.support_vectors);
+    if let Some(map) = &result.costmap {
+        let count = |keep: fn(i8) -> bool| map.data.iter().filter(|&&c| keep(c)).count();
+        let _ = writeln!(
+            w,
+            "cost grid: {}x{} cells of {} m in {}: {} free, {} obstacle, {} unknown",
+            map.width,
+            map.height,
+            map.resolution_m,
+            map.frame_id,
+            count(|c| (0..50).contains(&c)),
+            count(|c| c >= 50),
+            count(|c| c < 0)
+        );
+    }
     let _ = writeln!(w, "feature weights:");
     for (name, weight) in result.feature_names.iter().zip(&result.feature_weights) {
         let _ = writeln!(w, "  {name:<20} {weight:.4}");

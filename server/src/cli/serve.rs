@@ -44,12 +44,25 @@ pub struct ServeArgs {
     /// Serve a non-loopback address without a token.
     #[arg(long, env = "FARSIGHT_ALLOW_UNAUTHENTICATED")]
     pub allow_unauthenticated: bool,
+    /// Parameters a frame's overrides may set, comma-separated; `''` allows none
+    /// [default: every parameter].
+    #[arg(
+        long,
+        env = "FARSIGHT_CLIENT_OVERRIDES",
+        value_name = "NAMES",
+        value_delimiter = ','
+    )]
+    pub client_overrides: Option<Vec<String>>,
     /// Open the embedded Zenoh session [default: true].
     #[arg(long, env = "FARSIGHT_ZENOH_ENABLED", value_name = "BOOL")]
     pub zenoh_enabled: Option<bool>,
     /// Zenoh session flags.
     #[command(flatten)]
     pub zenoh: ZenohArgs,
+    /// Take only these vehicles over Zenoh: a key-expression chunk matched against the
+    /// vehicle name, e.g. `ugv-north-*` [default: every vehicle].
+    #[arg(long, env = "FARSIGHT_ZENOH_VEHICLES", value_name = "KEYEXPR")]
+    pub zenoh_vehicles: Option<String>,
     /// Pipeline parameters.
     #[command(flatten)]
     pub params: ParamArgs,
@@ -82,6 +95,8 @@ impl ServeArgs {
             zenoh_config: self.zenoh.config_file.clone(),
             zenoh_scouting: self.zenoh.scouting.then_some(true),
             zenoh_set: non_empty(&self.zenoh.overrides),
+            client_overrides: self.client_overrides.clone(),
+            zenoh_vehicles: self.zenoh_vehicles.clone(),
             params: None,
         };
         let mut layer = flags.over(file);
@@ -155,13 +170,29 @@ mod tests {
             "1",
             "--zenoh-connect",
             "tcp/127.0.0.1:17447",
+            "--zenoh-vehicles",
+            "ugv-north-*",
             "--set",
             "labeling=basic",
         ])
         .unwrap();
+        assert_eq!(
+            config.zenoh_vehicles.as_ref().map(|v| v.as_str()),
+            Some("ugv-north-$*")
+        );
+        assert!(resolve(&["--zenoh-vehicles", "a/b"]).is_err());
         assert_eq!((config.workers, config.queue_capacity), (2, 1));
         assert_eq!(config.params.labeling, farsight_proto::Labeling::Basic);
         assert_eq!(config.zenoh.unwrap().connect, ["tcp/127.0.0.1:17447"]);
+    }
+
+    #[test]
+    fn client_overrides_flag_lists_parameters_or_none() {
+        let config = resolve(&["--client-overrides", "labeling,weighting"]).unwrap();
+        assert_eq!(config.client_overrides, ["labeling", "weighting"]);
+        let none = resolve(&["--client-overrides", ""]).unwrap();
+        assert!(none.client_overrides.is_empty());
+        assert!(resolve(&["--client-overrides", "svm_cost"]).is_err());
     }
 
     #[test]

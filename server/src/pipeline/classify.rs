@@ -25,13 +25,12 @@ pub fn label_of(decision: f32) -> u8 {
     }
 }
 
-/// Paints every pixel of each patch with its patch's label code. `decisions` holds one
-/// value per patch, row-major; `mask` is refilled with `width * height` codes. With a
-/// ground plane, ground above its horizon becomes unknown (module doc).
-pub fn paint_mask(decisions: &[f32], grid: PatchGrid, plane: Option<&Plane>, mask: &mut Vec<u8>) {
+/// The label code of every patch: [`label_of`] its decision value, except that ground
+/// whose bottom-centre pixel is at or above the plane's horizon is unknown (module doc).
+/// `codes` is refilled with one code per patch, row-major.
+pub fn patch_codes(decisions: &[f32], grid: PatchGrid, plane: Option<&Plane>, codes: &mut Vec<u8>) {
     assert_eq!(decisions.len(), grid.len(), "one decision per patch");
-    mask.clear();
-    mask.resize(grid.width * grid.height, UNKNOWN);
+    codes.clear();
     for py in 0..grid.patches_y {
         for px in 0..grid.patches_x {
             let (x0, y0, w, h) = grid.patch_rect(px, py);
@@ -42,6 +41,21 @@ pub fn paint_mask(decisions: &[f32], grid: PatchGrid, plane: Option<&Plane>, mas
             {
                 code = UNKNOWN;
             }
+            codes.push(code);
+        }
+    }
+}
+
+/// Paints every pixel of each patch with its patch's code. `codes` holds one code per
+/// patch, row-major ([`patch_codes`]); `mask` is refilled with `width * height` codes.
+pub fn paint_mask(codes: &[u8], grid: PatchGrid, mask: &mut Vec<u8>) {
+    assert_eq!(codes.len(), grid.len(), "one code per patch");
+    mask.clear();
+    mask.resize(grid.width * grid.height, UNKNOWN);
+    for py in 0..grid.patches_y {
+        for px in 0..grid.patches_x {
+            let (x0, y0, w, h) = grid.patch_rect(px, py);
+            let code = codes[py * grid.patches_x + px];
             for y in y0..y0 + h {
                 mask[y * grid.width + x0..y * grid.width + x0 + w].fill(code);
             }
@@ -56,8 +70,9 @@ mod tests {
     #[test]
     fn patches_paint_their_pixels_including_partial_edges() {
         let grid = PatchGrid::new(3, 3, 2);
-        let mut mask = Vec::new();
-        paint_mask(&[0.5, -0.5, f32::NAN, 0.0], grid, None, &mut mask);
+        let (mut codes, mut mask) = (Vec::new(), Vec::new());
+        patch_codes(&[0.5, -0.5, f32::NAN, 0.0], grid, None, &mut codes);
+        paint_mask(&codes, grid, &mut mask);
         #[rustfmt::skip]
         assert_eq!(mask, [
             1, 1, 0,
@@ -78,8 +93,9 @@ mod tests {
         let decisions = [
             -1.0, 1.0, -1.0, 1.0, -1.0, -1.0, -1.0, 1.0, -1.0, -1.0, -1.0, -1.0,
         ];
-        let mut mask = Vec::new();
-        paint_mask(&decisions, grid, Some(&plane), &mut mask);
+        let (mut codes, mut mask) = (Vec::new(), Vec::new());
+        patch_codes(&decisions, grid, Some(&plane), &mut codes);
+        paint_mask(&codes, grid, &mut mask);
         #[rustfmt::skip]
         assert_eq!(mask, [
             2, 1,

@@ -1,7 +1,7 @@
 //! RANSAC ground plane in disparity space (DESIGN.md step 3).
 //!
 //! A plane in the world is a plane in `(u, v, d)`: for a rectified camera with focal
-//! length `f`, baseline `B` and principal point `(cx, cy)` (taken as the image centre),
+//! length `f`, baseline `B` and principal point `(cx, cy)`,
 //! a world plane `n . X = h` (unit normal `n` in camera coordinates, x right, y down,
 //! z forward; `h` the camera's distance to it) appears as
 //!
@@ -53,6 +53,10 @@ pub struct RansacConfig {
     pub focal_px: f64,
     /// Baseline, metres.
     pub baseline_m: f64,
+    /// Principal point column, pixels.
+    pub cx_px: f64,
+    /// Principal point row, pixels.
+    pub cy_px: f64,
 }
 
 /// A plane `d = a*u + b*v + c` and what it implies about the camera.
@@ -73,28 +77,27 @@ impl Plane {
         self.a * u + self.b * v + self.c
     }
 
-    /// `(camera height in m, tilt in degrees)` implied by the plane for an image of the
-    /// given size, or `None` when the plane faces away from the camera's down axis.
-    pub fn geometry(
-        &self,
-        width: usize,
-        height: usize,
-        focal_px: f64,
-        baseline_m: f64,
-    ) -> Option<(f64, f64)> {
-        let cx = (width as f64 - 1.0) / 2.0;
-        let cy = (height as f64 - 1.0) / 2.0;
-        let n = Vector3::new(
+    /// The plane's scaled normal `(a, b, (c + a cx + b cy) / f) = (B / h) n` in camera
+    /// coordinates (x right, y down, z forward), for a camera with focal length `f`,
+    /// baseline `B` and principal point `(cx, cy)` (module doc).
+    pub fn scaled_normal(&self, focal_px: f64, cx_px: f64, cy_px: f64) -> Vector3<f64> {
+        Vector3::new(
             self.a,
             self.b,
-            (self.c + self.a * cx + self.b * cy) / focal_px,
-        );
+            (self.c + self.a * cx_px + self.b * cy_px) / focal_px,
+        )
+    }
+
+    /// `(camera height in m, tilt in degrees)` implied by the plane for the camera of
+    /// `config`, or `None` when the plane faces away from the camera's down axis.
+    pub fn geometry(&self, config: &RansacConfig) -> Option<(f64, f64)> {
+        let n = self.scaled_normal(config.focal_px, config.cx_px, config.cy_px);
         let norm = n.norm();
         if !norm.is_finite() || norm <= 0.0 || self.b <= 0.0 {
             return None;
         }
         let tilt = (n.y / norm).clamp(-1.0, 1.0).acos().to_degrees();
-        Some((baseline_m / norm, tilt))
+        Some((config.baseline_m / norm, tilt))
     }
 }
 
@@ -133,6 +136,23 @@ impl NearPoints {
             for (u, &d) in row.iter().enumerate() {
                 // NaN compares false, so invalid pixels are skipped here.
                 if d >= min_disparity {
+                    self.u.push(u as f32);
+                    self.v.push(v as f32);
+                    self.d.push(d);
+                }
+            }
+        }
+    }
+
+    /// Refills with every valid pixel (finite, positive disparity) on every `stride`-th
+    /// row and column: the points of a frame-wide fit.
+    pub fn collect_valid(&mut self, disparity: &[f32], width: usize, stride: usize) {
+        self.u.clear();
+        self.v.clear();
+        self.d.clear();
+        for (v, row) in disparity.chunks_exact(width).enumerate().step_by(stride) {
+            for (u, &d) in row.iter().enumerate().step_by(stride) {
+                if d > 0.0 && d.is_finite() {
                     self.u.push(u as f32);
                     self.v.push(v as f32);
                     self.d.push(d);
@@ -231,12 +251,7 @@ pub struct GroundScratch {
 /// Fits the ground plane to the near-field points already collected in
 /// `scratch.points`. Returns `None` when fewer than [`MIN_PLANE_POINTS`] points exist or
 /// no plausible plane is found. Deterministic for a given seed and input.
-pub fn fit_ground_plane(
-    scratch: &mut GroundScratch,
-    width: usize,
-    height: usize,
-    config: &RansacConfig,
-) -> Option<GroundFit> {
+pub fn fit_ground_plane(scratch: &mut GroundScratch, config: &RansacConfig) -> Option<GroundFit> {
     let points = &scratch.points;
     let n = points.len();
     if n < MIN_PLANE_POINTS {
@@ -258,14 +273,12 @@ pub fn fit_ground_plane(
         }
     }
     let sample = &*sample;
-    let plausible =
-        |plane: &Plane| match plane.geometry(width, height, config.focal_px, config.baseline_m) {
-            Some((h, tilt)) => {
-                (config.min_height_m..=config.max_height_m).contains(&h)
-                    && tilt <= config.max_tilt_deg
-            }
-            None => false,
-        };
+    let plausible = |plane: &Plane| match plane.geometry(config) {
+        Some((h, tilt)) => {
+            (config.min_height_m..=config.max_height_m).contains(&h) && tilt <= config.max_tilt_deg
+        }
+        None => false,
+    };
     let mut best: Option<(Plane, usize)> = None;
     // `iterations` counts scored hypotheses. Implausible ones cost a few flops to reject,
     // so many more are drawn: on a street frame where the road is a tenth of the near
@@ -304,8 +317,7 @@ pub fn fit_ground_plane(
             _ => break,
         }
     }
-    let (camera_height_m, tilt_deg) =
-        plane.geometry(width, height, config.focal_px, config.baseline_m)?;
+    let (camera_height_m, tilt_deg) = plane.geometry(config)?;
     Some(GroundFit {
         plane,
         inliers,
@@ -333,6 +345,8 @@ mod tests {
             max_height_m: 4.0,
             focal_px: F,
             baseline_m: B,
+            cx_px: (W as f64 - 1.0) / 2.0,
+            cy_px: (H as f64 - 1.0) / 2.0,
         }
     }
 
@@ -362,7 +376,7 @@ mod tests {
 
     #[test]
     fn geometry_of_a_level_plane_is_its_height_and_no_tilt() {
-        let (h, tilt) = level_ground(1.5).geometry(W, H, F, B).unwrap();
+        let (h, tilt) = level_ground(1.5).geometry(&config(1)).unwrap();
         assert!((h - 1.5).abs() < 1e-9, "{h}");
         assert!(tilt.abs() < 1e-6, "{tilt}");
         // A plane whose disparity falls downwards faces the wrong way.
@@ -371,7 +385,7 @@ mod tests {
             b: -0.1,
             c: 20.0,
         };
-        assert!(up.geometry(W, H, F, B).is_none());
+        assert!(up.geometry(&config(1)).is_none());
     }
 
     #[test]
@@ -398,12 +412,12 @@ mod tests {
             }
         }
         let mut s = points_from(&disparity);
-        let fit = fit_ground_plane(&mut s, W, H, &config(7)).expect("a plane");
+        let fit = fit_ground_plane(&mut s, &config(7)).expect("a plane");
         assert!((fit.plane.a - truth.a).abs() < 2e-3, "{:?}", fit.plane);
         assert!((fit.plane.b - truth.b).abs() < 2e-3, "{:?}", fit.plane);
         assert!((fit.plane.disparity(160.0, 200.0) - truth.disparity(160.0, 200.0)).abs() < 0.1);
         // Deterministic for a seed.
-        let again = fit_ground_plane(&mut points_from(&disparity), W, H, &config(7)).unwrap();
+        let again = fit_ground_plane(&mut points_from(&disparity), &config(7)).unwrap();
         assert_eq!(fit, again);
     }
 
@@ -425,7 +439,7 @@ mod tests {
         let mut s = points_from(&disparity);
         let wall_pixels = (H - 60) * W;
         assert!(wall_pixels > 60 * W);
-        let fit = fit_ground_plane(&mut s, W, H, &config(3)).expect("the ground");
+        let fit = fit_ground_plane(&mut s, &config(3)).expect("the ground");
         // Wall pixels at its foot lie within the band of the ground's extension and pull
         // the refit slightly.
         assert!((fit.camera_height_m - 1.2).abs() < 0.05, "{fit:?}");
@@ -482,10 +496,10 @@ mod tests {
     fn too_few_points_or_no_plausible_plane_is_none() {
         let mut s = GroundScratch::default();
         s.points.collect(&[f32::NAN; 100], 10, 1.0);
-        assert!(fit_ground_plane(&mut s, 10, 10, &config(1)).is_none());
+        assert!(fit_ground_plane(&mut s, &config(1)).is_none());
         // Only a wall: no plausible plane.
         let wall = vec![20.0f32; W * H];
         let mut s = points_from(&wall);
-        assert!(fit_ground_plane(&mut s, W, H, &config(1)).is_none());
+        assert!(fit_ground_plane(&mut s, &config(1)).is_none());
     }
 }

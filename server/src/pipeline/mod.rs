@@ -10,7 +10,9 @@
 //! 5. compute 38 features for every patch ([`features`]);
 //! 6. scale them positive and weight them by saliency (eq. 4-5) ([`saliency`]);
 //! 7. train the SVM (eq. 6) on the training patches and classify every patch ([`svm`]);
-//! 8. paint the mask ([`classify`]).
+//! 8. paint the mask ([`classify`]);
+//! 9. place every classified patch on the ground: the bird's-eye cost grid in the
+//!    vehicle's ground frame ([`costmap`]), when the frame has a ground plane.
 //!
 //! The stages are pure functions over plain buffers; only this module reads the clock,
 //! to time them. A frame for which no model can be trained is not an error: it comes
@@ -18,6 +20,7 @@
 
 pub mod buffers;
 pub mod classify;
+pub mod costmap;
 pub mod features;
 pub mod ground;
 pub mod labels;
@@ -96,6 +99,7 @@ pub struct Pipeline {
     grey_right: Vec<u8>,
     disparity: Vec<f32>,
     ground: ground::GroundScratch,
+    frame_ground: ground::GroundScratch,
     labels: Vec<i8>,
     scores: Vec<f32>,
     training: Vec<patches::TrainingPatch>,
@@ -104,6 +108,8 @@ pub struct Pipeline {
     train_rows: Vec<f32>,
     train_labels: Vec<f64>,
     decisions: Vec<f32>,
+    codes: Vec<u8>,
+    costmap: costmap::CostmapScratch,
 }
 
 impl Default for Pipeline {
@@ -112,10 +118,15 @@ impl Default for Pipeline {
     }
 }
 
+/// Every how many rows and columns a frame-wide ground fit samples the disparity.
+const FRAME_PLANE_STRIDE: usize = 2;
+
 /// What the learning stages produced.
 struct Learned {
     status: Result<u32, Degenerate>,
     plane: Option<GroundPlane>,
+    /// The frame-wide refit that fixes the ground frame ([`FrameResult::frame_plane`]).
+    frame_plane: Option<GroundPlane>,
     counts: LabelCounts,
     weights: Vec<f32>,
 }
@@ -143,6 +154,7 @@ impl Pipeline {
             grey_right: Vec::new(),
             disparity: Vec::new(),
             ground: ground::GroundScratch::default(),
+            frame_ground: ground::GroundScratch::default(),
             labels: Vec::new(),
             scores: Vec::new(),
             training: Vec::new(),
@@ -151,6 +163,8 @@ impl Pipeline {
             train_rows: Vec::new(),
             train_labels: Vec::new(),
             decisions: Vec::new(),
+            codes: Vec::new(),
+            costmap: costmap::CostmapScratch::default(),
         }
     }
 
@@ -220,26 +234,54 @@ impl Pipeline {
             camera,
         };
         let learned = self.learn(decoded, &params, &mut timings);
-        self.disparity = disparity;
         let grid = PatchGrid::new(image.width, image.height, params.patch_size as usize);
+        let plane = learned.plane.map(|p| ground::Plane {
+            a: p.a,
+            b: p.b,
+            c: p.c,
+        });
         let mut mask = Vec::new();
         let (status, degenerate, support_vectors, decision_values) = match learned.status {
             Ok(support_vectors) => {
                 let t = Instant::now();
-                let plane = learned.plane.map(|p| ground::Plane {
-                    a: p.a,
-                    b: p.b,
-                    c: p.c,
-                });
-                classify::paint_mask(&self.decisions, grid, plane.as_ref(), &mut mask);
+                classify::patch_codes(&self.decisions, grid, plane.as_ref(), &mut self.codes);
+                classify::paint_mask(&self.codes, grid, &mut mask);
                 timings.classify += ms_since(t);
                 (Status::Ok, None, support_vectors, self.decisions.clone())
             }
             Err(why) => {
+                self.codes.clear();
+                self.codes.resize(grid.len(), UNKNOWN);
                 mask.resize(image.width * image.height, UNKNOWN);
                 (Status::Degenerate, Some(why), 0, Vec::new())
             }
         };
+        let frame_plane = learned.frame_plane.map(|p| ground::Plane {
+            a: p.a,
+            b: p.b,
+            c: p.c,
+        });
+        let costmap = match frame_plane {
+            Some(frame_plane) if params.costmap_enabled => {
+                let t = Instant::now();
+                let spec = costmap::GridSpec::from_params(&params);
+                let input = costmap::CostmapInput {
+                    grid,
+                    codes: &self.codes,
+                    decisions: &decision_values,
+                    disparity: &disparity,
+                    plane: frame_plane,
+                    camera,
+                    spec,
+                };
+                let mut cells = Vec::new();
+                costmap::build_costmap(&input, &mut self.costmap, &mut cells);
+                timings.costmap = ms_since(t);
+                Some(costmap::to_costmap(&frame.vehicle, spec, cells))
+            }
+            _ => None,
+        };
+        self.disparity = disparity;
         timings.total = ms_since(start);
         Ok(FrameResult {
             vehicle: frame.vehicle.clone(),
@@ -257,9 +299,11 @@ impl Pipeline {
             feature_names: FEATURE_NAMES.iter().map(|s| s.to_string()).collect(),
             feature_weights: learned.weights,
             ground_plane: learned.plane,
+            frame_plane: learned.frame_plane,
             label_counts: learned.counts,
             timings_ms: timings,
             skipped_frames: 0,
+            costmap,
         })
     }
 
@@ -275,6 +319,7 @@ impl Pipeline {
         let mut learned = Learned {
             status: Ok(0),
             plane: None,
+            frame_plane: None,
             counts: LabelCounts::default(),
             weights: vec![1.0; FEATURE_COUNT],
         };
@@ -299,6 +344,7 @@ impl Pipeline {
             );
             return learned;
         }
+        let (cx_px, cy_px) = frame.camera.principal_point(width, height);
         let config = ground::RansacConfig {
             iterations: params.ransac_iterations,
             inlier_px: params.ransac_inlier_px,
@@ -308,8 +354,22 @@ impl Pipeline {
             max_height_m: params.camera_height_max_m,
             focal_px: frame.camera.focal_px,
             baseline_m: frame.camera.baseline_m,
+            cx_px,
+            cy_px,
         };
-        let fit = ground::fit_ground_plane(&mut self.ground, width, height, &config);
+        let fit = ground::fit_ground_plane(&mut self.ground, &config);
+        if fit.is_some() {
+            // The ground frame's plane: the same fit over every valid pixel of the frame.
+            // The near field alone is a narrow band of rows that leaves the plane's slope
+            // loose (on KITTI it implies a 1.9 m camera height where the frame-wide fit
+            // gives 1.69 m, against the true 1.65 m); LAGR-style frames have little
+            // disparity beyond it, and there the two fits agree.
+            self.frame_ground
+                .points
+                .collect_valid(frame.disparity, width, FRAME_PLANE_STRIDE);
+            learned.frame_plane = ground::fit_ground_plane(&mut self.frame_ground, &config)
+                .map(|fit| ground_plane_of(&fit));
+        }
         timings.ground = ms_since(t);
         let Some(fit) = fit else {
             learned.status = degenerate(
@@ -324,14 +384,8 @@ impl Pipeline {
             );
             return learned;
         };
-        learned.plane = Some(GroundPlane {
-            a: fit.plane.a,
-            b: fit.plane.b,
-            c: fit.plane.c,
-            inliers: fit.inliers as u32,
-            camera_height_m: fit.camera_height_m,
-            tilt_deg: fit.tilt_deg,
-        });
+        learned.plane = Some(ground_plane_of(&fit));
+        learned.frame_plane = learned.frame_plane.or(learned.plane);
 
         // Auto labels and training patches.
         let t = Instant::now();
@@ -461,6 +515,18 @@ impl Pipeline {
             );
             self.train_labels.push(p.label);
         }
+    }
+}
+
+/// The wire form of a fit.
+fn ground_plane_of(fit: &ground::GroundFit) -> GroundPlane {
+    GroundPlane {
+        a: fit.plane.a,
+        b: fit.plane.b,
+        c: fit.plane.c,
+        inliers: fit.inliers as u32,
+        camera_height_m: fit.camera_height_m,
+        tilt_deg: fit.tilt_deg,
     }
 }
 

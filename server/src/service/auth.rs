@@ -33,7 +33,11 @@ impl Tokens {
         if self.0.is_empty() {
             return true;
         }
-        let Some(given) = authorization.and_then(|h| h.strip_prefix("Bearer ")) else {
+        // RFC 7235: the scheme name is case-insensitive.
+        let Some(given) = authorization
+            .and_then(|h| h.split_once(' '))
+            .and_then(|(scheme, token)| scheme.eq_ignore_ascii_case("bearer").then_some(token))
+        else {
             return false;
         };
         let given = given.trim().as_bytes();
@@ -77,6 +81,9 @@ mod tests {
         for (header, ok) in [
             (Some("Bearer alpha"), true),
             (Some("Bearer beta"), true),
+            (Some("bearer alpha"), true),
+            (Some("BEARER beta"), true),
+            (Some("Bearerx alpha"), false),
             (Some("Bearer alph"), false),
             (Some("Bearer alphaa"), false),
             (Some("alpha"), false),

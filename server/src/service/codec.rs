@@ -2,7 +2,8 @@
 //! [`FrameResult`] out as JSON (mask as a base64 PNG) or CBOR.
 //!
 //! **Multipart** (`curl -F`): a `meta` part with JSON
-//! `{"vehicle", "seq", "timestamp_ns", "camera": {"focal_px", "baseline_m"}, "overrides"}`
+//! `{"vehicle", "seq", "timestamp_ns", "camera": {"focal_px", "baseline_m", "cx_px", "cy_px"},
+//! "overrides"}` (the principal point `cx_px`, `cy_px` optional: the image centre)
 //! (`vehicle` defaults to `http`, `seq` and `timestamp_ns` to 0, `overrides` to none),
 //! and either `left` + `right` (a stereo pair) or `image` + `disparity` (a 16-bit PNG,
 //! value = disparity x 256, 0 = invalid). Images are PNG or JPEG, told apart by their
@@ -11,7 +12,9 @@
 //! **CBOR**: a `farsight_proto::Frame`, images encoded or raw.
 //!
 //! **JSON result**: the `FrameResult` fields, with `mask` replaced by `mask_png_base64`,
-//! the standard base64 of an 8-bit grey PNG holding the label codes (0, 1, 2).
+//! the standard base64 of an 8-bit grey PNG holding the label codes (0, 1, 2); the cost
+//! grid's cells are a JSON array of integers (serde's human-readable form of
+//! `farsight_proto::Costmap`).
 
 use std::collections::BTreeMap;
 use std::io::Cursor;
@@ -19,7 +22,9 @@ use std::io::Cursor;
 use axum::body::Bytes;
 use axum::extract::{FromRequest, Multipart, Request};
 use base64::Engine as _;
-use farsight_proto::{Camera, Frame, FrameImages, FrameResult, ImageData, ParamValue, pixels};
+use farsight_proto::{
+    Camera, Costmap, Frame, FrameImages, FrameResult, ImageData, ParamValue, pixels,
+};
 use serde::Deserialize;
 
 use super::error::{ApiError, ErrorCode};
@@ -128,8 +133,30 @@ pub async fn frame_from_multipart(
 
 /// Parses a CBOR `Frame` from a byte slice or any reader (a Zenoh payload is read in
 /// place: a large one arrives in fragments, which a slice would first copy together).
-pub fn frame_from_cbor(body: impl std::io::Read) -> Result<Frame, ApiError> {
-    ciborium::from_reader(body).map_err(|e| undecodable(format!("CBOR frame: {e}")))
+/// The frame must be the whole body: trailing bytes are refused.
+pub fn frame_from_cbor(mut body: impl std::io::Read) -> Result<Frame, ApiError> {
+    let frame = ciborium::from_reader(&mut body)
+        .map_err(|e| undecodable(format!("CBOR frame: {}", cbor_error(e))))?;
+    match body.read(&mut [0u8; 1]) {
+        Ok(0) => Ok(frame),
+        Ok(_) => Err(undecodable("CBOR frame: trailing bytes after the frame")),
+        Err(e) => Err(undecodable(format!("CBOR frame: reading failed: {e}"))),
+    }
+}
+
+/// A CBOR decoding error as a sentence (ciborium's `Display` is its `Debug` form).
+fn cbor_error(e: ciborium::de::Error<std::io::Error>) -> String {
+    use ciborium::de::Error;
+    match e {
+        Error::Io(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => {
+            "the body ends before the frame does".into()
+        }
+        Error::Io(e) => format!("reading failed: {e}"),
+        Error::Syntax(offset) => format!("not valid CBOR at byte {offset}"),
+        Error::Semantic(Some(offset), message) => format!("{message} (at byte {offset})"),
+        Error::Semantic(None, message) => message,
+        Error::RecursionLimitExceeded => "nested too deeply".into(),
+    }
 }
 
 fn image_pixels(part: &str, image: &ImageData) -> Result<u64, ApiError> {
@@ -188,6 +215,13 @@ pub fn result_to_cbor(result: &FrameResult) -> Vec<u8> {
     out
 }
 
+/// A cost grid as CBOR (its cells a byte string of int8).
+pub fn costmap_to_cbor(costmap: &Costmap) -> Vec<u8> {
+    let mut out = Vec::new();
+    ciborium::into_writer(costmap, &mut out).expect("CBOR encoding to memory cannot fail");
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -237,6 +271,27 @@ mod tests {
         assert_eq!(
             frame_from_cbor(&b"\xff\x00"[..]).unwrap_err().code,
             ErrorCode::Undecodable
+        );
+    }
+
+    #[test]
+    fn cbor_errors_are_sentences_and_trailing_bytes_are_refused() {
+        let mut bytes = Vec::new();
+        ciborium::into_writer(&tiny_frame("v", 1), &mut bytes).unwrap();
+        assert!(frame_from_cbor(&bytes[..]).is_ok());
+        let truncated = frame_from_cbor(&bytes[..bytes.len() / 2]).unwrap_err();
+        assert_eq!(truncated.code, ErrorCode::Undecodable);
+        assert!(
+            truncated.message.contains("ends before") && !truncated.message.contains("Io("),
+            "{}",
+            truncated.message
+        );
+        bytes.push(0);
+        let trailing = frame_from_cbor(&bytes[..]).unwrap_err();
+        assert!(
+            trailing.message.contains("trailing"),
+            "{}",
+            trailing.message
         );
     }
 }

@@ -7,7 +7,7 @@
 //! | `workers` | `--workers` | `FARSIGHT_WORKERS` | number of cores |
 //! | `queue_capacity` | `--queue-capacity` | `FARSIGHT_QUEUE_CAPACITY` | `4 x workers` |
 //! | `max_body_bytes` | `--max-body-bytes` | `FARSIGHT_MAX_BODY_BYTES` | `33554432` (32 MiB) |
-//! | `max_pixels` | `--max-pixels` | `FARSIGHT_MAX_PIXELS` | `16777216` (4096 x 4096) per image |
+//! | `max_pixels` | `--max-pixels` | `FARSIGHT_MAX_PIXELS` | `16777216` (4096 x 4096) per image; at most `67108864` |
 //! | `request_timeout_ms` | `--request-timeout-ms` | `FARSIGHT_REQUEST_TIMEOUT_MS` | `30000` |
 //! | `api_token_file` | `--api-token-file` | `FARSIGHT_API_TOKEN_FILE` | none (no auth) |
 //! | `allow_unauthenticated` | `--allow-unauthenticated` | `FARSIGHT_ALLOW_UNAUTHENTICATED` | `false` |
@@ -18,11 +18,26 @@
 //! | `zenoh_config` | `--zenoh-config` | `FARSIGHT_ZENOH_CONFIG` | none |
 //! | `zenoh_scouting` | `--zenoh-scouting` | `FARSIGHT_ZENOH_SCOUTING` | `false` |
 //! | `zenoh_set` | `--zenoh-set` | — | none |
+//! | `client_overrides` | `--client-overrides` | `FARSIGHT_CLIENT_OVERRIDES` | every parameter |
+//! | `zenoh_vehicles` | `--zenoh-vehicles` | `FARSIGHT_ZENOH_VEHICLES` | none: every vehicle |
 //! | `[params]` table | `--set KEY=VALUE` | — | `Params` defaults |
 //!
 //! The file is named by `--config FILE` (`FARSIGHT_CONFIG`). Precedence: flag, then
 //! environment, then file, then default. List-valued environment variables are
 //! comma-separated.
+//!
+//! **Client overrides:** `client_overrides` lists the parameters a frame's `overrides` may
+//! set (by name, as in `[params]`); a frame overriding any other is refused with 422
+//! `unprocessable` before it is queued, on HTTP and Zenoh alike. The default allows every
+//! parameter, each within the documented range of `farsight_proto::Params` (whose ceilings
+//! bound a frame's work); a fleet server would rather allow only the ablation switches,
+//! `client_overrides = ["labeling", "weighting"]`, or none, `client_overrides = []` (on the
+//! command line `--client-overrides ''`). The `[params]` table and `--set` are the
+//! operator's and are not restricted.
+//! `zenoh_vehicles` is fixed sharding for operators: a key-expression chunk matched
+//! against vehicle names (`ugv-north-*`; see [`super::fleet::vehicles_filter`]). The server
+//! subscribes to those vehicles only, and shares them by rendezvous hashing with the
+//! other servers that take them (`super::fleet`).
 //!
 //! **Security rule:** an HTTP address outside the loopback range without an API token is
 //! refused unless `allow_unauthenticated` is set; so is a Zenoh listener outside the
@@ -49,6 +64,9 @@ pub const DEFAULT_ZENOH_LISTEN: &str = "tcp/127.0.0.1:7447";
 pub const DEFAULT_MAX_BODY_BYTES: usize = 32 << 20;
 /// Default request time limit, milliseconds.
 pub const DEFAULT_REQUEST_TIMEOUT_MS: u64 = 30_000;
+/// Ceiling of `max_pixels` (8192 x 8192): per-pixel buffers of a frame this large already
+/// take gigabytes.
+pub const MAX_PIXELS_CEILING: u64 = 1 << 26;
 
 /// One layer of configuration (file, or flags and environment); every field optional.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -99,6 +117,12 @@ pub struct ConfigLayer {
     /// Zenoh `KEY=JSON5` settings.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub zenoh_set: Option<Vec<String>>,
+    /// Parameters a frame's overrides may set (default: all).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub client_overrides: Option<Vec<String>>,
+    /// The vehicles this server takes (a key-expression chunk); all when unset.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub zenoh_vehicles: Option<String>,
     /// Pipeline parameters.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub params: Option<Params>,
@@ -129,7 +153,7 @@ impl ConfigLayer {
         merge_fields!(high, lower; http_addr, workers, queue_capacity, max_body_bytes,
             max_pixels, request_timeout_ms, api_token_file, allow_unauthenticated,
             zenoh_enabled, zenoh_mode, zenoh_connect, zenoh_listen, zenoh_config,
-            zenoh_scouting, zenoh_set, params)
+            zenoh_scouting, zenoh_set, client_overrides, zenoh_vehicles, params)
     }
 
     /// Fills the defaults, reads the token file and checks the security rule.
@@ -160,6 +184,32 @@ impl ConfigLayer {
         }
         let params = self.params.unwrap_or_default();
         params.validate()?;
+        let client_overrides = match self.client_overrides {
+            Some(names) => {
+                let names: Vec<String> = names.into_iter().filter(|n| !n.is_empty()).collect();
+                if let Some(unknown) = names.iter().find(|n| !Params::NAMES.contains(&n.as_str())) {
+                    return Err(ConfigError::Invalid(format!(
+                        "client_overrides names `{unknown}`, which is no parameter"
+                    )));
+                }
+                names
+            }
+            None => Params::NAMES.iter().map(|n| (*n).to_owned()).collect(),
+        };
+        let max_pixels = self
+            .max_pixels
+            .unwrap_or(farsight_proto::pixels::DEFAULT_MAX_PIXELS);
+        if !(1..=MAX_PIXELS_CEILING).contains(&max_pixels) {
+            return Err(ConfigError::Invalid(format!(
+                "max_pixels {max_pixels} is not in 1..={MAX_PIXELS_CEILING}"
+            )));
+        }
+        let zenoh_vehicles = self
+            .zenoh_vehicles
+            .as_deref()
+            .map(super::fleet::vehicles_filter)
+            .transpose()
+            .map_err(ConfigError::Invalid)?;
         let zenoh = if self.zenoh_enabled.unwrap_or(true) {
             let mode = self
                 .zenoh_mode
@@ -198,9 +248,7 @@ impl ConfigLayer {
             workers,
             queue_capacity,
             max_body_bytes: self.max_body_bytes.unwrap_or(DEFAULT_MAX_BODY_BYTES),
-            max_pixels: self
-                .max_pixels
-                .unwrap_or(farsight_proto::pixels::DEFAULT_MAX_PIXELS),
+            max_pixels,
             request_timeout: Duration::from_millis(
                 self.request_timeout_ms
                     .unwrap_or(DEFAULT_REQUEST_TIMEOUT_MS),
@@ -209,6 +257,8 @@ impl ConfigLayer {
             api_tokens,
             allow_unauthenticated,
             zenoh,
+            client_overrides,
+            zenoh_vehicles,
             params,
         })
     }
@@ -257,6 +307,11 @@ pub struct ServiceConfig {
     pub allow_unauthenticated: bool,
     /// The Zenoh session, or `None` for HTTP only.
     pub zenoh: Option<ZenohArgs>,
+    /// Parameters a frame's overrides may set (`client_overrides`).
+    pub client_overrides: Vec<String>,
+    /// The vehicles this server takes over Zenoh (canonical key-expression chunk);
+    /// `None` for every vehicle.
+    pub zenoh_vehicles: Option<zenoh::key_expr::OwnedKeyExpr>,
     /// Base parameters of every frame (a frame's overrides go on top).
     pub params: Params,
 }
@@ -270,6 +325,7 @@ impl std::fmt::Debug for ServiceConfig {
             .field("queue_capacity", &self.queue_capacity)
             .field("api_tokens", &self.api_tokens.len())
             .field("zenoh", &self.zenoh)
+            .field("zenoh_vehicles", &self.zenoh_vehicles)
             .finish_non_exhaustive()
     }
 }
@@ -308,6 +364,8 @@ impl ServiceConfig {
             zenoh_config: zenoh.and_then(|z| z.config_file.clone()),
             zenoh_scouting: zenoh.map(|z| z.scouting),
             zenoh_set: zenoh.map(|z| z.overrides.clone()),
+            client_overrides: Some(self.client_overrides.clone()),
+            zenoh_vehicles: self.zenoh_vehicles.as_ref().map(|v| v.to_string()),
             params: Some(self.params.clone()),
         };
         toml::to_string(&layer).expect("the configuration serialises to TOML")
@@ -418,6 +476,47 @@ mod tests {
             ..ConfigLayer::default()
         };
         assert!(matches!(zero.resolve(), Err(ConfigError::Invalid(_))));
+    }
+
+    #[test]
+    fn start_up_applies_the_matchers_parameter_ranges() {
+        let file = temp_file("p2.toml", "[params]\nsgm_p2 = 300\n");
+        let layer = ConfigLayer::from_file(&file).unwrap();
+        std::fs::remove_file(&file).unwrap();
+        match layer.resolve() {
+            Err(e @ ConfigError::Params(_)) => assert!(e.to_string().contains("sgm_p2"), "{e}"),
+            other => panic!("expected a parameter error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn client_overrides_name_parameters_and_default_to_all() {
+        let all = ConfigLayer::default().resolve().unwrap();
+        assert_eq!(all.client_overrides.len(), Params::NAMES.len());
+        let some = ConfigLayer {
+            client_overrides: Some(vec!["labeling".into(), String::new()]),
+            ..ConfigLayer::default()
+        };
+        assert_eq!(some.resolve().unwrap().client_overrides, ["labeling"]);
+        let bogus = ConfigLayer {
+            client_overrides: Some(vec!["svm_cost".into()]),
+            ..ConfigLayer::default()
+        };
+        assert!(matches!(bogus.resolve(), Err(ConfigError::Invalid(_))));
+    }
+
+    #[test]
+    fn max_pixels_has_a_ceiling() {
+        let layer = |n| ConfigLayer {
+            max_pixels: Some(n),
+            ..ConfigLayer::default()
+        };
+        assert!(layer(MAX_PIXELS_CEILING).resolve().is_ok());
+        assert!(matches!(
+            layer(MAX_PIXELS_CEILING + 1).resolve(),
+            Err(ConfigError::Invalid(_))
+        ));
+        assert!(matches!(layer(0).resolve(), Err(ConfigError::Invalid(_))));
     }
 
     #[test]

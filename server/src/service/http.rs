@@ -10,13 +10,15 @@
 //! | `GET /readyz` | 200 while frames are accepted, 503 during shutdown |
 //!
 //! With API tokens configured, `/v1/*` and `/metrics` need `Authorization: Bearer TOKEN`;
-//! the health probes never do. Every refusal is a JSON [`ApiError`] body.
+//! the health probes never do. Every refusal is a JSON [`ApiError`] body, an unknown
+//! route's 404 and a wrong method's 405 included. Every body, multipart ones included, is
+//! bounded by `max_body_bytes` (413 above).
 
 use std::sync::Arc;
 use std::time::Instant;
 
 use axum::body::Body;
-use axum::extract::{Request, State};
+use axum::extract::{DefaultBodyLimit, Request, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
@@ -41,16 +43,28 @@ pub fn app(state: Arc<ServiceState>) -> Router {
         .route("/v1/openapi.json", get(get_openapi))
         .route("/metrics", get(get_metrics))
         .route_layer(middleware::from_fn_with_state(tokens, require_token));
+    // The body is read whole, up to `max_body_bytes`, in `frame_response`; the multipart
+    // parser then gets the same limit instead of axum's default of 2 MiB.
+    let body_limit = DefaultBodyLimit::max(state.config.max_body_bytes);
     Router::new()
         .merge(protected)
         .route("/healthz", get(healthz))
         .route("/readyz", get(readyz))
+        .method_not_allowed_fallback(method_not_allowed)
         .fallback(not_found)
+        .layer(body_limit)
         .with_state(state)
 }
 
 async fn not_found() -> ApiError {
     ApiError::new(ErrorCode::NotFound, "no such route")
+}
+
+async fn method_not_allowed(method: axum::http::Method, uri: axum::http::Uri) -> ApiError {
+    ApiError::new(
+        ErrorCode::MethodNotAllowed,
+        format!("method {method} is not allowed on {}", uri.path()),
+    )
 }
 
 async fn healthz() -> Json<serde_json::Value> {

@@ -49,6 +49,8 @@ pub enum DropReason {
     Superseded,
     /// The queue was full and no older frame of the vehicle could make room.
     QueueFull,
+    /// Another server of the fleet owns the vehicle (pub/sub frames and queries).
+    NotOwned,
 }
 
 /// Histogram bucket upper bounds, seconds.
@@ -99,6 +101,10 @@ pub struct Metrics {
     errors: [[AtomicU64; ErrorCode::ALL.len()]; 3],
     dropped_superseded: AtomicU64,
     dropped_queue_full: AtomicU64,
+    dropped_not_owned: AtomicU64,
+    ownership_gained: AtomicU64,
+    ownership_lost: AtomicU64,
+    fleet_servers: AtomicU64,
     panics: AtomicU64,
     queue_wait: Histogram,
     stages: [Histogram; STAGES],
@@ -129,8 +135,20 @@ impl Metrics {
         match reason {
             DropReason::Superseded => &self.dropped_superseded,
             DropReason::QueueFull => &self.dropped_queue_full,
+            DropReason::NotOwned => &self.dropped_not_owned,
         }
         .fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Counts the vehicles a fleet membership change gave this server and took from it.
+    pub fn ownership_changed(&self, gained: u64, lost: u64) {
+        self.ownership_gained.fetch_add(gained, Ordering::Relaxed);
+        self.ownership_lost.fetch_add(lost, Ordering::Relaxed);
+    }
+
+    /// Sets the number of live servers in the fleet, this one included.
+    pub fn fleet_servers(&self, servers: usize) {
+        self.fleet_servers.store(servers as u64, Ordering::Relaxed);
     }
 
     /// Counts one panic caught while processing a frame.
@@ -189,11 +207,13 @@ impl Metrics {
             &mut out,
             "farsight_dropped_frames_total",
             "counter",
-            "Pub/sub frames dropped unprocessed, by reason.",
+            "Frames dropped unprocessed, by reason (not_owned: pub/sub frames and queries \
+             left to the server of the fleet that owns the vehicle).",
         );
         for (reason, n) in [
             ("superseded", &self.dropped_superseded),
             ("queue_full", &self.dropped_queue_full),
+            ("not_owned", &self.dropped_not_owned),
         ] {
             let n = n.load(Ordering::Relaxed);
             let _ = writeln!(
@@ -201,6 +221,33 @@ impl Metrics {
                 "farsight_dropped_frames_total{{reason=\"{reason}\"}} {n}"
             );
         }
+        header(
+            &mut out,
+            "farsight_ownership_changes_total",
+            "counter",
+            "Vehicles (of those seen) this server gained or lost at fleet membership changes.",
+        );
+        for (change, n) in [
+            ("gained", &self.ownership_gained),
+            ("lost", &self.ownership_lost),
+        ] {
+            let n = n.load(Ordering::Relaxed);
+            let _ = writeln!(
+                out,
+                "farsight_ownership_changes_total{{change=\"{change}\"}} {n}"
+            );
+        }
+        header(
+            &mut out,
+            "farsight_fleet_servers",
+            "gauge",
+            "Live servers in the fleet, this one included (0 without Zenoh).",
+        );
+        let _ = writeln!(
+            out,
+            "farsight_fleet_servers {}",
+            self.fleet_servers.load(Ordering::Relaxed)
+        );
         header(
             &mut out,
             "farsight_panics_total",

@@ -3,7 +3,8 @@
 //! One module per idea:
 //! - [`config`]: flags, `FARSIGHT_*` environment and TOML file, one set of names.
 //! - [`http`]: the axum router; [`codec`]: multipart/CBOR bodies in, JSON/CBOR results out.
-//! - [`zenoh`]: subscriber, publisher and queryable.
+//! - [`zenoh`]: subscriber, publisher and queryable; [`fleet`]: which server of many
+//!   owns a vehicle (liveliness tokens, rendezvous hashing).
 //! - [`workers`]: the bounded queue and the worker threads (latest-wins per vehicle for
 //!   pub/sub, panics caught per frame).
 //! - [`state`]: what the front ends share; [`error`]: every refusal, written once;
@@ -30,6 +31,7 @@ pub mod auth;
 pub mod codec;
 pub mod config;
 pub mod error;
+pub mod fleet;
 pub mod http;
 pub mod metrics;
 pub mod openapi;
@@ -142,6 +144,11 @@ impl RunningService {
     /// The shared state (metrics, pool).
     pub fn state(&self) -> &Arc<ServiceState> {
         &self.state
+    }
+
+    /// This server's view of the fleet, when Zenoh is on.
+    pub fn fleet(&self) -> Option<&Arc<fleet::Fleet>> {
+        self.zenoh.as_ref().map(ZenohFrontEnd::fleet)
     }
 
     /// Graceful shutdown: stop accepting (HTTP and Zenoh), answer every frame already

@@ -198,9 +198,19 @@ mod tests {
             camera_height_m: 1.2,
             tilt_deg: 3.0,
         });
+        result.frame_plane = result.ground_plane;
         result.feature_names = vec!["l_mean".into()];
         result.feature_weights = vec![1.0];
         result.skipped_frames = 2;
+        result.costmap = Some(farsight_proto::Costmap {
+            frame_id: "v/ground".into(),
+            resolution_m: 0.2,
+            width: 2,
+            height: 1,
+            origin_x_m: 0.0,
+            origin_y_m: -0.1,
+            data: vec![-1, 100],
+        });
         result
     }
 
@@ -445,7 +455,14 @@ mod tests {
         let value = serde_json::to_value(degenerate_result()).unwrap();
         let described = &schemas["FrameResult"]["properties"];
         assert_eq!(keys(described), keys(&value));
-        for nested in ["label_counts", "timings_ms", "ground_plane", "degenerate"] {
+        for nested in [
+            "label_counts",
+            "timings_ms",
+            "ground_plane",
+            "frame_plane",
+            "degenerate",
+            "costmap",
+        ] {
             let schema = object_schema(&doc, &described[nested]);
             assert_eq!(
                 keys(&schema["properties"]),

@@ -62,7 +62,34 @@ impl ServiceState {
         &self.config.params
     }
 
-    /// Runs one request/reply frame: limits, queue (or 503), worker, time limit (504);
+    /// Checks what can be checked of `frame` before it takes a place in the queue: its
+    /// vehicle name (422), its overrides against `client_overrides` and the parameter
+    /// ranges (422), and its image sizes against `max_pixels` (413, headers only).
+    pub fn admit(&self, frame: &Frame) -> Result<(), ApiError> {
+        let unprocessable = |message: String| ApiError::new(ErrorCode::Unprocessable, message);
+        farsight_proto::validate_vehicle(&frame.vehicle)
+            .map_err(|e| unprocessable(e.to_string()))?;
+        if let Some(key) = frame
+            .overrides
+            .keys()
+            .find(|key| !self.config.client_overrides.contains(key))
+        {
+            return Err(unprocessable(if Params::NAMES.contains(&key.as_str()) {
+                format!("parameter `{key}` may not be overridden by clients of this server")
+            } else {
+                format!("unknown parameter `{key}`")
+            }));
+        }
+        self.config
+            .params
+            .clone()
+            .apply_overrides(&frame.overrides)
+            .map_err(|e| unprocessable(format!("invalid parameters: {e}")))?;
+        check_pixels(frame, self.config.max_pixels)
+    }
+
+    /// Runs one request/reply frame: [`Self::admit`], queue (or 503), worker, time limit
+    /// (504);
     /// counts the outcome in the metrics.
     pub async fn process(
         &self,
@@ -86,7 +113,7 @@ impl ServiceState {
         transport: Transport,
         arrived: Instant,
     ) -> Result<FrameResult, ApiError> {
-        check_pixels(&frame, self.config.max_pixels)?;
+        self.admit(&frame)?;
         let receiver = self.pool.submit(frame).map_err(refused)?;
         let remaining = self
             .config

@@ -5,7 +5,8 @@
 //! - [`WorkerPool::submit_latest`] (Zenoh pub/sub) keeps at most one queued frame per
 //!   vehicle: a newer frame replaces the older one in place (the older one's receiver
 //!   sees its sender dropped), and the number of frames skipped so far is written into
-//!   the next result's `skipped_frames`.
+//!   the next result's `skipped_frames` (kept for at most [`MAX_SKIPPED_VEHICLES`]
+//!   vehicles, since clients choose the names).
 //! - A panic while processing a frame is caught, answered as [`ProcessError::Panicked`]
 //!   for that frame alone, and the worker goes on with a fresh processor.
 //! - [`WorkerPool::shutdown`] refuses new frames, lets the workers finish every queued and
@@ -83,6 +84,11 @@ struct Job {
     enqueued: Instant,
 }
 
+/// Most vehicles whose skipped-frame counts are kept: vehicle names are the clients'
+/// choice, so past this a new vehicle's drops are counted in the metrics only (its next
+/// result reports `skipped_frames = 0`).
+pub const MAX_SKIPPED_VEHICLES: usize = 4096;
+
 #[derive(Default)]
 struct State {
     queue: VecDeque<Job>,
@@ -90,6 +96,20 @@ struct State {
     skipped: HashMap<String, u32>,
     in_flight: usize,
     closed: bool,
+}
+
+impl State {
+    /// One more frame of `vehicle` skipped, within [`MAX_SKIPPED_VEHICLES`] vehicles.
+    fn count_skipped(&mut self, vehicle: String) {
+        let vehicles = self.skipped.len();
+        match self.skipped.entry(vehicle) {
+            std::collections::hash_map::Entry::Occupied(mut n) => *n.get_mut() += 1,
+            std::collections::hash_map::Entry::Vacant(slot) if vehicles < MAX_SKIPPED_VEHICLES => {
+                slot.insert(1);
+            }
+            std::collections::hash_map::Entry::Vacant(_) => {}
+        }
+    }
 }
 
 struct Shared {
@@ -230,13 +250,13 @@ impl WorkerPool {
             // starved by quieter ones.
             let enqueued = older.enqueued;
             *older = Job { enqueued, ..job };
-            *state.skipped.entry(vehicle).or_default() += 1;
+            state.count_skipped(vehicle);
             drop(state);
             self.shared.metrics.dropped(DropReason::Superseded);
             return Ok(receiver);
         }
         if state.queue.len() >= self.shared.capacity {
-            *state.skipped.entry(vehicle).or_default() += 1;
+            state.count_skipped(vehicle);
             drop(state);
             self.shared.metrics.dropped(DropReason::QueueFull);
             return Err(Refused::QueueFull);
@@ -346,10 +366,7 @@ pub(crate) mod tests {
             vehicle: vehicle.into(),
             seq,
             timestamp_ns: 0,
-            camera: Camera {
-                focal_px: 500.0,
-                baseline_m: 0.1,
-            },
+            camera: Camera::new(500.0, 0.1),
             images: FrameImages::Disparity {
                 image: pixel.clone(),
                 disparity: farsight_proto::pixels::disparity_f32_le(1, 1, &[1.0]),
@@ -376,9 +393,11 @@ pub(crate) mod tests {
             feature_names: vec![],
             feature_weights: vec![],
             ground_plane: None,
+            frame_plane: None,
             label_counts: LabelCounts::default(),
             timings_ms: Timings::default(),
             skipped_frames: 0,
+            costmap: None,
         }
     }
 
@@ -425,6 +444,22 @@ pub(crate) mod tests {
         );
         assert_eq!(wait(first).unwrap().unwrap().result.seq, 1);
         assert_eq!(wait(second).unwrap().unwrap().result.seq, 2);
+    }
+
+    #[test]
+    fn skipped_counts_stay_bounded_over_100000_vehicle_names() {
+        let pool = pool(1, 1, Duration::from_millis(500));
+        let busy = pool.submit(tiny_frame("other", 0)).unwrap();
+        while pool.in_flight() == 0 {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let queued = pool.submit(tiny_frame("other", 1)).unwrap();
+        for i in 0..100_000 {
+            let refused = pool.submit_latest(tiny_frame(&format!("v{i}"), 1));
+            assert_eq!(refused.unwrap_err(), Refused::QueueFull);
+        }
+        assert_eq!(pool.shared.lock().skipped.len(), MAX_SKIPPED_VEHICLES);
+        assert!(wait(busy).is_some() && wait(queued).is_some());
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! The Zenoh front end: a subscriber on `farsight/*/frame` that publishes each result on
-//! `farsight/<vehicle>/traversability`, and a queryable on `farsight/*/process` that
-//! answers request/reply. Payloads are CBOR (`proto/README.md`).
+//! `farsight/<vehicle>/traversability` (and its cost grid, when it has one, on
+//! `farsight/<vehicle>/costmap`), and a queryable on `farsight/*/process` that answers
+//! request/reply. Payloads are CBOR (`proto/README.md`).
 //!
 //! - Pub/sub frames go latest-wins per vehicle ([`WorkerPool::submit_latest`]); a dropped
 //!   frame is counted in the metrics and in the next result's `skipped_frames`. A frame
@@ -8,7 +9,13 @@
 //! - Queries are queued or refused at once with an error reply (`{"error": {"code",
 //!   "message"}}` in CBOR), never left unanswered.
 //! - The vehicle of the key expression is authoritative: a frame whose `vehicle` differs
-//!   is refused as `unprocessable`.
+//!   is refused as `unprocessable`, and so is a vehicle name that is not one plain key
+//!   chunk (`farsight_proto::validate_vehicle`: a put on `farsight/*/frame` must not
+//!   publish on every vehicle's results key). Refused pub/sub frames are logged and
+//!   counted in the metrics' errors.
+//! - A payload over `max_body_bytes` is refused (`payload_too_large`) before decoding.
+//! - In a fleet of servers ([`fleet`](super::fleet)) a frame or query of a vehicle this
+//!   server does not own is dropped unanswered before it is decoded: its owner answers.
 //!
 //! [`WorkerPool::submit_latest`]: super::workers::WorkerPool::submit_latest
 
@@ -23,30 +30,40 @@ use zenoh::bytes::{Encoding, ZBytes};
 use zenoh::query::Query;
 use zenoh::sample::Sample;
 
-use super::codec::{check_pixels, frame_from_cbor, result_to_cbor};
+use super::codec::{costmap_to_cbor, frame_from_cbor, result_to_cbor};
 use super::error::{ApiError, ErrorCode};
+use super::fleet::{self, Fleet, Member};
 use super::metrics::Transport;
 use super::state::{ServiceState, processing_error, refused};
-
-/// Key expression of incoming pub/sub frames.
-pub const FRAME_KEYS: &str = "farsight/*/frame";
-/// Key expression of request/reply frames.
-pub const PROCESS_KEYS: &str = "farsight/*/process";
 
 /// The results key of `vehicle`.
 pub fn results_key(vehicle: &str) -> String {
     format!("farsight/{vehicle}/traversability")
 }
 
+/// The cost-grid key of `vehicle`.
+pub fn costmap_key(vehicle: &str) -> String {
+    format!("farsight/{vehicle}/costmap")
+}
+
 /// The `<vehicle>` chunk of `farsight/<vehicle>/...`.
-fn vehicle_of(key: &str) -> Option<&str> {
+pub(super) fn vehicle_of(key: &str) -> Option<&str> {
     key.strip_prefix("farsight/")?.split('/').next()
 }
 
-/// Decodes a CBOR frame and checks it against its key expression (the pixel limit is
-/// checked where the frame is queued: `ServiceState::process` for queries, `on_frame`
-/// for pub/sub).
-fn decode(key: &str, payload: &ZBytes) -> Result<Frame, ApiError> {
+/// Decodes a CBOR frame of at most `max_bytes` (413 above, as over HTTP) and checks it
+/// against its key expression (the vehicle name, overrides and pixel limit are checked
+/// where the frame is queued, by `ServiceState::admit`).
+fn decode(key: &str, payload: &ZBytes, max_bytes: usize) -> Result<Frame, ApiError> {
+    if payload.len() > max_bytes {
+        return Err(ApiError::new(
+            ErrorCode::PayloadTooLarge,
+            format!(
+                "payload of {} bytes over the limit of {max_bytes} bytes",
+                payload.len()
+            ),
+        ));
+    }
     let frame = frame_from_cbor(payload.reader())?;
     let vehicle = vehicle_of(key).unwrap_or_default();
     if frame.vehicle != vehicle {
@@ -61,6 +78,7 @@ fn decode(key: &str, payload: &ZBytes) -> Result<Frame, ApiError> {
 /// The running subscriber and queryable loops.
 pub struct ZenohFrontEnd {
     session: Session,
+    fleet: Arc<Fleet>,
     loops: JoinSet<()>,
 }
 
@@ -73,17 +91,30 @@ impl std::fmt::Debug for ZenohFrontEnd {
 }
 
 impl ZenohFrontEnd {
-    /// Declares the subscriber and the queryable on `session` and starts their loops;
-    /// they stop taking new frames when `stop` turns true.
+    /// Joins the fleet, declares the subscriber and the queryable on `session` and starts
+    /// their loops; they stop taking new frames when `stop` turns true.
     pub async fn start(
         session: Session,
         state: Arc<ServiceState>,
         stop: watch::Receiver<bool>,
     ) -> zenoh::Result<Self> {
-        let subscriber = session.declare_subscriber(FRAME_KEYS).await?;
-        let queryable = session.declare_queryable(PROCESS_KEYS).await?;
+        let me = Member {
+            id: session.zid().to_string(),
+            workers: u32::try_from(state.config.workers).unwrap_or(u32::MAX),
+            vehicles: state.config.zenoh_vehicles.clone(),
+        };
+        let fleet = Arc::new(Fleet::new(me, Arc::clone(&state.metrics)));
+        let membership = fleet::join(&session, Arc::clone(&fleet), stop.clone()).await?;
+        let subscriber = session.declare_subscriber(fleet.frame_keys()).await?;
+        let queryable = session.declare_queryable(fleet.process_keys()).await?;
         let mut loops = JoinSet::new();
+        loops.spawn(async move {
+            if let Err(e) = membership.await {
+                tracing::error!("the fleet watcher failed: {e}");
+            }
+        });
         {
+            let fleet = Arc::clone(&fleet);
             let state = Arc::clone(&state);
             let session = session.clone();
             let mut stop = stop.clone();
@@ -93,16 +124,21 @@ impl ZenohFrontEnd {
                     tokio::select! {
                         _ = stop.wait_for(|s| *s) => break,
                         sample = subscriber.recv_async() => match sample {
+                            Ok(sample) if !fleet.admits(sample.key_expr().as_str()) => {}
                             Ok(sample) => on_frame(&state, &session, sample, &mut publishing),
                             Err(_) => break,
                         },
                     }
+                    // Reap finished publications so the set holds only pending ones (at
+                    // most one per queued or in-flight frame).
+                    while publishing.try_join_next().is_some() {}
                 }
                 // Frames already queued are still processed and published.
                 while publishing.join_next().await.is_some() {}
             });
         }
         {
+            let fleet = Arc::clone(&fleet);
             let mut stop = stop;
             loops.spawn(async move {
                 let mut replying = JoinSet::new();
@@ -110,6 +146,8 @@ impl ZenohFrontEnd {
                     tokio::select! {
                         _ = stop.wait_for(|s| *s) => break,
                         query = queryable.recv_async() => match query {
+                            // Dropped unanswered: the owner answers.
+                            Ok(query) if !fleet.admits(query.key_expr().as_str()) => {}
                             Ok(query) => {
                                 let state = Arc::clone(&state);
                                 replying.spawn(on_query(state, query));
@@ -123,7 +161,16 @@ impl ZenohFrontEnd {
                 while replying.join_next().await.is_some() {}
             });
         }
-        Ok(ZenohFrontEnd { session, loops })
+        Ok(ZenohFrontEnd {
+            session,
+            fleet,
+            loops,
+        })
+    }
+
+    /// This server's view of the fleet.
+    pub fn fleet(&self) -> &Arc<Fleet> {
+        &self.fleet
     }
 
     /// Waits for the loops (after `stop`) and their pending answers, then closes the
@@ -142,8 +189,8 @@ fn on_frame(
 ) {
     let arrived = Instant::now();
     let key = sample.key_expr().as_str().to_owned();
-    let decoded = decode(&key, sample.payload())
-        .and_then(|frame| check_pixels(&frame, state.config.max_pixels).map(|()| frame));
+    let decoded = decode(&key, sample.payload(), state.config.max_body_bytes)
+        .and_then(|frame| state.admit(&frame).map(|()| frame));
     let frame = match decoded {
         Ok(frame) => frame,
         Err(e) => {
@@ -184,6 +231,15 @@ fn on_frame(
                         .request_seconds(Transport::ZenohPubSub, arrived.elapsed().as_secs_f64()),
                     Err(e) => tracing::error!(vehicle, "publishing a result failed: {e}"),
                 }
+                if let Some(costmap) = &processed.result.costmap {
+                    let put = session
+                        .put(costmap_key(&vehicle), costmap_to_cbor(costmap))
+                        .encoding(Encoding::APPLICATION_CBOR)
+                        .await;
+                    if let Err(e) = put {
+                        tracing::error!(vehicle, "publishing a cost grid failed: {e}");
+                    }
+                }
             }
             Err(e) => {
                 let e = processing_error(e);
@@ -207,7 +263,7 @@ async fn on_query(state: Arc<ServiceState>, query: Query) {
             ErrorCode::Unprocessable,
             "query without a frame payload",
         )),
-        Some(payload) => decode(&key, payload),
+        Some(payload) => decode(&key, payload, state.config.max_body_bytes),
     };
     let answer = match answer {
         Ok(frame) => state.process(frame, Transport::ZenohQuery, arrived).await,
@@ -246,5 +302,6 @@ mod tests {
         assert_eq!(vehicle_of("farsight/ugv1/process"), Some("ugv1"));
         assert_eq!(vehicle_of("other/ugv1/frame"), None);
         assert_eq!(results_key("ugv1"), "farsight/ugv1/traversability");
+        assert_eq!(costmap_key("ugv1"), "farsight/ugv1/costmap");
     }
 }

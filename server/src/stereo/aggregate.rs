@@ -1,4 +1,4 @@
-//! One step of SGM path aggregation, with a scalar reference and an AVX2 kernel.
+//! One step of SGM path aggregation, with a scalar reference and AVX2 and AVX-512 kernels.
 //!
 //! Along a path r, `L(p, d) = C(p, d) + min(L(p-r, d), L(p-r, d±1) + P1, min_k L(p-r, k) + P2)
 //! - min_k L(p-r, k)` (Hirschmüller 2008, eq. 13). Subtracting the previous minimum first
@@ -7,38 +7,83 @@
 //! The step also adds `L` into the pixel's `u16` sum over paths (at most 8 x 255), or
 //! starts it ([`STORE`], [`BASE`]), which spares clearing buffers, or leaves it ([`NONE`]).
 
-/// Which kernels run: the plain reference or a SIMD set, ordered from slowest.
+/// The kernel sets, ordered from slowest: what an [`Isa`] token names.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
-pub enum Isa {
+pub enum IsaLevel {
     /// Plain Rust, the reference every fast kernel must match bit for bit.
     Scalar,
-    /// AVX2 + SSE4.1 (`std::arch`), chosen only when the CPU reports both.
+    /// AVX2 + SSE4.1 (`std::arch`).
     Avx2,
-    /// AVX-512 BW + VBMI + BITALG on top of AVX2 (64 disparities per operation; disparity
-    /// counts that are not a multiple of 64 use the AVX2 kernels).
+    /// AVX-512 F + BW on top of AVX2 (64 disparities per operation; disparity counts that
+    /// are not a multiple of 64 use the AVX2 kernels).
     Avx512,
 }
 
-impl Isa {
-    /// The fastest kernels this CPU runs.
-    pub fn detect() -> Self {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("sse4.1") {
-                let avx512 = is_x86_feature_detected!("avx512f")
-                    && is_x86_feature_detected!("avx512bw")
-                    && is_x86_feature_detected!("avx512vbmi")
-                    && is_x86_feature_detected!("avx512bitalg");
-                return if avx512 { Isa::Avx512 } else { Isa::Avx2 };
-            }
+impl IsaLevel {
+    /// The CPU features this level's kernels are compiled with (and detected for).
+    pub fn features(self) -> &'static str {
+        match self {
+            IsaLevel::Scalar => "none",
+            IsaLevel::Avx2 => "avx2, sse4.1",
+            IsaLevel::Avx512 => "avx512f, avx512bw, avx2, sse4.1",
         }
-        Isa::Scalar
+    }
+}
+
+/// Which kernels run, as a proof that this CPU runs them: an `Isa` is only made from the
+/// features detected at run time (once per process), so safe code that holds one can call
+/// the `#[target_feature]` kernels it names. There is no way to make an `Isa` above what
+/// the CPU reported.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub struct Isa(IsaLevel);
+
+impl Isa {
+    /// The fastest kernels this CPU runs (detected once, then remembered).
+    pub fn detect() -> Self {
+        static DETECTED: std::sync::OnceLock<IsaLevel> = std::sync::OnceLock::new();
+        Isa(*DETECTED.get_or_init(detect_level))
     }
 
-    /// `isa` if this CPU supports it, else the best it supports below `isa`.
-    pub fn supported_or_scalar(isa: Isa) -> Self {
-        isa.min(Isa::detect())
+    /// The plain reference kernels, which every CPU runs.
+    pub fn scalar() -> Self {
+        Isa(IsaLevel::Scalar)
     }
+
+    /// `level` if this CPU runs it, else the best level below it that it runs.
+    pub fn at_most(level: IsaLevel) -> Self {
+        Isa(level.min(Isa::detect().0))
+    }
+
+    /// Every kernel set this CPU runs, slowest first (for tests and benches: a comparison
+    /// across these says which sets it really compared).
+    pub fn all() -> Vec<Isa> {
+        [IsaLevel::Scalar, IsaLevel::Avx2, IsaLevel::Avx512]
+            .into_iter()
+            .filter(|&level| level <= Isa::detect().0)
+            .map(Isa)
+            .collect()
+    }
+
+    /// The kernel set.
+    pub fn level(self) -> IsaLevel {
+        self.0
+    }
+}
+
+fn detect_level() -> IsaLevel {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("sse4.1") {
+            let avx512 =
+                is_x86_feature_detected!("avx512f") && is_x86_feature_detected!("avx512bw");
+            return if avx512 {
+                IsaLevel::Avx512
+            } else {
+                IsaLevel::Avx2
+            };
+        }
+    }
+    IsaLevel::Scalar
 }
 
 /// Step mode: no sum.
@@ -69,17 +114,17 @@ pub fn step<const MODE: u8>(
     sum: &mut [u16],
     base: &[u8],
 ) -> u8 {
-    match isa {
+    match isa.level() {
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 if cost.len().is_multiple_of(64) => {
-            // Safety: `Isa::Avx512` is only in use after `is_x86_feature_detected!` reported
-            // AVX-512 F/BW/VBMI (see `Isa::supported_or_scalar`); the kernel checks lengths.
+        IsaLevel::Avx512 if cost.len().is_multiple_of(64) => {
+            // Safety: an `Isa` at `Avx512` exists only where the CPU reported AVX-512 F/BW,
+            // AVX2 and SSE4.1 (`IsaLevel::features`); the kernel checks lengths.
             unsafe { avx512::step::<MODE>(prev, prev_min, cost, p1, p2, out, sum, base) }
         }
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 | Isa::Avx512 => {
-            // Safety: `Isa::Avx2` and above are only in use after `is_x86_feature_detected!`
-            // reported AVX2 and SSE4.1 (see `Isa::supported_or_scalar`); the kernel checks lengths.
+        IsaLevel::Avx2 | IsaLevel::Avx512 => {
+            // Safety: an `Isa` at `Avx2` or above exists only where the CPU reported AVX2 and
+            // SSE4.1; the kernel checks lengths.
             unsafe { avx2::step::<MODE>(prev, prev_min, cost, p1, p2, out, sum, base) }
         }
         _ => step_scalar::<MODE>(prev, prev_min, cost, p1, p2, out, sum, base),
@@ -119,15 +164,17 @@ pub fn vertical_row<const MODE: u8>(
     cur: &mut [u8],
     cur_min: &mut [u8],
 ) {
-    match isa {
+    match isa.level() {
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 if row.d_max.is_multiple_of(64) => {
-            // Safety: `Isa::Avx512` is only in use where the CPU reported its features.
+        IsaLevel::Avx512 if row.d_max.is_multiple_of(64) => {
+            // Safety: an `Isa` at `Avx512` exists only where the CPU reported AVX-512 F/BW,
+            // AVX2 and SSE4.1 (`IsaLevel::features`).
             unsafe { avx512::vertical_row::<MODE>(row, dx, prev, cur, cur_min) }
         }
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 | Isa::Avx512 => {
-            // Safety: `Isa::Avx2` and above are only in use where the CPU reported AVX2, SSE4.1.
+        IsaLevel::Avx2 | IsaLevel::Avx512 => {
+            // Safety: an `Isa` at `Avx2` or above exists only where the CPU reported AVX2 and
+            // SSE4.1.
             unsafe { avx2::vertical_row::<MODE>(row, dx, prev, cur, cur_min) }
         }
         _ => vertical_body::<MODE>(row, dx, prev, cur, cur_min, step_scalar::<MODE>),
@@ -137,15 +184,17 @@ pub fn vertical_row<const MODE: u8>(
 /// Runs the left-to-right and then the right-to-left path over one row, each step adding
 /// into `row.sum` ([`ADD`]); `line` is scratch for two pixels' costs per direction.
 pub fn horizontal_row(isa: Isa, row: PathRow, line: &mut [Vec<u8>; 4]) {
-    match isa {
+    match isa.level() {
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 if row.d_max.is_multiple_of(64) => {
-            // Safety: `Isa::Avx512` is only in use where the CPU reported its features.
+        IsaLevel::Avx512 if row.d_max.is_multiple_of(64) => {
+            // Safety: an `Isa` at `Avx512` exists only where the CPU reported AVX-512 F/BW,
+            // AVX2 and SSE4.1 (`IsaLevel::features`).
             unsafe { avx512::horizontal_row(row, line) }
         }
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 | Isa::Avx512 => {
-            // Safety: `Isa::Avx2` and above are only in use where the CPU reported AVX2, SSE4.1.
+        IsaLevel::Avx2 | IsaLevel::Avx512 => {
+            // Safety: an `Isa` at `Avx2` or above exists only where the CPU reported AVX2 and
+            // SSE4.1.
             unsafe { avx2::horizontal_row(row, line) }
         }
         _ => horizontal_body(row, line, step_scalar::<ADD>),
@@ -430,7 +479,7 @@ mod avx512 {
     ///
     /// # Safety
     /// The CPU must support this module's features.
-    #[target_feature(enable = "avx512f,avx512bw,avx512vbmi,avx2,sse4.1")]
+    #[target_feature(enable = "avx512f,avx512bw,avx2,sse4.1")]
     pub unsafe fn vertical_row<const MODE: u8>(
         row: PathRow,
         dx: isize,
@@ -453,7 +502,7 @@ mod avx512 {
     ///
     /// # Safety
     /// The CPU must support this module's features.
-    #[target_feature(enable = "avx512f,avx512bw,avx512vbmi,avx2,sse4.1")]
+    #[target_feature(enable = "avx512f,avx512bw,avx2,sse4.1")]
     pub unsafe fn horizontal_row(row: PathRow, line: &mut [Vec<u8>; 4]) {
         // Safety (of each step): this function has the step's target features.
         super::horizontal_body(row, line, |a, b, c, d, e, f, g, h| unsafe {
@@ -461,31 +510,30 @@ mod avx512 {
         });
     }
 
-    /// `MINUS[i]` picks element `i - 1` of (before, q); `PLUS[i]` element `i + 1` of (q, after).
-    const MINUS: [u8; 64] = {
-        let mut t = [0u8; 64];
-        let mut i = 0;
-        while i < 64 {
-            t[i] = 63 + i as u8;
-            i += 1;
-        }
-        t
-    };
-    const PLUS: [u8; 64] = {
-        let mut t = [0u8; 64];
-        let mut i = 0;
-        while i < 64 {
-            t[i] = 1 + i as u8;
-            i += 1;
-        }
-        t
-    };
+    /// `q` moved up by one byte, its byte 0 taken from byte 63 of `before` (element `i - 1`
+    /// of (before, q)), with AVX-512 F/BW alone: `valignq` brings each 128-bit lane's lower
+    /// neighbour beside it, then `vpalignr` shifts within lanes.
+    #[target_feature(enable = "avx512f,avx512bw")]
+    #[inline]
+    fn minus_one(before: __m512i, q: __m512i) -> __m512i {
+        let lower = _mm512_alignr_epi64::<6>(q, before);
+        _mm512_alignr_epi8::<15>(q, lower)
+    }
+
+    /// `q` moved down by one byte, its byte 63 taken from byte 0 of `after` (element `i + 1`
+    /// of (q, after)).
+    #[target_feature(enable = "avx512f,avx512bw")]
+    #[inline]
+    fn plus_one(q: __m512i, after: __m512i) -> __m512i {
+        let upper = _mm512_alignr_epi64::<2>(after, q);
+        _mm512_alignr_epi8::<1>(upper, q)
+    }
 
     /// AVX-512 version of [`super::step_scalar`], same results, for multiples of 64.
     ///
     /// # Safety
-    /// The CPU must support AVX-512 F, BW and VBMI and AVX2 with SSE4.1.
-    #[target_feature(enable = "avx512f,avx512bw,avx512vbmi,avx2,sse4.1")]
+    /// The CPU must support AVX-512 F and BW, and AVX2 with SSE4.1.
+    #[target_feature(enable = "avx512f,avx512bw,avx2,sse4.1")]
     #[inline]
     #[allow(clippy::too_many_arguments)]
     pub unsafe fn step<const MODE: u8>(
@@ -508,13 +556,6 @@ mod avx512 {
         let vp1 = _mm512_set1_epi8(p1 as i8);
         let vp2 = _mm512_set1_epi8(p2 as i8);
         let ones = _mm512_set1_epi8(-1);
-        // Safety: the tables are 64 bytes.
-        let (minus_idx, plus_idx) = unsafe {
-            (
-                _mm512_loadu_si512(MINUS.as_ptr().cast()),
-                _mm512_loadu_si512(PLUS.as_ptr().cast()),
-            )
-        };
         let load = |k: usize| {
             // Safety: k < chunks, so bytes 64k..64k+64 lie inside `prev`.
             unsafe { _mm512_subs_epu8(_mm512_loadu_si512(prev.as_ptr().add(64 * k).cast()), vmin) }
@@ -524,8 +565,8 @@ mod avx512 {
         let mut q = load(0);
         for k in 0..chunks {
             let q_after = if k + 1 < chunks { load(k + 1) } else { ones };
-            let minus = _mm512_permutex2var_epi8(q_before, minus_idx, q);
-            let plus = _mm512_permutex2var_epi8(q, plus_idx, q_after);
+            let minus = minus_one(q_before, q);
+            let plus = plus_one(q, q_after);
             let near = _mm512_adds_epu8(_mm512_min_epu8(minus, plus), vp1);
             let best = _mm512_min_epu8(_mm512_min_epu8(q, near), vp2);
             // Safety: 64k..64k+64 lies inside `cost`, `out`, and `sum` or `base` where `MODE`
@@ -632,17 +673,13 @@ mod tests {
 
     #[test]
     fn simd_matches_scalar() {
-        for (seed, n, isa) in [
-            (1u32, 32usize, Isa::Avx2),
-            (2, 64, Isa::Avx2),
-            (3, 128, Isa::Avx2),
-            (4, 256, Isa::Avx2),
-            (5, 32, Isa::Avx512),
-            (6, 64, Isa::Avx512),
-            (7, 128, Isa::Avx512),
-            (8, 256, Isa::Avx512),
-        ] {
-            let isa = Isa::supported_or_scalar(isa);
+        let fast: Vec<Isa> = Isa::all().into_iter().skip(1).collect();
+        // Recorded in the test output (`--nocapture`): which kernels were really compared.
+        eprintln!("aggregate: scalar compared with {fast:?}");
+        for (seed, n, isa) in fast
+            .iter()
+            .flat_map(|&isa| [32usize, 64, 128, 256].map(|n| (n as u32, n, isa)))
+        {
             for (p1, p2) in [(8u8, 96u8), (3, 224), (0, 0), (40, 200)] {
                 let prev = pseudo_random(seed, n, 255);
                 let cost = pseudo_random(seed + 100, n, 31);

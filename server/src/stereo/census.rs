@@ -7,7 +7,7 @@
 //! `0..=CENSUS_BITS`. Measured on the stereo fixtures (tests/stereo_quality.rs), 7x5 beat
 //! 5x5 on KITTI and 9x7 / 7x7 on Middlebury (less foreground fattening at object edges).
 
-use super::aggregate::Isa;
+use super::aggregate::{Isa, IsaLevel};
 
 /// Half-window sizes: 7 columns, 5 rows.
 const HALF_W: isize = 3;
@@ -30,15 +30,16 @@ pub fn census_rows(
     rows: std::ops::Range<usize>,
     out: &mut Vec<u32>,
 ) {
-    match isa {
+    match isa.level() {
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => {
-            // Safety: `Isa::Avx512` is only in use where the CPU reported AVX-512 F/BW.
+        IsaLevel::Avx512 => {
+            // Safety: an `Isa` at `Avx512` exists only where the CPU reported AVX-512 F/BW
+            // and AVX2 (`IsaLevel::features`).
             unsafe { census_rows_avx512(image, width, height, rows, out) }
         }
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => {
-            // Safety: `Isa::Avx2` is only in use where the CPU reported AVX2.
+        IsaLevel::Avx2 => {
+            // Safety: an `Isa` at `Avx2` exists only where the CPU reported AVX2.
             unsafe { census_rows_avx2(image, width, height, rows, out) }
         }
         _ => census_body(image, width, height, rows, out),
@@ -151,15 +152,15 @@ pub fn right_planes(codes: &[u32], d_max: usize, planes: &mut [u8]) {
 /// at `x` and the right code at `x - d`, or [`CENSUS_BITS`] where `x - d` is outside the image.
 /// `right` holds the right row's planes (see [`right_planes`]).
 pub fn cost_row(isa: Isa, left: &[u32], right: &[u8], d_max: usize, cost: &mut [u8]) {
-    match isa {
+    match isa.level() {
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 if d_max.is_multiple_of(64) => {
-            // Safety: `Isa::Avx512` is in use only where the CPU reported AVX-512 F/BW/BITALG.
+        IsaLevel::Avx512 if d_max.is_multiple_of(64) => {
+            // Safety: an `Isa` at `Avx512` exists only where the CPU reported AVX-512 F/BW.
             unsafe { avx512::cost_row(left, right, d_max, cost) }
         }
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 | Isa::Avx512 => {
-            // Safety: `Isa::Avx2` and above are in use only where the CPU reported AVX2 (see `Isa`).
+        IsaLevel::Avx2 | IsaLevel::Avx512 => {
+            // Safety: an `Isa` at `Avx2` or above exists only where the CPU reported AVX2.
             unsafe { avx2::cost_row(left, right, d_max, cost) }
         }
         _ => cost_row_scalar(left, right, d_max, cost),
@@ -249,11 +250,25 @@ mod avx512 {
     use super::{CENSUS_BITS, PLANES};
     use std::arch::x86_64::*;
 
-    /// AVX-512 [`super::cost_row_scalar`] for multiples of 64 disparities (`vpopcntb`).
+    /// Bits set in each byte of `v`, by a nibble table (`vpshufb`): AVX-512 BW alone, as
+    /// the development CPUs have no BITALG (`vpopcntb`).
+    #[target_feature(enable = "avx512f,avx512bw")]
+    #[inline]
+    fn popcount_bytes(v: __m512i) -> __m512i {
+        let table = _mm512_broadcast_i32x4(_mm_setr_epi8(
+            0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2, 3, 3, 4,
+        ));
+        let low = _mm512_set1_epi8(0x0f);
+        let lo = _mm512_shuffle_epi8(table, _mm512_and_si512(v, low));
+        let hi = _mm512_shuffle_epi8(table, _mm512_and_si512(_mm512_srli_epi16::<4>(v), low));
+        _mm512_add_epi8(lo, hi)
+    }
+
+    /// AVX-512 [`super::cost_row_scalar`] for multiples of 64 disparities.
     ///
     /// # Safety
-    /// The CPU must support AVX-512 F, BW and BITALG.
-    #[target_feature(enable = "avx512f,avx512bw,avx512bitalg")]
+    /// The CPU must support AVX-512 F and BW.
+    #[target_feature(enable = "avx512f,avx512bw")]
     pub unsafe fn cost_row(left: &[u32], right: &[u8], d_max: usize, cost: &mut [u8]) {
         let width = left.len();
         let stride = width + d_max;
@@ -276,7 +291,7 @@ mod avx512 {
                             right.as_ptr().add(k * stride + base + 64 * chunk).cast(),
                         )
                     };
-                    acc = _mm512_add_epi8(acc, _mm512_popcnt_epi8(_mm512_xor_si512(r, b)));
+                    acc = _mm512_add_epi8(acc, popcount_bytes(_mm512_xor_si512(r, b)));
                 }
                 // Safety: 64 * chunk + 64 <= d_max = costs.len().
                 unsafe { _mm512_storeu_si512(costs.as_mut_ptr().add(64 * chunk).cast(), acc) };
@@ -295,7 +310,7 @@ mod tests {
     fn flat_image_has_zero_codes_and_costs() {
         let image = vec![7u8; 20 * 9];
         let mut codes = Vec::new();
-        census_rows(Isa::Scalar, &image, 20, 9, 0..9, &mut codes);
+        census_rows(Isa::scalar(), &image, 20, 9, 0..9, &mut codes);
         assert!(codes.iter().all(|&c| c == 0));
         let mut planes = vec![0u8; PLANES * (20 + 32)];
         right_planes(&codes[..20], 32, &mut planes);
@@ -320,13 +335,16 @@ mod tests {
             .flat_map(|y| (0..w).map(move |x| texture(x + shift, y)))
             .collect();
         let (mut cl, mut cr) = (Vec::new(), Vec::new());
-        census_rows(Isa::Scalar, &left, w, h, 4..5, &mut cl);
-        census_rows(Isa::Scalar, &right, w, h, 4..5, &mut cr);
-        for isa in [Isa::Avx2, Isa::Avx512] {
+        census_rows(Isa::scalar(), &left, w, h, 4..5, &mut cl);
+        census_rows(Isa::scalar(), &right, w, h, 4..5, &mut cr);
+        let fast_sets: Vec<Isa> = Isa::all().into_iter().skip(1).collect();
+        // Recorded in the test output (`--nocapture`): which kernels were really compared.
+        eprintln!("census: scalar compared with {fast_sets:?}");
+        for &isa in &fast_sets {
             let mut fast = Vec::new();
-            census_rows(Isa::supported_or_scalar(isa), &left, w, h, 0..h, &mut fast);
+            census_rows(isa, &left, w, h, 0..h, &mut fast);
             let mut reference = Vec::new();
-            census_rows(Isa::Scalar, &left, w, h, 0..h, &mut reference);
+            census_rows(Isa::scalar(), &left, w, h, 0..h, &mut reference);
             assert_eq!(fast, reference, "{isa:?}");
         }
         let mut planes = vec![0u8; PLANES * (w + 32)];
@@ -348,13 +366,30 @@ mod tests {
             }
         }
         let mut fast = vec![0u8; w * 32];
-        cost_row(
-            Isa::supported_or_scalar(Isa::Avx2),
-            &cl,
-            &planes,
-            32,
-            &mut fast,
-        );
+        cost_row(Isa::at_most(IsaLevel::Avx2), &cl, &planes, 32, &mut fast);
         assert_eq!(cost, fast);
+    }
+
+    #[test]
+    fn every_cost_kernel_matches_the_reference_at_every_width() {
+        let (w, h) = (150usize, 9usize);
+        let image: Vec<u8> = (0..w * h).map(|i| ((i * 7919) % 251) as u8).collect();
+        let right_image: Vec<u8> = (0..w * h).map(|i| ((i * 104_729) % 241) as u8).collect();
+        let (mut cl, mut cr) = (Vec::new(), Vec::new());
+        census_rows(Isa::scalar(), &image, w, h, 4..5, &mut cl);
+        census_rows(Isa::scalar(), &right_image, w, h, 4..5, &mut cr);
+        let fast_sets: Vec<Isa> = Isa::all().into_iter().skip(1).collect();
+        eprintln!("cost_row: scalar compared with {fast_sets:?} at 64..=256 disparities");
+        for d_max in [64usize, 128, 192, 256] {
+            let mut planes = vec![0u8; PLANES * (w + d_max)];
+            right_planes(&cr, d_max, &mut planes);
+            let mut want = vec![0u8; w * d_max];
+            cost_row_scalar(&cl, &planes, d_max, &mut want);
+            for &isa in &fast_sets {
+                let mut got = vec![0u8; w * d_max];
+                cost_row(isa, &cl, &planes, d_max, &mut got);
+                assert_eq!(want, got, "{isa:?} d_max {d_max}");
+            }
+        }
     }
 }

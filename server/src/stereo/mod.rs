@@ -10,8 +10,11 @@
 //!    image's winners of the same costs, parabola sub-pixel refinement ([`select`]).
 //! 4. An optional **speckle filter** ([`speckle`]). Rejected pixels are NaN.
 //!
-//! Kernels: every hot loop has a plain scalar reference and AVX2 / AVX-512 versions picked
-//! at run time ([`aggregate::Isa`]); tests check that all give bit-identical disparities.
+//! Kernels: every hot loop has a plain scalar reference and AVX2 / AVX-512 (F + BW)
+//! versions picked at run time. The kernel set is an [`aggregate::Isa`] token, which only
+//! run-time detection makes, so no safe function here can run instructions the CPU lacks;
+//! tests check that every set this CPU runs gives bit-identical disparities, and print
+//! which sets they compared.
 //!
 //! Memory stays bounded by streaming: a bottom-up sweep writes the upward path's costs
 //! (4 paths: one `u8` volume) or the upward paths' sums (8 paths: one `u16` volume), then a
@@ -42,7 +45,11 @@ pub const BAND_OVERLAP: usize = 24;
 const MIN_BAND_ROWS: usize = 32;
 
 /// Largest P2: census costs (`<= CENSUS_BITS`) plus P2 must fit the `u8` path costs.
-pub const MAX_P2: u32 = 255 - CENSUS_BITS as u32;
+pub const MAX_P2: u32 = farsight_proto::SGM_P2_MAX;
+const _: () = assert!(
+    MAX_P2 == 255 - CENSUS_BITS as u32,
+    "proto's SGM_P2_MAX is stale"
+);
 
 /// Matcher parameters (from `Params`' `max_disparity` and `sgm_*`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -81,34 +88,28 @@ impl SgmParams {
         }
     }
 
-    /// Checks the ranges the matcher relies on.
+    /// Checks the ranges the matcher relies on: the rules of
+    /// [`farsight_proto::Params::validate_stereo`], the one source of truth that the
+    /// service's parameter validation (and so its start-up check) applies too.
     pub fn validate(&self) -> Result<(), StereoError> {
-        let bad = |reason: String| Err(StereoError::Params(reason));
-        if !(32..=256).contains(&self.max_disparity) || !self.max_disparity.is_multiple_of(32) {
-            return bad(format!(
-                "max_disparity {} must be a multiple of 32 in 32..=256",
-                self.max_disparity
-            ));
-        }
-        if self.p2 > MAX_P2 || self.p1 > self.p2 {
-            return bad(format!(
-                "penalties p1 {} and p2 {} must satisfy p1 <= p2 <= {MAX_P2}",
-                self.p1, self.p2
-            ));
-        }
-        if self.directions != 4 && self.directions != 8 {
-            return bad(format!("directions {} must be 4 or 8", self.directions));
-        }
-        if self.uniqueness >= 100 {
-            return bad(format!(
-                "uniqueness {} must be below 100 percent",
-                self.uniqueness
-            ));
-        }
-        if self.speckle_range.is_nan() || self.speckle_range < 0.0 {
-            return bad(format!("speckle_range {} must be >= 0", self.speckle_range));
-        }
-        Ok(())
+        let too_large = |name: &str| StereoError::Params(format!("{name} out of range"));
+        let params = farsight_proto::Params {
+            max_disparity: u32::try_from(self.max_disparity)
+                .map_err(|_| too_large("max_disparity"))?,
+            sgm_p1: self.p1,
+            sgm_p2: self.p2,
+            sgm_directions: u32::try_from(self.directions)
+                .map_err(|_| too_large("sgm_directions"))?,
+            sgm_uniqueness: self.uniqueness,
+            sgm_lr_max_diff: self.lr_max_diff,
+            sgm_speckle_size: u32::try_from(self.speckle_size)
+                .map_err(|_| too_large("sgm_speckle_size"))?,
+            sgm_speckle_range: self.speckle_range,
+            ..farsight_proto::Params::default()
+        };
+        params
+            .validate_stereo()
+            .map_err(|e| StereoError::Params(e.to_string()))
     }
 }
 
@@ -158,10 +159,11 @@ impl Default for SgmMatcher {
 }
 
 impl SgmMatcher {
-    /// A matcher using `isa`'s kernels if this CPU has them (else the scalar ones).
+    /// A matcher using `isa`'s kernels (an [`Isa`] is only made for kernels this CPU
+    /// runs: [`Isa::detect`], [`Isa::at_most`], [`Isa::scalar`]).
     pub fn with_isa(isa: Isa) -> Self {
         SgmMatcher {
-            isa: Isa::supported_or_scalar(isa),
+            isa,
             threads: 0,
             bands: Vec::new(),
             speckle: SpeckleScratch::default(),
@@ -698,6 +700,59 @@ mod tests {
     }
 
     #[test]
+    fn the_matcher_accepts_exactly_what_params_accepts() {
+        for (key, values) in [
+            (
+                "sgm_p2",
+                &["1", "8", "237", "238", "239", "300", "4096"][..],
+            ),
+            ("sgm_uniqueness", &["0", "99", "100"][..]),
+            ("max_disparity", &["32", "48", "256", "288"][..]),
+            ("sgm_directions", &["4", "5", "8"][..]),
+        ] {
+            for value in values {
+                let text = format!("{key}={value}");
+                let set_ok = farsight_proto::Params::default()
+                    .apply_assignments([text.as_str()])
+                    .is_ok();
+                let mut params = farsight_proto::Params::default();
+                let value: u32 = value.parse().unwrap();
+                match key {
+                    "sgm_p2" => params.sgm_p2 = value,
+                    "sgm_uniqueness" => params.sgm_uniqueness = value,
+                    "max_disparity" => params.max_disparity = value,
+                    _ => params.sgm_directions = value,
+                }
+                let matcher_ok = SgmParams::from_params(&params).validate().is_ok();
+                assert_eq!(params.validate().is_ok(), matcher_ok, "{key}={value}");
+                assert_eq!(set_ok, matcher_ok, "{key}={value}");
+            }
+        }
+    }
+
+    /// Where `/proc/cpuinfo` lists AVX-512 F and BW (the development machines), the
+    /// AVX-512 kernels are the ones in use, so the comparisons above really run them.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn the_avx512_kernels_run_where_the_cpu_has_f_and_bw() {
+        let Ok(cpuinfo) = std::fs::read_to_string("/proc/cpuinfo") else {
+            return;
+        };
+        let flags = cpuinfo
+            .lines()
+            .find(|l| l.starts_with("flags"))
+            .unwrap_or_default();
+        let has = |flag: &str| flags.split_whitespace().any(|f| f == flag);
+        if ["avx512f", "avx512bw", "avx2", "sse4_1"]
+            .into_iter()
+            .all(has)
+        {
+            assert_eq!(Isa::detect().level(), aggregate::IsaLevel::Avx512);
+        }
+        eprintln!("kernels in use: {:?}", Isa::detect());
+    }
+
+    #[test]
     fn simd_kernels_match_the_scalar_reference() {
         let (w, h) = (200, 120);
         let (left, right) = shifted_pair(w, h, 5);
@@ -714,13 +769,16 @@ mod tests {
                 lr_max_diff: 1,
                 ..params()
             };
-            let mut reference = SgmMatcher::with_isa(Isa::Scalar);
+            let mut reference = SgmMatcher::with_isa(Isa::scalar());
             reference.set_threads(threads);
             let mut want = Vec::new();
             reference
                 .compute(&p, &left, &right, w, h, &mut want)
                 .unwrap();
-            for isa in [Isa::Avx2, Isa::Avx512] {
+            let fast_sets: Vec<Isa> = Isa::all().into_iter().skip(1).collect();
+            // Recorded in the test output (`--nocapture`): which kernels were compared.
+            eprintln!("matcher: scalar compared with {fast_sets:?}, {p:?}");
+            for isa in fast_sets {
                 let mut fast = SgmMatcher::with_isa(isa);
                 fast.set_threads(threads);
                 let mut got = Vec::new();

@@ -1,7 +1,7 @@
 //! From the aggregated costs of one row to disparities: winner-takes-all, uniqueness test,
 //! sub-pixel parabola, and the left-right consistency check.
 
-use super::aggregate::Isa;
+use super::aggregate::{Isa, IsaLevel};
 
 /// Per-row decision parameters.
 #[derive(Debug, Clone, Copy)]
@@ -101,10 +101,11 @@ fn unique(isa: Isa, uniqueness: u32, costs: &mut [u16], best: u16, d: usize) -> 
 
 /// The smallest value and its first index.
 fn argmin(isa: Isa, costs: &[u16]) -> (u16, usize) {
-    match isa {
+    match isa.level() {
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 | Isa::Avx512 => {
-            // Safety: `Isa::Avx2` and above exist only where the CPU reported AVX2 and SSE4.1.
+        IsaLevel::Avx2 | IsaLevel::Avx512 => {
+            // Safety: an `Isa` at `Avx2` or above exists only where the CPU reported AVX2 and
+            // SSE4.1.
             unsafe { avx2::argmin(costs) }
         }
         _ => argmin_scalar(costs),
@@ -168,7 +169,7 @@ mod tests {
         let width = sum.len() / sel.d_max;
         let mut out = vec![0.0; width];
         let (mut winners, mut right) = (vec![(0, 0); width], vec![(0, 0); width]);
-        select_row(Isa::Scalar, sel, sum, &mut winners, &mut right, &mut out);
+        select_row(Isa::scalar(), sel, sum, &mut winners, &mut right, &mut out);
         out
     }
 
@@ -195,8 +196,8 @@ mod tests {
         let mut costs = vec![60u16; 16];
         costs[0] = 10;
         costs[3] = 11;
-        assert!(!unique(Isa::Scalar, 15, &mut costs, 10, 0));
-        assert!(unique(Isa::Scalar, 5, &mut costs, 10, 0));
+        assert!(!unique(Isa::scalar(), 15, &mut costs, 10, 0));
+        assert!(unique(Isa::scalar(), 5, &mut costs, 10, 0));
         assert_eq!((costs[0], costs[1]), (10, 60), "costs restored");
     }
 
@@ -218,7 +219,8 @@ mod tests {
 
     #[test]
     fn avx2_argmin_matches_scalar() {
-        let isa = Isa::supported_or_scalar(Isa::Avx2);
+        let isa = Isa::at_most(IsaLevel::Avx2);
+        eprintln!("argmin: scalar compared with {isa:?}");
         let mut costs: Vec<u16> = (0..128u32).map(|i| ((i * 7919) % 211) as u16 + 5).collect();
         costs[77] = 3;
         costs[100] = 3;

@@ -374,10 +374,7 @@ impl Dataset for SynthDataset {
     }
 
     fn camera(&self) -> Camera {
-        Camera {
-            focal_px: self.focal(),
-            baseline_m: BASELINE_M,
-        }
+        Camera::new(self.focal(), BASELINE_M)
     }
 
     fn frame(&mut self, index: usize) -> Result<LabeledFrame, DatasetError> {

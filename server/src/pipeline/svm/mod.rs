@@ -11,7 +11,9 @@
 //! decision values) at interactive speed. The solvers:
 //!
 //! * `smo`: libsvm's SMO with WSS3 second-order working-set selection, tolerance `eps` on
-//!   the maximal KKT violation, libsvm's bias rule (no shrinking). Used for the RBF kernel,
+//!   the maximal KKT violation, libsvm's bias rule (no shrinking), and a work limit
+//!   (`smo::MAX_WORK` gradient updates, about 3 s) in place of libsvm's iteration cap, so
+//!   that no C or tolerance can make a frame train for long. Used for the RBF kernel,
 //!   and for the linear kernel when the exact solver below does not converge.
 //! * `linear`: for the linear kernel an exact solver (Huber-smoothed primal Newton, then
 //!   primal active-set steps on the dual); its result must pass the same KKT test as SMO.

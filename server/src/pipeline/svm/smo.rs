@@ -23,25 +23,39 @@ pub(super) struct DualSolution {
     pub iterations: usize,
 }
 
-/// Runs SMO from `a = 0` until the maximal KKT violation is below `eps`, or libsvm's
-/// iteration cap `max(10^7, 100 n)` is reached (then, as libsvm, the current point is kept).
-pub(super) fn solve(gram: &Gram, y: &[f64], c: f64, eps: f64) -> DualSolution {
-    solve_cached(gram, &mut RowCache::new(gram.len()), y, c, eps)
+/// Work limit of one solve, in gradient entries updated (iterations x samples). An
+/// iteration costs about 5.5 ns per sample here, so a solve stops after about 3 s of one
+/// core whatever C and the tolerance ask: libsvm's cap, `max(10^7, 100 n)` iterations, let
+/// `C = 1e12` with a tolerance of `1e-300` train for 43 s on a 640x480 frame. Ordinary
+/// frames stop long before it (the 768-row fixture: a few thousand iterations for RBF; SMO
+/// on its linear dual, the worst case measured, 329 000 of the 651 000 allowed).
+pub(super) const MAX_WORK: usize = 500_000_000;
+
+/// The iteration cap of a solve over `n` samples: [`MAX_WORK`] / `n`.
+pub(super) fn max_iterations(n: usize) -> usize {
+    MAX_WORK / n.max(1)
 }
 
-/// [`solve`] with a given row cache.
+/// Runs SMO from `a = 0` until the maximal KKT violation is below `eps`, or the work limit
+/// [`max_iterations`] is reached (then, as libsvm at its cap, the current point is kept).
+pub(super) fn solve(gram: &Gram, y: &[f64], c: f64, eps: f64) -> DualSolution {
+    let max_iter = max_iterations(gram.len());
+    solve_cached(gram, &mut RowCache::new(gram.len()), y, c, eps, max_iter)
+}
+
+/// [`solve`] with a given row cache and iteration cap.
 pub(super) fn solve_cached(
     gram: &Gram,
     cache: &mut RowCache,
     y: &[f64],
     c: f64,
     eps: f64,
+    max_iter: usize,
 ) -> DualSolution {
     let n = gram.len();
     let qd = gram.diagonal();
     let mut alpha = vec![0.0f64; n];
     let mut grad = vec![-1.0f64; n];
-    let max_iter = 10_000_000usize.max(n.saturating_mul(100));
     let mut iterations = 0;
     while iterations < max_iter {
         let Some((i, j)) = select_working_set(cache, gram, &qd, y, &alpha, &grad, c, eps) else {
@@ -282,10 +296,45 @@ mod tests {
         let gram = Gram::new(&x, dim, &y, SvmKernel::Rbf { gamma: 0.3 });
         let full = solve(&gram, &y, 1.0, 1e-3);
         let mut small = RowCache::with_rows(n, 3);
-        let evicting = solve_cached(&gram, &mut small, &y, 1.0, 1e-3);
+        let evicting = solve_cached(&gram, &mut small, &y, 1.0, 1e-3, max_iterations(n));
         assert!(small.computed > n, "the small cache must have evicted rows");
         assert_eq!(full.alpha, evicting.alpha);
         assert_eq!(full.iterations, evicting.iterations);
         assert!(max_violation(&full.alpha, &full.grad, &y, 1.0) < 1e-3);
+    }
+
+    #[test]
+    fn a_pathological_c_and_tolerance_stop_at_the_work_limit() {
+        let (n, dim) = (60, 3);
+        // Overlapping classes: no finite C separates them, so C = 1e12 with a tolerance of
+        // 1e-300 never meets the stopping rule.
+        let x: Vec<f32> = (0..n * dim)
+            .map(|i| ((i * 7919) % 101) as f32 / 101.0)
+            .collect();
+        let y: Vec<f64> = (0..n)
+            .map(|i| if i % 2 == 0 { 1.0 } else { -1.0 })
+            .collect();
+        let gram = Gram::new(&x, dim, &y, SvmKernel::Rbf { gamma: 0.5 });
+        let capped = solve_cached(&gram, &mut RowCache::new(n), &y, 1e12, 1e-300, 2_000);
+        assert_eq!(capped.iterations, 2_000);
+        assert!(capped.alpha.iter().all(|a| a.is_finite()));
+    }
+
+    #[test]
+    fn the_work_limit_bounds_every_training_size() {
+        // libsvm's cap, 10^7 iterations, is 2 * 10^10 gradient updates at n = 2000.
+        for n in [
+            1,
+            10,
+            768,
+            2_000,
+            farsight_proto::MAX_TRAINING_PATCHES_LIMIT as usize,
+        ] {
+            assert!(max_iterations(n) * n <= MAX_WORK, "{n}");
+            assert!(
+                max_iterations(n) >= 20 * n,
+                "{n}: too few to converge on real frames"
+            );
+        }
     }
 }
