@@ -43,6 +43,58 @@ impl FrameScore {
     }
 }
 
+/// Class flips between two consecutive frames' masks (frame-to-frame stability).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Flips {
+    /// Pixels compared: hand-labelled alike (ground or obstacle) in both frames and
+    /// classified in both masks.
+    pub compared: u64,
+    /// Of those, pixels whose class differs between the masks.
+    pub flipped: u64,
+}
+
+impl Flips {
+    /// Adds `other`'s counts.
+    pub fn merge(&mut self, other: &Flips) {
+        self.compared += other.compared;
+        self.flipped += other.flipped;
+    }
+
+    /// The share of compared pixels that flipped, when any were compared.
+    pub fn rate(&self) -> Option<f64> {
+        (self.compared > 0).then(|| self.flipped as f64 / self.compared as f64)
+    }
+}
+
+/// The class flips from `before` to `mask` (label codes per pixel) over the pixels whose
+/// hand labels are the same class in both frames: where the truth did not change, a
+/// stable classifier does not change its answer either. `None` when the frames differ in
+/// size.
+pub fn class_flips(
+    labels_before: &[u8],
+    before: &[u8],
+    labels: &[u8],
+    mask: &[u8],
+) -> Option<Flips> {
+    let n = mask.len();
+    if [labels_before.len(), before.len(), labels.len()] != [n, n, n] {
+        return None;
+    }
+    let classified = |c: u8| c == GROUND || c == OBSTACLE;
+    let mut flips = Flips::default();
+    for i in 0..n {
+        if labels[i] == labels_before[i]
+            && classified(labels[i])
+            && classified(before[i])
+            && classified(mask[i])
+        {
+            flips.compared += 1;
+            flips.flipped += u64::from(before[i] != mask[i]);
+        }
+    }
+    Some(flips)
+}
+
 /// Hand-labelled pixels of a confusion: scored plus unscored.
 pub fn labelled(c: &Confusion) -> u64 {
     c.tp + c.fn_ + c.tn + c.fp + c.unscored
@@ -262,5 +314,26 @@ mod tests {
         );
         assert_eq!(pooled.all.gmeans(), Some(0.5));
         assert_eq!((pooled.far.tp, pooled.far.tn), (1, 1));
+    }
+
+    #[test]
+    fn class_flips_count_where_the_truth_stayed() {
+        let (g, o, u) = (GROUND, OBSTACLE, UNKNOWN);
+        let labels_before = [g, g, o, o, g, u];
+        let labels = [g, g, o, g, g, u];
+        let before = [g, o, o, o, u, g];
+        let mask = [o, o, g, g, g, o];
+        // Pixel 3's truth changed, 4 was unclassified before, 5 has no label: 0, 1, 2
+        // compared; 0 and 2 flipped.
+        let flips = class_flips(&labels_before, &before, &labels, &mask).unwrap();
+        assert_eq!(
+            flips,
+            Flips {
+                compared: 3,
+                flipped: 2
+            }
+        );
+        assert_eq!(flips.rate(), Some(2.0 / 3.0));
+        assert_eq!(class_flips(&labels, &before, &labels[..2], &mask), None);
     }
 }

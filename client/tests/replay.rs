@@ -107,6 +107,9 @@ impl FrameProcessor for PlaneProcessor {
             },
             skipped_frames: 0,
             costmap: None,
+            model_source: None,
+            memory_models: Vec::new(),
+            own_weight: None,
         })
     }
 }

@@ -64,10 +64,11 @@ pub use labels::{
     FEATURE_COUNT, FEATURE_NAMES, GABOR_ORIENTATIONS, GABOR_SCALES, GROUND, OBSTACLE, UNKNOWN,
 };
 pub use params::{
-    COSTMAP_MAX_CELLS, Kernel, Labeling, MAX_TRAINING_PATCHES_LIMIT, ParamError, ParamValue,
-    Params, SGM_P2_MAX, Weighting,
+    COSTMAP_MAX_CELLS, Kernel, Labeling, MAX_TRAINING_PATCHES_LIMIT, MEMORY_MODELS_MAX, Memory,
+    ParamError, ParamValue, Params, SGM_P2_MAX, Weighting,
 };
 pub use result::{
-    Degenerate, DegenerateReason, FrameResult, GroundPlane, LabelCounts, Status, Timings,
+    Degenerate, DegenerateReason, FrameResult, GroundPlane, LabelCounts, MemoryModel, ModelSource,
+    Status, Timings,
 };
 pub use vehicle::{MAX_VEHICLE_LEN, VehicleNameError, validate_vehicle};

@@ -43,6 +43,20 @@ pub enum Kernel {
     Rbf,
 }
 
+/// Whether and how a vehicle's past models answer for it (the model memory).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum Memory {
+    /// The paper: every frame trains its own model; a degenerate frame has no mask.
+    None,
+    /// A degenerate frame is classified by the vehicle's last good model.
+    Last,
+    /// Each frame's own model and the best `memory_k` past models vote; a degenerate
+    /// frame is classified by the past models alone.
+    Ensemble,
+}
+
 macro_rules! text_enum {
     ($ty:ident { $($variant:ident => $text:literal),* $(,)? }) => {
         impl $ty {
@@ -73,6 +87,7 @@ macro_rules! text_enum {
 text_enum!(Labeling { Basic => "basic", Confidence => "confidence" });
 text_enum!(Weighting { None => "none", Saliency => "saliency" });
 text_enum!(Kernel { Linear => "linear", Rbf => "rbf" });
+text_enum!(Memory { None => "none", Last => "last", Ensemble => "ensemble" });
 
 /// A parameter value as it travels in a frame's overrides (JSON or CBOR scalar).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -272,7 +287,19 @@ params! {
     /// Cost-grid extent sideways: y from minus to plus this many metres (default 20), in
     /// 1..=100. The grid has at most `COSTMAP_MAX_CELLS` cells.
     costmap_half_width_m: f64 = 20.0,
+    /// Model memory: `none` (default, the paper's per-frame cycle), `last` (a degenerate
+    /// frame uses the vehicle's last good model) or `ensemble` (the frame's model and the
+    /// best past ones vote). The service keeps the past models per vehicle.
+    memory: Memory = Memory::None,
+    /// Most past models kept per vehicle, in `1..=32` ([`MEMORY_MODELS_MAX`]; default 10).
+    memory_models: u32 = 10,
+    /// Past models that vote in `ensemble` mode, in `1..=32` (default 10); fewer vote
+    /// while the bank holds fewer.
+    memory_k: u32 = 10,
 }
+
+/// Most past models a vehicle's bank may keep.
+pub const MEMORY_MODELS_MAX: u32 = 32;
 
 /// Most cells a cost grid may have (4 Mi: 16 MiB at most in JSON); larger extents at a
 /// finer resolution are refused.
@@ -373,6 +400,8 @@ impl Params {
             1.0,
             100.0,
         )?;
+        in_range("memory_models", self.memory_models, 1, MEMORY_MODELS_MAX)?;
+        in_range("memory_k", self.memory_k, 1, MEMORY_MODELS_MAX)?;
         let (cols, rows) = self.costmap_cells();
         rule(
             cols as u64 * rows as u64 <= COSTMAP_MAX_CELLS,

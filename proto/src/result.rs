@@ -7,10 +7,40 @@ use serde::{Deserialize, Serialize};
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Status {
-    /// A model was trained and the whole image classified.
+    /// The whole image was classified, by the frame's own model or from the vehicle's
+    /// model memory (`model_source` says which).
     Ok,
-    /// No model could be trained; the mask is all unknown and `degenerate` says why.
+    /// No model could be trained and none was remembered; the mask is all unknown and
+    /// `degenerate` says why.
     Degenerate,
+}
+
+/// Which models classified a frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+pub enum ModelSource {
+    /// The model trained on this frame alone (the paper's cycle).
+    #[serde(rename = "frame")]
+    Frame,
+    /// Past models of the vehicle alone: the frame could not train its own
+    /// (`degenerate` says why).
+    #[serde(rename = "memory")]
+    Memory,
+    /// The frame's own model and past models, voting.
+    #[serde(rename = "frame+memory")]
+    FrameAndMemory,
+}
+
+/// A past model that took part in classifying a frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+pub struct MemoryModel {
+    /// Frames of the vehicle since the model was trained (1: the previous frame).
+    pub age_frames: u32,
+    /// Its support vectors.
+    pub support_vectors: u32,
+    /// Its share of the vote, in `[0, 1]` (the weights of a frame's models sum to 1).
+    pub weight: f32,
 }
 
 /// Why a frame was degenerate.
@@ -178,4 +208,15 @@ pub struct FrameResult {
     /// and `costmap_enabled` is on.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub costmap: Option<crate::Costmap>,
+    /// Which models classified the frame; absent when nothing did (a degenerate frame).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model_source: Option<ModelSource>,
+    /// The past models that voted (parameter `memory`), newest first; empty when only the
+    /// frame's own model did.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub memory_models: Vec<MemoryModel>,
+    /// The weight of the frame's own model in the vote (1 when it classified alone, 0
+    /// when it had none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub own_weight: Option<f32>,
 }

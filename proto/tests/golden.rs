@@ -180,6 +180,23 @@ fn check_result(result: &FrameResult) {
     );
     assert_eq!(result.skipped_frames, 3);
     assert_eq!(result.costmap.as_ref(), Some(&expected_costmap()));
+    assert_eq!(result.model_source, Some(ModelSource::FrameAndMemory));
+    assert_eq!(
+        result.memory_models,
+        [
+            MemoryModel {
+                age_frames: 1,
+                support_vectors: 12,
+                weight: 0.25,
+            },
+            MemoryModel {
+                age_frames: 4,
+                support_vectors: 30,
+                weight: 0.125,
+            },
+        ]
+    );
+    assert_eq!(result.own_weight, Some(0.625));
 }
 
 #[test]
@@ -240,6 +257,8 @@ fn a_degenerate_result_without_a_grid_reads_and_writes_back_the_same() {
         })
     );
     assert_eq!(result.costmap, None);
+    assert_eq!(result.model_source, None);
+    assert!(result.memory_models.is_empty() && result.own_weight.is_none());
     assert!(result.decision_values.is_empty());
     assert_writes_same_cbor(&result, "frame_result_degenerate.cbor");
 }

@@ -102,6 +102,9 @@ fn results_and_params_round_trip() {
         },
         skipped_frames: 1,
         costmap: None,
+        model_source: None,
+        memory_models: Vec::new(),
+        own_weight: None,
     };
     check(&result);
     check(&Params::default());

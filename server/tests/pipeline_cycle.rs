@@ -3,9 +3,10 @@
 
 use farsight_proto::pixels::{self, PixelError};
 use farsight_proto::{
-    Camera, DegenerateReason, Frame, FrameImages, GROUND, ImageData, Labeling, OBSTACLE,
-    ParamValue, Params, Status, UNKNOWN, Weighting,
+    Camera, DegenerateReason, Frame, FrameImages, GROUND, ImageData, Labeling, Memory, MemoryModel,
+    ModelSource, OBSTACLE, ParamValue, Params, Status, UNKNOWN, Weighting,
 };
+use farsight_server::memory::{ModelMemory, run_remembering};
 use farsight_server::pipeline::{FrameError, Pipeline};
 
 const W: usize = 320;
@@ -385,4 +386,101 @@ fn the_cost_grid_follows_its_parameters_and_can_be_off() {
         .run(&frame(s.rgb, &vec![f32::NAN; W * H]), &Params::default())
         .unwrap();
     assert_eq!((r.status, r.costmap), (Status::Degenerate, None));
+}
+
+/// One frame through `run_remembering` with `memory` mode `mode`.
+fn remembering(
+    pipeline: &mut Pipeline,
+    memory: &ModelMemory,
+    mode: Memory,
+    seq: u64,
+    s: &Scene,
+) -> farsight_proto::FrameResult {
+    let params = Params {
+        memory: mode,
+        ..Params::default()
+    };
+    let mut f = frame(s.rgb.clone(), &s.disparity);
+    f.seq = seq;
+    run_remembering(pipeline, memory, &f, &params).unwrap()
+}
+
+/// Share of the truly-ground pixels below the horizon that the mask calls ground.
+fn ground_found(s: &Scene, mask: &[u8]) -> f64 {
+    let ground: Vec<usize> = (0..W * H).filter(|&i| s.truth[i] == GROUND).collect();
+    ground.iter().filter(|&&i| mask[i] == GROUND).count() as f64 / ground.len() as f64
+}
+
+#[test]
+fn a_degenerate_frame_is_answered_from_the_last_model_with_its_source_and_age() {
+    let (mut pipeline, memory) = (Pipeline::new(), ModelMemory::default());
+    let good = scene(&two_blocks());
+    let flat = scene(&[]);
+    let first = remembering(&mut pipeline, &memory, Memory::Last, 1, &good);
+    assert_eq!(first.status, Status::Ok);
+    assert_eq!(first.model_source, Some(ModelSource::Frame));
+    assert!(first.memory_models.is_empty());
+    assert_eq!(memory.usage().models, 1);
+    // Flat ground alone is one class: degenerate on its own, answered from memory.
+    for (seq, age) in [(2, 1), (3, 2)] {
+        let r = remembering(&mut pipeline, &memory, Memory::Last, seq, &flat);
+        assert_eq!(r.status, Status::Ok, "{:?}", r.degenerate);
+        assert_eq!(r.model_source, Some(ModelSource::Memory));
+        let why = r.degenerate.as_ref().map(|d| d.reason);
+        assert_eq!(why, Some(DegenerateReason::OneClass), "why it had no model");
+        assert_eq!(r.support_vectors, 0);
+        assert_eq!(r.own_weight, Some(0.0));
+        assert_eq!(
+            r.memory_models,
+            [MemoryModel {
+                age_frames: age,
+                support_vectors: first.support_vectors,
+                weight: 1.0,
+            }]
+        );
+        assert_eq!(r.decision_values.len(), 32 * 24);
+        let found = ground_found(&flat, &r.mask);
+        assert!(found > 0.9, "the last model finds {found} of the ground");
+    }
+    // Without memory the same frame stays degenerate, and nothing is kept.
+    let none = ModelMemory::default();
+    let r = remembering(&mut pipeline, &none, Memory::None, 4, &flat);
+    assert_eq!((r.status, r.model_source), (Status::Degenerate, None));
+    let r = remembering(&mut pipeline, &none, Memory::None, 5, &good);
+    assert_eq!(r.model_source, Some(ModelSource::Frame));
+    assert_eq!(none.usage().models, 0, "memory none keeps nothing");
+}
+
+#[test]
+fn an_ensemble_frame_votes_with_its_past_models() {
+    let (mut pipeline, memory) = (Pipeline::new(), ModelMemory::default());
+    let good = scene(&two_blocks());
+    for seq in 1..=3 {
+        remembering(&mut pipeline, &memory, Memory::Ensemble, seq, &good);
+    }
+    let r = remembering(&mut pipeline, &memory, Memory::Ensemble, 4, &good);
+    assert_eq!(r.status, Status::Ok);
+    assert_eq!(r.model_source, Some(ModelSource::FrameAndMemory));
+    let ages: Vec<u32> = r.memory_models.iter().map(|m| m.age_frames).collect();
+    assert_eq!(ages, [1, 2, 3], "the bank's models, newest first");
+    // The same scene: every model explains the near field alike and weighs alike.
+    let total = r.own_weight.unwrap() + r.memory_models.iter().map(|m| m.weight).sum::<f32>();
+    assert!((total - 1.0).abs() < 1e-5, "weights sum to 1: {total}");
+    assert!(
+        r.memory_models
+            .iter()
+            .all(|m| (m.weight - 0.25).abs() < 0.05)
+    );
+    // The vote of clamped decisions stays in [-1, 1] and finds the ground.
+    assert!(r.decision_values.iter().all(|d| (-1.0..=1.0).contains(d)));
+    assert!(ground_found(&good, &r.mask) > 0.9);
+    // A degenerate frame is classified by the bank alone.
+    let flat = scene(&[]);
+    let r = remembering(&mut pipeline, &memory, Memory::Ensemble, 5, &flat);
+    assert_eq!(
+        (r.status, r.model_source),
+        (Status::Ok, Some(ModelSource::Memory))
+    );
+    assert_eq!(r.memory_models.len(), 4);
+    assert!(ground_found(&flat, &r.mask) > 0.9);
 }

@@ -2,6 +2,9 @@
 //! (the LAGR-format fixture `frame001.mat`: 3072 patches), one thread, from decoded
 //! buffers (raw RGB and f32 disparity, so "decode" is a copy). Prints the median of
 //! `FARSIGHT_BENCH_RUNS` (default 31) runs per stage, for the linear and the RBF kernel.
+//! Then the cost of model memory: the RBF cycle with `memory = none` and with `ensemble`
+//! over a bank of 10 past models (trained on the fixture's next 10 frames), in
+//! alternating runs, and the bank's bytes.
 //!
 //! Run: `cargo bench -p farsight-tests --bench pipeline`.
 
@@ -9,7 +12,10 @@ use std::path::Path;
 
 use farsight_client::datasets::Dataset;
 use farsight_client::datasets::lagr::LagrDataset;
-use farsight_proto::{Camera, Kernel, Params};
+use std::time::Instant;
+
+use farsight_proto::{Camera, Kernel, Memory, Params};
+use farsight_server::memory::{ModelMemory, run_remembering};
 use farsight_server::pipeline::Pipeline;
 
 const LAGR: &str = concat!(
@@ -61,4 +67,48 @@ fn main() {
             println!("  {stage:<10} median_ms {ms:8.3}");
         }
     }
+    memory_cost(&mut dataset, &frame, runs);
+}
+
+/// `none` against `ensemble` with K = 10 on `frame`, alternating, wall-clock medians.
+fn memory_cost(dataset: &mut LagrDataset, frame: &farsight_proto::Frame, runs: usize) {
+    let ensemble = Params {
+        memory: Memory::Ensemble,
+        memory_k: 10,
+        ..Params::default()
+    };
+    let memory = ModelMemory::default();
+    let mut pipeline = Pipeline::new();
+    for index in 1..=10.min(dataset.len() - 1) {
+        let mut past = dataset.frame(index).expect("a fixture frame").frame;
+        past.vehicle = frame.vehicle.clone();
+        run_remembering(&mut pipeline, &memory, &past, &ensemble).expect("frame runs");
+    }
+    let bank = memory.recall(&frame.vehicle, Instant::now());
+    let usage = memory.usage();
+    let none = Params::default();
+    let (mut plain, mut voted) = (Vec::new(), Vec::new());
+    let mut voters = 0;
+    for _ in 0..runs {
+        let t = Instant::now();
+        pipeline.run(frame, &none).expect("frame runs");
+        plain.push(t.elapsed().as_secs_f64() * 1e3);
+        let t = Instant::now();
+        let (r, _) = pipeline
+            .run_with_memory(frame, &ensemble, &bank)
+            .expect("frame runs");
+        voted.push(t.elapsed().as_secs_f64() * 1e3);
+        voters = r.memory_models.len();
+    }
+    let (plain, voted) = (median(plain), median(voted));
+    println!(
+        "model memory: bank of {} models, {} bytes ({:.0} KiB a model); {voters} past models voted",
+        usage.models,
+        usage.bytes,
+        usage.bytes as f64 / usage.models.max(1) as f64 / 1024.0
+    );
+    println!(
+        "  memory=none     median_ms {plain:8.3}\n  memory=ensemble median_ms {voted:8.3}   (+{:.3} ms)",
+        voted - plain
+    );
 }

@@ -229,34 +229,41 @@ pub async fn zenoh_router(endpoint: &str) -> zenoh::Session {
 /// tests that must not depend on pipeline speed.
 pub fn fake_processor(delay: Duration) -> ProcessorFactory {
     std::sync::Arc::new(move || -> farsight_server::service::workers::Processor {
-        Box::new(move |frame: &Frame, _: &farsight_proto::Params| {
-            std::thread::sleep(delay);
-            if frame.seq == 666 {
-                panic!("injected panic on frame 666");
-            }
-            Ok(FrameResult {
-                vehicle: frame.vehicle.clone(),
-                seq: frame.seq,
-                status: farsight_proto::Status::Ok,
-                degenerate: None,
-                width: 1,
-                height: 1,
-                patch_size: 10,
-                patches_x: 1,
-                patches_y: 1,
-                mask: vec![farsight_proto::GROUND],
-                decision_values: vec![-1.0],
-                support_vectors: 0,
-                feature_names: Vec::new(),
-                feature_weights: Vec::new(),
-                ground_plane: None,
-                frame_plane: None,
-                label_counts: Default::default(),
-                timings_ms: Timings::default(),
-                skipped_frames: 0,
-                costmap: None,
-            })
-        })
+        Box::new(
+            move |frame: &Frame,
+                  _: &farsight_proto::Params,
+                  _: &farsight_server::memory::ModelMemory| {
+                std::thread::sleep(delay);
+                if frame.seq == 666 {
+                    panic!("injected panic on frame 666");
+                }
+                Ok(FrameResult {
+                    vehicle: frame.vehicle.clone(),
+                    seq: frame.seq,
+                    status: farsight_proto::Status::Ok,
+                    degenerate: None,
+                    width: 1,
+                    height: 1,
+                    patch_size: 10,
+                    patches_x: 1,
+                    patches_y: 1,
+                    mask: vec![farsight_proto::GROUND],
+                    decision_values: vec![-1.0],
+                    support_vectors: 0,
+                    feature_names: Vec::new(),
+                    feature_weights: Vec::new(),
+                    ground_plane: None,
+                    frame_plane: None,
+                    label_counts: Default::default(),
+                    timings_ms: Timings::default(),
+                    skipped_frames: 0,
+                    costmap: None,
+                    model_source: None,
+                    memory_models: Vec::new(),
+                    own_weight: None,
+                })
+            },
+        )
     })
 }
 

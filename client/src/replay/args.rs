@@ -53,7 +53,8 @@ pub struct ReplayArgs {
     /// Feature weighting: none or saliency (eq. 4-5). Default: the parameter's.
     #[arg(long)]
     pub weighting: Option<Weighting>,
-    /// Run the paper's rows on every frame: basic, confidence, confidence + saliency.
+    /// Run the paper's rows on every frame: basic, confidence, confidence + saliency;
+    /// then confidence + saliency with model memory `last` and `ensemble`.
     #[arg(long, conflicts_with_all = ["labeling", "weighting"])]
     pub ablation: bool,
     /// At most N frames per dataset (synthetic datasets are generated with N frames,
@@ -224,10 +225,12 @@ impl ReplayArgs {
         let rows = if self.ablation {
             Row::ablation()
         } else {
-            vec![Row::new(params.labeling, params.weighting)]
+            vec![Row::new(params.labeling, params.weighting).with_memory(params.memory)]
         };
-        // The rows always decide labeling and weighting; `--set` keys beat a dataset's own.
-        let mut explicit_keys: Vec<String> = vec!["labeling".into(), "weighting".into()];
+        // The rows always decide labeling, weighting and memory; `--set` keys beat a
+        // dataset's own.
+        let mut explicit_keys: Vec<String> =
+            vec!["labeling".into(), "weighting".into(), "memory".into()];
         explicit_keys.extend(
             self.set
                 .iter()
@@ -315,7 +318,13 @@ mod tests {
                 .iter()
                 .map(|r| r.name.as_str())
                 .collect::<Vec<_>>(),
-            ["basic", "confidence", "confidence+saliency"]
+            [
+                "basic",
+                "confidence",
+                "confidence+saliency",
+                "confidence+saliency+last",
+                "confidence+saliency+ensemble"
+            ]
         );
         assert_eq!(config.params.eps_px, 2.0);
         assert_eq!(config.max_frames, Some(3));

@@ -37,7 +37,8 @@ use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Instant;
 
 use farsight_proto::{
-    Frame, FrameImages, FrameResult, Labeling, Params, Status, Weighting, pixels,
+    Frame, FrameImages, FrameResult, Labeling, Memory, ModelSource, Params, Status, Weighting,
+    pixels,
 };
 use serde::Serialize;
 
@@ -53,16 +54,19 @@ pub use remote::{LatencyReport, RemoteProcessor};
 /// One configuration of the learning cycle compared in the report.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
 pub struct Row {
-    /// Row name: `basic`, `confidence`, `confidence+saliency` or `basic+saliency`.
+    /// Row name: `basic`, `confidence`, `confidence+saliency` or `basic+saliency`, with
+    /// `+last` or `+ensemble` when the row uses model memory.
     pub name: String,
     /// Auto-labelling method.
     pub labeling: Labeling,
     /// Feature weighting.
     pub weighting: Weighting,
+    /// Model memory.
+    pub memory: Memory,
 }
 
 impl Row {
-    /// The row of a labeling and weighting, named after them.
+    /// The row of a labeling and weighting without model memory, named after them.
     pub fn new(labeling: Labeling, weighting: Weighting) -> Row {
         let name = match weighting {
             Weighting::None => labeling.to_string(),
@@ -72,15 +76,29 @@ impl Row {
             name,
             labeling,
             weighting,
+            memory: Memory::None,
         }
     }
 
-    /// The paper's ablation: basic, confidence, confidence + saliency (Tables I and II).
+    /// The row with model memory `memory` (its name gains `+last` or `+ensemble`).
+    pub fn with_memory(mut self, memory: Memory) -> Row {
+        if memory != Memory::None {
+            self.name = format!("{}+{memory}", self.name);
+        }
+        self.memory = memory;
+        self
+    }
+
+    /// The paper's ablation: basic, confidence, confidence + saliency (Tables I and II),
+    /// then the last with model memory, `last` and `ensemble` (ours).
     pub fn ablation() -> Vec<Row> {
+        let full = Row::new(Labeling::Confidence, Weighting::Saliency);
         vec![
             Row::new(Labeling::Basic, Weighting::None),
             Row::new(Labeling::Confidence, Weighting::None),
-            Row::new(Labeling::Confidence, Weighting::Saliency),
+            full.clone(),
+            full.clone().with_memory(Memory::Last),
+            full.with_memory(Memory::Ensemble),
         ]
     }
 }
@@ -169,8 +187,14 @@ pub struct FrameRecord {
     pub row: String,
     /// How processing ended.
     pub outcome: Outcome,
-    /// Support vectors of the frame's SVM (0 unless `ok`).
+    /// Support vectors of the models that classified the frame: its own SVM's and,
+    /// with model memory, those of the past models that voted (0 when nothing did).
     pub support_vectors: u32,
+    /// Which models classified the frame, when any did.
+    pub model_source: Option<ModelSource>,
+    /// Class flips against the previous frame of the same row, where both have hand
+    /// labels and these agree (see [`metrics::class_flips`]).
+    pub flips: Option<metrics::Flips>,
     /// The service's own time for the whole cycle, milliseconds.
     pub server_ms: f64,
     /// Wall-clock time of the call (including transport for remote processors), ms.
@@ -314,6 +338,18 @@ fn grid_score(
     Some(metrics::score_grid(&truth, grid))
 }
 
+/// The frame a row sends: the frame itself, or, for a row with model memory among
+/// several rows, a copy under the vehicle name `<vehicle>~<row>`: past models are kept per
+/// vehicle, and each row must remember its own.
+fn row_frame(frame: &Arc<Frame>, row: &Row, rows: usize) -> Arc<Frame> {
+    if row.memory == Memory::None || rows == 1 {
+        return Arc::clone(frame);
+    }
+    let mut copy = Frame::clone(frame);
+    copy.vehicle = format!("{}~{}", frame.vehicle, row.name);
+    Arc::new(copy)
+}
+
 /// One frame and row handed to a lane.
 struct Job {
     index: usize,
@@ -425,6 +461,8 @@ struct Replay<'a> {
     sampled: Vec<usize>,
     records: Vec<FrameRecord>,
     overlays: Vec<OverlayRef>,
+    /// Per row, the previous frame's hand labels and mask (for the class flips).
+    previous: Vec<Option<(Vec<u8>, Vec<u8>)>>,
 }
 
 impl<'a> Replay<'a> {
@@ -440,6 +478,7 @@ impl<'a> Replay<'a> {
             sampled: Vec::new(),
             records: Vec::new(),
             overlays: Vec::new(),
+            previous: vec![None; config.rows.len()],
         }
     }
 
@@ -483,10 +522,11 @@ impl<'a> Replay<'a> {
                 let mut params = config.params.clone();
                 params.labeling = row.labeling;
                 params.weighting = row.weighting;
+                params.memory = row.memory;
                 let job = Job {
                     index,
                     row: row_index,
-                    frame: Arc::clone(&frame.frame),
+                    frame: row_frame(&frame.frame, row, config.rows.len()),
                     params,
                 };
                 jobs.send(job).map_err(|_| self.lanes_gone(&frame.name))?;
@@ -580,7 +620,7 @@ impl<'a> Replay<'a> {
         let sampled = self.sampled.contains(&pending.index);
         let mut masks: Vec<(String, Vec<u8>)> = Vec::new();
         let mut grids: Vec<(String, farsight_proto::Costmap)> = Vec::new();
-        for (row, done) in self.config.rows.iter().zip(pending.done) {
+        for (row_index, (row, done)) in self.config.rows.iter().zip(pending.done).enumerate() {
             let done = done.expect("every row answered");
             let mut record = FrameRecord {
                 dataset: self.name.clone(),
@@ -589,6 +629,8 @@ impl<'a> Replay<'a> {
                 row: row.name.clone(),
                 outcome: Outcome::Ok,
                 support_vectors: 0,
+                model_source: None,
+                flips: None,
                 server_ms: 0.0,
                 wall_ms: done.wall_ms,
                 score: None,
@@ -598,7 +640,13 @@ impl<'a> Replay<'a> {
             match done.result {
                 Ok(result) => {
                     record.outcome = outcome_of(&result);
-                    record.support_vectors = result.support_vectors;
+                    record.support_vectors = result.support_vectors
+                        + result
+                            .memory_models
+                            .iter()
+                            .map(|m| m.support_vectors)
+                            .sum::<u32>();
+                    record.model_source = result.model_source;
                     record.server_ms = result.timings_ms.total;
                     if let Some(labels) = &pending.labels {
                         if labels.len() != result.mask.len() {
@@ -622,6 +670,11 @@ impl<'a> Replay<'a> {
                             labels,
                             &result,
                         );
+                        let previous = &mut self.previous[row_index];
+                        record.flips = previous.as_ref().and_then(|(labels_before, before)| {
+                            metrics::class_flips(labels_before, before, labels, &result.mask)
+                        });
+                        *previous = Some((labels.clone(), result.mask.clone()));
                     }
                     if sampled {
                         grids.extend(result.costmap.map(|grid| (row.name.clone(), grid)));

@@ -30,18 +30,21 @@ pub trait FrameProcessor: Send {
     fn fork(&self) -> Result<Box<dyn FrameProcessor>, ProcessError>;
 }
 
-/// The farsight pipeline run in-process, with its scratch buffers kept across frames.
+/// The farsight pipeline run in-process, with its scratch buffers kept across frames and
+/// a model memory of its own (as the service's: per vehicle, default limits).
 #[cfg(feature = "embedded")]
 pub struct EmbeddedProcessor {
     pipeline: farsight_server::pipeline::Pipeline,
+    memory: std::sync::Arc<farsight_server::memory::ModelMemory>,
 }
 
 #[cfg(feature = "embedded")]
 impl EmbeddedProcessor {
-    /// A processor with a fresh pipeline.
+    /// A processor with a fresh pipeline and an empty model memory.
     pub fn new() -> Self {
         EmbeddedProcessor {
             pipeline: farsight_server::pipeline::Pipeline::new(),
+            memory: std::sync::Arc::default(),
         }
     }
 }
@@ -60,14 +63,20 @@ impl FrameProcessor for EmbeddedProcessor {
     }
 
     fn process(&mut self, frame: &Frame, params: &Params) -> Result<FrameResult, ProcessError> {
-        self.pipeline.run(frame, params).map_err(|e| ProcessError {
-            processor: self.describe(),
-            source: Box::new(e),
-        })
+        farsight_server::memory::run_remembering(&mut self.pipeline, &self.memory, frame, params)
+            .map_err(|e| ProcessError {
+                processor: self.describe(),
+                source: Box::new(e),
+            })
     }
 
-    /// A fresh pipeline: lanes share nothing.
+    /// A fresh pipeline sharing the model memory, as the service's workers do (with
+    /// several lanes, past models of a vehicle enter the memory in the order its frames
+    /// finish, which can differ from run to run).
     fn fork(&self) -> Result<Box<dyn FrameProcessor>, ProcessError> {
-        Ok(Box::new(EmbeddedProcessor::new()))
+        Ok(Box::new(EmbeddedProcessor {
+            pipeline: farsight_server::pipeline::Pipeline::new(),
+            memory: std::sync::Arc::clone(&self.memory),
+        }))
     }
 }

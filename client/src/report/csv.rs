@@ -4,7 +4,10 @@
 //! wall_ms, far_field_source`, then for the region `all` and the region `far` the counts
 //! `tp, fn, tn, fp, labelled, decided` and the frame's `g_mean` (empty when undefined or
 //! when the frame has no hand labels), and the same for the cost grid's cells in the
-//! ground frame (`grid_*`, empty when the grid was not scored).
+//! ground frame (`grid_*`, empty when the grid was not scored), then `model_source`
+//! (`frame`, `memory`, `frame+memory`, empty when nothing classified the frame) and the
+//! class flips against the row's previous frame, `flips_compared, flips_flipped` (empty
+//! without hand labels on both).
 
 use std::fmt::Write;
 
@@ -15,7 +18,7 @@ use crate::replay::FrameRecord;
 pub const HEADER: &str = "dataset,frame,index,row,status,detail,support_vectors,server_ms,wall_ms,\
 far_field_source,tp,fn,tn,fp,labelled,decided,g_mean,far_tp,far_fn,far_tn,far_fp,\
 far_labelled,far_decided,far_g_mean,grid_tp,grid_fn,grid_tn,grid_fp,grid_labelled,grid_decided,\
-grid_g_mean";
+grid_g_mean,model_source,flips_compared,flips_flipped";
 
 /// Quotes a field when it holds a comma, quote or line break (RFC 4180).
 pub fn field(text: &str) -> String {
@@ -67,6 +70,20 @@ pub fn render(records: &[FrameRecord]) -> String {
         region(&mut out, r.score.as_ref().map(|s| &s.all));
         region(&mut out, r.score.as_ref().map(|s| &s.far));
         region(&mut out, r.grid_score.as_ref());
+        let source = r.model_source.map_or(String::new(), |s| {
+            serde_json::to_value(s)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_owned))
+                .unwrap_or_default()
+        });
+        match &r.flips {
+            Some(f) => {
+                let _ = write!(out, ",{source},{},{}", f.compared, f.flipped);
+            }
+            None => {
+                let _ = write!(out, ",{source},,");
+            }
+        }
         out.push('\n');
     }
     out
@@ -94,6 +111,8 @@ mod tests {
             row: "basic".into(),
             outcome: Outcome::Error("no, really".into()),
             support_vectors: 0,
+            model_source: None,
+            flips: None,
             server_ms: 0.0,
             wall_ms: 1.0,
             score,

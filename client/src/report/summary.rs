@@ -5,7 +5,7 @@
 //! is defined, is given too (`mean_frame_g_mean_*`). Support vectors and times are means
 //! over the frames that returned a result (`ok` or `degenerate`).
 
-use farsight_proto::{Labeling, Params, Weighting};
+use farsight_proto::{Labeling, ModelSource, Params, Weighting};
 use serde::Serialize;
 
 use super::overlay::OverlayRef;
@@ -69,6 +69,14 @@ pub struct RowSummary {
     pub degenerate: usize,
     /// Frames the processor failed on.
     pub errors: usize,
+    /// Of the `ok` frames, those classified by past models alone (model memory).
+    pub from_memory: usize,
+    /// Frames with a mask: `ok` over all frames of the row.
+    pub frame_coverage: Option<f64>,
+    /// Class flips between consecutive frames where the hand labels agree, pooled.
+    pub flips: crate::metrics::Flips,
+    /// The share of those pixels that flipped.
+    pub flip_rate: Option<f64>,
     /// Frames with hand labels scored.
     pub scored: usize,
     /// Confusion counts pooled over the scored frames.
@@ -154,13 +162,26 @@ pub fn summarize(processor: &str, params: &Params, rows: &[Row], runs: &[Dataset
                         grid_score.merge(s);
                     }
                     let paper = column.and_then(|c| paper_row(&row.name).map(|p| p[c]));
+                    let mut flips = crate::metrics::Flips::default();
+                    for f in records.iter().filter_map(|r| r.flips.as_ref()) {
+                        flips.merge(f);
+                    }
+                    let ok = count(|o| matches!(o, Outcome::Ok));
                     RowSummary {
                         row: row.name.clone(),
                         labeling: row.labeling,
                         weighting: row.weighting,
-                        ok: count(|o| matches!(o, Outcome::Ok)),
+                        ok,
                         degenerate: count(|o| matches!(o, Outcome::Degenerate(_))),
                         errors: count(|o| matches!(o, Outcome::Error(_))),
+                        from_memory: records
+                            .iter()
+                            .filter(|r| r.model_source == Some(ModelSource::Memory))
+                            .count(),
+                        frame_coverage: (!records.is_empty())
+                            .then(|| ok as f64 / records.len() as f64),
+                        flip_rate: flips.rate(),
+                        flips,
                         scored: scores.len(),
                         g_mean_all: score.all.gmeans(),
                         g_mean_far: score.far.gmeans(),

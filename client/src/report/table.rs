@@ -60,6 +60,25 @@ pub fn table_specs(summary: &Summary) -> Vec<TableSpec<'_>> {
             ],
         });
     }
+    let memory_rows = ["confidence+saliency+last", "confidence+saliency+ensemble"];
+    if has("confidence+saliency") && memory_rows.iter().any(|r| has(r)) {
+        let mut rows = vec![TableRow {
+            caption: "per frame (the paper)",
+            row: "confidence+saliency",
+        }];
+        for (caption, row) in [
+            ("degenerate frames use the last model", memory_rows[0]),
+            ("ensemble of past models", memory_rows[1]),
+        ] {
+            if has(row) {
+                rows.push(TableRow { caption, row });
+            }
+        }
+        specs.push(TableSpec {
+            title: "Model memory (ours; not in the paper)".into(),
+            rows,
+        });
+    }
     if specs.is_empty() {
         specs.push(TableSpec {
             title: "Results".into(),
@@ -128,6 +147,14 @@ pub fn block_lines(summary: &Summary, row: &str) -> Vec<(&'static str, Vec<Strin
         (
             "frames ok/degenerate/error",
             cells(&|r| format!("{}/{}/{}", r.ok, r.degenerate, r.errors)),
+        ),
+        (
+            "frames with a mask (from memory)",
+            cells(&|r| format!("{} ({})", percent(r.frame_coverage), r.from_memory)),
+        ),
+        (
+            "class flips, frame to frame",
+            cells(&|r| percent(r.flip_rate)),
         ),
     ]
 }

@@ -124,6 +124,12 @@ def frame_result(cells_as_bytes):
         },
         "skipped_frames": 3,
         "costmap": grid,
+        "model_source": "frame+memory",
+        "memory_models": [
+            {"age_frames": 1, "support_vectors": 12, "weight": 0.25},
+            {"age_frames": 4, "support_vectors": 30, "weight": 0.125},
+        ],
+        "own_weight": 0.625,
     }
 
 
@@ -135,7 +141,8 @@ def degenerate_result():
         decision_values=[],
         support_vectors=0,
     )
-    del result["costmap"]
+    for key in ("costmap", "model_source", "memory_models", "own_weight"):
+        del result[key]
     return result
 
 

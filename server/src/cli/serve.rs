@@ -63,6 +63,16 @@ pub struct ServeArgs {
     /// vehicle name, e.g. `ugv-north-*` [default: every vehicle].
     #[arg(long, env = "FARSIGHT_ZENOH_VEHICLES", value_name = "KEYEXPR")]
     pub zenoh_vehicles: Option<String>,
+    /// Most bytes of past models one vehicle keeps (parameter `memory`) [default:
+    /// 16777216].
+    #[arg(long, env = "FARSIGHT_MEMORY_VEHICLE_BYTES", value_name = "BYTES")]
+    pub memory_vehicle_bytes: Option<usize>,
+    /// Most bytes of past models all vehicles keep [default: 536870912].
+    #[arg(long, env = "FARSIGHT_MEMORY_TOTAL_BYTES", value_name = "BYTES")]
+    pub memory_total_bytes: Option<usize>,
+    /// Seconds a past model, or a quiet vehicle's bank, is kept [default: 300].
+    #[arg(long, env = "FARSIGHT_MEMORY_TTL_S", value_name = "S")]
+    pub memory_ttl_s: Option<u64>,
     /// Pipeline parameters.
     #[command(flatten)]
     pub params: ParamArgs,
@@ -97,6 +107,9 @@ impl ServeArgs {
             zenoh_set: non_empty(&self.zenoh.overrides),
             client_overrides: self.client_overrides.clone(),
             zenoh_vehicles: self.zenoh_vehicles.clone(),
+            memory_vehicle_bytes: self.memory_vehicle_bytes,
+            memory_total_bytes: self.memory_total_bytes,
+            memory_ttl_s: self.memory_ttl_s,
             params: None,
         };
         let mut layer = flags.over(file);

@@ -22,8 +22,7 @@
 //!
 //! Corner disparities are clamped to at least that of the grid's farthest corner (times
 //! 1.25), so a patch reaching the horizon fills the ground out to the end of the grid and
-//! no further. The quadrilateral is sampled at half-cell steps (bilinearly between its
-//! corners).
+//! no further. Every cell the quadrilateral touches is marked (`fill_quad`).
 //!
 //! **A patch's cost** grows with the SVM's confidence: [`cost_of`] its decision value.
 //!
@@ -122,15 +121,9 @@ pub fn build_costmap(
     let min_disparity =
         input.camera.focal_px * input.camera.baseline_m / (1.25 * spec.farthest_m());
     let origin_y = spec.origin_y_m();
-    let step = spec.resolution_m / 2.0;
-    let mut mark = |[x, y, _]: [f64; 3], cost: i8| {
-        let col = (x / spec.resolution_m).floor();
-        let row = ((y - origin_y) / spec.resolution_m).floor();
-        if col >= 0.0 && row >= 0.0 && (col as usize) < spec.cols && (row as usize) < spec.rows {
-            let cell = &mut cells[row as usize * spec.cols + col as usize];
-            *cell = (*cell).max(cost);
-        }
-    };
+    // A ground point in cell coordinates (module doc of `fill_quad`).
+    let to_cells =
+        |[x, y, _]: [f64; 3]| [x / spec.resolution_m, (y - origin_y) / spec.resolution_m];
     for py in 0..grid.patches_y {
         for px in 0..grid.patches_x {
             let index = py * grid.patches_x + px;
@@ -169,8 +162,13 @@ pub fn build_costmap(
                     corners
                 }
             };
-            let corners = corners.map(|(u, v, d)| frame.pixel_point(u, v, d.max(min_disparity)));
-            fill_quad(corners, step, cost_of(input.decisions[index]), &mut mark);
+            let corners =
+                corners.map(|(u, v, d)| to_cells(frame.pixel_point(u, v, d.max(min_disparity))));
+            let cost = cost_of(input.decisions[index]);
+            fill_quad(corners, spec.cols, spec.rows, |row, col| {
+                let cell = &mut cells[row * spec.cols + col];
+                *cell = (*cell).max(cost);
+            });
         }
     }
     true
@@ -286,32 +284,62 @@ fn measured_corners(
         .then_some(corners)
 }
 
-/// Most samples along one side of a patch's quadrilateral.
-const MAX_SAMPLES_PER_SIDE: usize = 256;
-
-/// Samples the quadrilateral `[top-left, top-right, bottom-left, bottom-right]` at
-/// steps of at most `step` metres and marks every sample with `cost`.
-fn fill_quad(corners: [[f64; 3]; 4], step: f64, cost: i8, mark: &mut impl FnMut([f64; 3], i8)) {
+/// Marks every cell that the quadrilateral `[top-left, top-right, bottom-left,
+/// bottom-right]` (cell coordinates: cell `(col, row)` spans `[col, col + 1) x [row,
+/// row + 1)`) touches, clipped to `cols x rows`, by scanlines: for each row of cells, the
+/// x extent of the quadrilateral's edges within that row's strip. Exact for the convex
+/// quadrilaterals a patch maps to (a degenerate one, a line, included); a non-convex one
+/// gets its convex hull, the cautious side. Work grows with the cells touched, not with
+/// the patch's size on the ground, so a patch reaching the horizon costs what its part
+/// inside the grid covers.
+///
+/// Written by hand: no crate rasterises into a caller's grid with this rule.
+fn fill_quad(corners: [[f64; 2]; 4], cols: usize, rows: usize, mut mark: impl FnMut(usize, usize)) {
+    if corners.iter().flatten().any(|c| !c.is_finite()) {
+        return;
+    }
     let [tl, tr, bl, br] = corners;
-    let dist = |a: [f64; 3], b: [f64; 3]| (a[0] - b[0]).hypot(a[1] - b[1]);
-    let samples = |len: f64| ((len / step).ceil() as usize + 1).clamp(1, MAX_SAMPLES_PER_SIDE);
-    let across = samples(dist(tl, tr).max(dist(bl, br)));
-    let along = samples(dist(tl, bl).max(dist(tr, br)));
-    let lerp = |a: [f64; 3], b: [f64; 3], t: f64| {
-        [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t, 0.0]
-    };
-    let fraction = |i: usize, n: usize| {
-        if n == 1 {
-            0.5
-        } else {
-            i as f64 / (n - 1) as f64
+    let ring = [tl, tr, br, bl];
+    let (y_lo, y_hi) = ring
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+            (lo.min(p[1]), hi.max(p[1]))
+        });
+    if y_hi < 0.0 || y_lo >= rows as f64 {
+        return;
+    }
+    let first_row = y_lo.max(0.0).floor() as usize;
+    let last_row = (y_hi.floor() as usize).min(rows - 1);
+    for row in first_row..=last_row {
+        let (strip_lo, strip_hi) = (row as f64, row as f64 + 1.0);
+        let (mut x_lo, mut x_hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        let mut take = |x: f64| (x_lo, x_hi) = (x_lo.min(x), x_hi.max(x));
+        for k in 0..4 {
+            let (p, q) = (ring[k], ring[(k + 1) % 4]);
+            if p[1] == q[1] {
+                if (strip_lo..=strip_hi).contains(&p[1]) {
+                    take(p[0]);
+                    take(q[0]);
+                }
+                continue;
+            }
+            // The edge's parameter range inside the strip.
+            let (t0, t1) = (
+                (strip_lo - p[1]) / (q[1] - p[1]),
+                (strip_hi - p[1]) / (q[1] - p[1]),
+            );
+            let (t_lo, t_hi) = (t0.min(t1).max(0.0), t0.max(t1).min(1.0));
+            if t_lo <= t_hi {
+                take(p[0] + (q[0] - p[0]) * t_lo);
+                take(p[0] + (q[0] - p[0]) * t_hi);
+            }
         }
-    };
-    for j in 0..along {
-        let t = fraction(j, along);
-        let (left, right) = (lerp(tl, bl, t), lerp(tr, br, t));
-        for i in 0..across {
-            mark(lerp(left, right, fraction(i, across)), cost);
+        if x_hi < 0.0 || x_lo >= cols as f64 || x_lo > x_hi {
+            continue;
+        }
+        let last_col = (x_hi.floor() as usize).min(cols - 1);
+        for col in x_lo.max(0.0).floor() as usize..=last_col {
+            mark(row, col);
         }
     }
 }
@@ -560,6 +588,85 @@ mod tests {
         for x in [12.0, 20.0, 35.0, 39.9] {
             let (col, row) = map.cell_of(x, 5.0).unwrap();
             assert_eq!(map.get(col, row), cost_of(-1.0), "x = {x}");
+        }
+    }
+
+    fn filled(corners: [[f64; 2]; 4], cols: usize, rows: usize) -> Vec<(usize, usize)> {
+        let mut marked = Vec::new();
+        fill_quad(corners, cols, rows, |row, col| marked.push((col, row)));
+        marked
+    }
+
+    #[test]
+    fn a_quad_marks_the_cells_it_touches_and_no_others() {
+        // An axis-aligned rectangle inside row 2, across columns 1 to 3.
+        let rect = [[1.5, 2.2], [3.5, 2.2], [1.5, 2.8], [3.5, 2.8]];
+        assert_eq!(filled(rect, 10, 10), [(1, 2), (2, 2), (3, 2)]);
+        // A line (an obstacle's quadrilateral) from (0.5, 0.5) to (2.5, 2.5): the
+        // diagonal cells, and through the corners it passes exactly, the cells whose
+        // lower edges hold them (cell (1, 0) holds (1, 1) as its top-left corner).
+        let line = [[0.5, 0.5], [2.5, 2.5], [0.5, 0.5], [2.5, 2.5]];
+        let mut cells = filled(line, 10, 10);
+        cells.sort();
+        assert_eq!(cells, [(0, 0), (1, 0), (1, 1), (2, 1), (2, 2)]);
+        // Clipped to the grid; wholly outside marks nothing.
+        assert_eq!(
+            filled([[-5.0, -1.0], [0.5, -1.0], [-5.0, 0.5], [0.5, 0.5]], 3, 3),
+            [(0, 0)]
+        );
+        assert!(filled([[4.0, 0.0], [9.0, 0.0], [4.0, 2.0], [9.0, 2.0]], 3, 3).is_empty());
+        // A patch reaching far beyond the grid costs only the cells inside it.
+        let huge = [[0.0, 0.0], [1e6, 0.0], [0.0, 1e6], [1e6, 1e6]];
+        assert_eq!(filled(huge, 4, 3).len(), 12);
+        assert!(filled([[f64::NAN, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]], 3, 3).is_empty());
+    }
+
+    /// The reference: dense point sampling of the quadrilateral (bilinear between its
+    /// corners, 1/16 cell apart) finds only cells `fill_quad` marks, and every marked cell
+    /// lies within a cell of a sample.
+    #[test]
+    fn a_quad_covers_every_densely_sampled_point() {
+        use rand::{Rng as _, SeedableRng as _};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        for _ in 0..150 {
+            let centre = [rng.random_range(-2.0..22.0), rng.random_range(-2.0..22.0)];
+            let (along, across) = (rng.random_range(0.0..8.0), rng.random_range(0.0..3.0));
+            let angle: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+            let (s, c) = angle.sin_cos();
+            // A trapezoid, like a patch seen in perspective (wider near than far).
+            let corner = |a: f64, b: f64| [centre[0] + a * c - b * s, centre[1] + a * s + b * c];
+            let quad = [
+                corner(along, -across * 0.6),
+                corner(along, across * 0.6),
+                corner(-along, -across),
+                corner(-along, across),
+            ];
+            let marked: std::collections::HashSet<_> = filled(quad, 20, 20).into_iter().collect();
+            let mut sampled = std::collections::HashSet::new();
+            let n = 16 * 20;
+            for j in 0..=n {
+                for i in 0..=n {
+                    let (t, w) = (j as f64 / n as f64, i as f64 / n as f64);
+                    let lerp = |a: [f64; 2], b: [f64; 2], t: f64| {
+                        [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t]
+                    };
+                    let p = lerp(lerp(quad[0], quad[2], t), lerp(quad[1], quad[3], t), w);
+                    if (0.0..20.0).contains(&p[0]) && (0.0..20.0).contains(&p[1]) {
+                        let cell = (p[0].floor() as usize, p[1].floor() as usize);
+                        assert!(marked.contains(&cell), "{quad:?}: {p:?} not marked");
+                        sampled.insert(cell);
+                    }
+                }
+            }
+            for &(col, row) in &marked {
+                let near = |dc: i64, dr: i64| {
+                    sampled.contains(&((col as i64 + dc) as usize, (row as i64 + dr) as usize))
+                };
+                assert!(
+                    (-1..=1).any(|dc| (-1..=1).any(|dr| near(dc, dr))),
+                    "{quad:?}: ({col}, {row}) marked far from every sample"
+                );
+            }
         }
     }
 

@@ -14,6 +14,10 @@
 //! 9. place every classified patch on the ground: the bird's-eye cost grid in the
 //!    vehicle's ground frame ([`costmap`]), when the frame has a ground plane.
 //!
+//! With model memory (parameter `memory`, off by default) the vehicle's past models,
+//! handed in by the caller, vote in stage 7 or stand in for a model the frame could not
+//! train ([`memory`], [`Pipeline::run_with_memory`]).
+//!
 //! The stages are pure functions over plain buffers; only this module reads the clock,
 //! to time them. A frame for which no model can be trained is not an error: it comes
 //! back with status `degenerate`, the reason, and an all-unknown mask.
@@ -24,6 +28,7 @@ pub mod costmap;
 pub mod features;
 pub mod ground;
 pub mod labels;
+pub mod memory;
 pub mod patches;
 pub mod saliency;
 pub mod svm;
@@ -33,8 +38,8 @@ use std::time::Instant;
 use farsight_proto::pixels::{self, PixelError};
 use farsight_proto::{
     Camera, Degenerate, DegenerateReason, FEATURE_COUNT, FEATURE_NAMES, Frame, FrameImages,
-    FrameResult, GroundPlane, Kernel, LabelCounts, Labeling, ParamError, Params, Status, Timings,
-    UNKNOWN, Weighting,
+    FrameResult, GroundPlane, Kernel, LabelCounts, Labeling, Memory, MemoryModel, ModelSource,
+    ParamError, Params, Status, Timings, UNKNOWN, Weighting,
 };
 
 pub use buffers::{PatchGrid, Rgb8};
@@ -110,6 +115,12 @@ pub struct Pipeline {
     decisions: Vec<f32>,
     codes: Vec<u8>,
     costmap: costmap::CostmapScratch,
+    /// The frame's unscaled features, kept for past models (model memory only).
+    raw_features: Vec<f32>,
+    /// Rows scaled for one past model.
+    recalled_rows: Vec<f32>,
+    /// Decision values of the voting past models, one frame's worth each.
+    recalled_decisions: Vec<Vec<f32>>,
 }
 
 impl Default for Pipeline {
@@ -123,12 +134,24 @@ const FRAME_PLANE_STRIDE: usize = 2;
 
 /// What the learning stages produced.
 struct Learned {
+    /// The own model's support vectors, or why the frame has no model of its own.
     status: Result<u32, Degenerate>,
+    /// The own model, for the caller's memory (model memory only).
+    model: Option<memory::StoredModel>,
+    /// How past models took part, when they did.
+    recall: Option<Recall>,
     plane: Option<GroundPlane>,
     /// The frame-wide refit that fixes the ground frame ([`FrameResult::frame_plane`]).
     frame_plane: Option<GroundPlane>,
     counts: LabelCounts,
     weights: Vec<f32>,
+}
+
+/// How past models took part in classifying a frame.
+struct Recall {
+    source: ModelSource,
+    models: Vec<MemoryModel>,
+    own_weight: f32,
 }
 
 fn degenerate(reason: DegenerateReason, message: String) -> Result<u32, Degenerate> {
@@ -165,12 +188,28 @@ impl Pipeline {
             decisions: Vec::new(),
             codes: Vec::new(),
             costmap: costmap::CostmapScratch::default(),
+            raw_features: Vec::new(),
+            recalled_rows: Vec::new(),
+            recalled_decisions: Vec::new(),
         }
     }
 
     /// Runs one full learning cycle on `frame` with `params` (the frame's own overrides
-    /// applied on top).
+    /// applied on top), without model memory.
     pub fn run(&mut self, frame: &Frame, params: &Params) -> Result<FrameResult, FrameError> {
+        self.run_with_memory(frame, params, &[])
+            .map(|(result, _)| result)
+    }
+
+    /// [`Pipeline::run`] with the vehicle's past models, newest first (used as parameter
+    /// `memory` says; [`memory`]). Returns the result and, when `memory` is on and the
+    /// frame trained a model of its own, that model for the caller to keep.
+    pub fn run_with_memory(
+        &mut self,
+        frame: &Frame,
+        params: &Params,
+        bank: &[memory::Recalled],
+    ) -> Result<(FrameResult, Option<memory::StoredModel>), FrameError> {
         let start = Instant::now();
         let mut params = params.clone();
         params.apply_overrides(&frame.overrides)?;
@@ -233,7 +272,12 @@ impl Pipeline {
             disparity: &disparity,
             camera,
         };
-        let learned = self.learn(decoded, &params, &mut timings);
+        let mut learned = self.learn(decoded, &params, &mut timings);
+        if params.memory != Memory::None && !bank.is_empty() {
+            let t = Instant::now();
+            learned.recall = self.recall(decoded, &params, bank, learned.status.is_ok());
+            timings.classify += ms_since(t);
+        }
         let grid = PatchGrid::new(image.width, image.height, params.patch_size as usize);
         let plane = learned.plane.map(|p| ground::Plane {
             a: p.a,
@@ -241,20 +285,27 @@ impl Pipeline {
             c: p.c,
         });
         let mut mask = Vec::new();
-        let (status, degenerate, support_vectors, decision_values) = match learned.status {
-            Ok(support_vectors) => {
-                let t = Instant::now();
-                classify::patch_codes(&self.decisions, grid, plane.as_ref(), &mut self.codes);
-                classify::paint_mask(&self.codes, grid, &mut mask);
-                timings.classify += ms_since(t);
-                (Status::Ok, None, support_vectors, self.decisions.clone())
-            }
-            Err(why) => {
-                self.codes.clear();
-                self.codes.resize(grid.len(), UNKNOWN);
-                mask.resize(image.width * image.height, UNKNOWN);
-                (Status::Degenerate, Some(why), 0, Vec::new())
-            }
+        let classified = learned.status.is_ok() || learned.recall.is_some();
+        let (support_vectors, degenerate) = match learned.status {
+            Ok(support_vectors) => (support_vectors, None),
+            Err(why) => (0, Some(why)),
+        };
+        let (status, decision_values) = if classified {
+            let t = Instant::now();
+            classify::patch_codes(&self.decisions, grid, plane.as_ref(), &mut self.codes);
+            classify::paint_mask(&self.codes, grid, &mut mask);
+            timings.classify += ms_since(t);
+            (Status::Ok, self.decisions.clone())
+        } else {
+            self.codes.clear();
+            self.codes.resize(grid.len(), UNKNOWN);
+            mask.resize(image.width * image.height, UNKNOWN);
+            (Status::Degenerate, Vec::new())
+        };
+        let (model_source, memory_models, own_weight) = match learned.recall {
+            Some(recall) => (Some(recall.source), recall.models, Some(recall.own_weight)),
+            None if support_vectors > 0 => (Some(ModelSource::Frame), Vec::new(), Some(1.0)),
+            None => (None, Vec::new(), None),
         };
         let frame_plane = learned.frame_plane.map(|p| ground::Plane {
             a: p.a,
@@ -283,7 +334,7 @@ impl Pipeline {
         };
         self.disparity = disparity;
         timings.total = ms_since(start);
-        Ok(FrameResult {
+        let result = FrameResult {
             vehicle: frame.vehicle.clone(),
             seq: frame.seq,
             status,
@@ -304,7 +355,11 @@ impl Pipeline {
             timings_ms: timings,
             skipped_frames: 0,
             costmap,
-        })
+            model_source,
+            memory_models,
+            own_weight,
+        };
+        Ok((result, learned.model))
     }
 
     /// Stages 2-7 on a decoded frame: leaves the per-patch decisions in `self.decisions`
@@ -318,11 +373,17 @@ impl Pipeline {
         let (width, height) = (frame.image.width, frame.image.height);
         let mut learned = Learned {
             status: Ok(0),
+            model: None,
+            recall: None,
             plane: None,
             frame_plane: None,
             counts: LabelCounts::default(),
             weights: vec![1.0; FEATURE_COUNT],
         };
+
+        // No training patches until the labels stage finds some (past models are scored
+        // on them).
+        self.training.clear();
 
         // Ground plane over the near field.
         let t = Instant::now();
@@ -447,7 +508,10 @@ impl Pipeline {
         );
         timings.features = ms_since(t);
         let t = Instant::now();
-        saliency::scale_positive(&mut self.features, FEATURE_COUNT);
+        if params.memory != Memory::None {
+            self.raw_features.clone_from(&self.features);
+        }
+        let scaling = saliency::scale_positive(&mut self.features, FEATURE_COUNT);
         self.gather_training_rows();
         if params.weighting == Weighting::Saliency {
             learned.weights =
@@ -502,7 +566,127 @@ impl Pipeline {
         model.decision_values(&self.features, &mut self.decisions);
         timings.classify = ms_since(t);
         learned.status = Ok(model.support_vector_count() as u32);
+        if params.memory != Memory::None {
+            learned.model = Some(memory::StoredModel::new(
+                model,
+                scaling,
+                learned.weights.clone(),
+            ));
+        }
         learned
+    }
+
+    /// The past models' part in classifying the frame (module [`memory`]): leaves the
+    /// decisions to use in `self.decisions` and says how they were made, or `None` when
+    /// the frame keeps its own model alone (or stays degenerate).
+    fn recall(
+        &mut self,
+        frame: DecodedFrame<'_>,
+        params: &Params,
+        bank: &[memory::Recalled],
+        has_own: bool,
+    ) -> Option<Recall> {
+        if params.memory == Memory::Last && has_own {
+            return None;
+        }
+        let grid = PatchGrid::new(
+            frame.image.width,
+            frame.image.height,
+            params.patch_size as usize,
+        );
+        if !has_own {
+            // The learning stages stopped before the features.
+            features::extract_features(
+                frame.image,
+                grid,
+                &mut self.feature_scratch,
+                &mut self.raw_features,
+            );
+        }
+        let patches = grid.len();
+        // (index into the bank, score), the voters.
+        let chosen: Vec<(usize, f64)> = match params.memory {
+            Memory::None => return None,
+            Memory::Last => vec![(0, 1.0)],
+            Memory::Ensemble => {
+                self.train_labels.clear();
+                self.train_rows.clear();
+                for p in &self.training {
+                    self.train_rows.extend_from_slice(
+                        &self.raw_features[p.index * FEATURE_COUNT..(p.index + 1) * FEATURE_COUNT],
+                    );
+                    self.train_labels.push(p.label);
+                }
+                let mut on_training = vec![0.0f32; self.training.len()];
+                let scores: Vec<Option<f64>> = bank
+                    .iter()
+                    .map(|past| {
+                        past.model.decide(
+                            &self.train_rows,
+                            &mut self.recalled_rows,
+                            &mut on_training,
+                        );
+                        memory::score(&on_training, &self.train_labels)
+                    })
+                    .collect();
+                memory::choose(&scores, params.memory_k as usize)
+            }
+        };
+        if chosen.is_empty() {
+            return None;
+        }
+        self.recalled_decisions.resize_with(chosen.len(), Vec::new);
+        for (&(i, _), out) in chosen.iter().zip(&mut self.recalled_decisions) {
+            out.clear();
+            out.resize(patches, 0.0);
+            bank[i]
+                .model
+                .decide(&self.raw_features, &mut self.recalled_rows, out);
+        }
+        let mut voters: Vec<&[f32]> = self.recalled_decisions[..chosen.len()]
+            .iter()
+            .map(Vec::as_slice)
+            .collect();
+        let mut weights: Vec<f64> = chosen.iter().map(|&(_, s)| s).collect();
+        let own_decisions = std::mem::take(&mut self.decisions);
+        if has_own {
+            let own: Vec<f32> = self
+                .training
+                .iter()
+                .map(|p| own_decisions[p.index])
+                .collect();
+            voters.push(&own_decisions);
+            weights.push(memory::score(&own, &self.train_labels).unwrap_or(1.0));
+        }
+        self.decisions.resize(patches, 0.0);
+        let normalised = if params.memory == Memory::Last {
+            self.decisions.copy_from_slice(voters[0]);
+            vec![1.0]
+        } else {
+            memory::combine(&voters, &weights, &mut self.decisions)
+        };
+        let models = chosen
+            .iter()
+            .zip(&normalised)
+            .map(|(&(i, _), &w)| MemoryModel {
+                age_frames: bank[i].age_frames,
+                support_vectors: bank[i].model.support_vectors(),
+                weight: w as f32,
+            })
+            .collect();
+        Some(Recall {
+            source: if has_own {
+                ModelSource::FrameAndMemory
+            } else {
+                ModelSource::Memory
+            },
+            models,
+            own_weight: if has_own {
+                normalised[chosen.len()] as f32
+            } else {
+                0.0
+            },
+        })
     }
 
     /// Copies the training patches' feature rows and labels into the training buffers.

@@ -24,44 +24,96 @@
 /// `[1, 2]`: `v -> 1 + (v - min) / (max - min)`, with the column's minimum and maximum
 /// over all rows (in practice all patches of the frame, so training and classified
 /// patches share one scale). A constant column becomes all 1. Non-finite values (NaN,
-/// infinities) are left out of the minimum and maximum and become 1.
+/// infinities) are left out of the minimum and maximum and become 1. Returns the
+/// scaling, to apply to other rows later ([`Scaling::apply`]).
 ///
 /// # Panics
 ///
 /// If `dim == 0` or `features.len()` is not a multiple of `dim`.
-pub fn scale_positive(features: &mut [f32], dim: usize) {
-    assert!(
-        dim > 0 && features.len().is_multiple_of(dim),
-        "features must be whole rows of dim values"
-    );
-    let mut min = vec![f32::INFINITY; dim];
-    let mut max = vec![f32::NEG_INFINITY; dim];
-    for row in features.chunks_exact(dim) {
-        for ((v, lo), hi) in row.iter().zip(&mut min).zip(&mut max) {
-            if v.is_finite() {
-                *lo = lo.min(*v);
-                *hi = hi.max(*v);
+pub fn scale_positive(features: &mut [f32], dim: usize) -> Scaling {
+    let scaling = Scaling::fit(features, dim);
+    scaling.apply_in_place(features);
+    scaling
+}
+
+/// A per-column affine map to `[1, 2]`, fitted on one frame's rows: how a model trained
+/// on that frame saw its features, so that rows of another frame can be seen the same
+/// way. Values outside the fitted range are clamped into it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scaling {
+    /// Per column `(min, 1 / (max - min))`, or `None` for a column that maps to 1.
+    affine: Vec<Option<(f32, f32)>>,
+}
+
+impl Scaling {
+    /// The scaling of [`scale_positive`] for `features` (rows of `dim` values).
+    ///
+    /// # Panics
+    ///
+    /// If `dim == 0` or `features.len()` is not a multiple of `dim`.
+    pub fn fit(features: &[f32], dim: usize) -> Self {
+        assert!(
+            dim > 0 && features.len().is_multiple_of(dim),
+            "features must be whole rows of dim values"
+        );
+        let mut min = vec![f32::INFINITY; dim];
+        let mut max = vec![f32::NEG_INFINITY; dim];
+        for row in features.chunks_exact(dim) {
+            for ((v, lo), hi) in row.iter().zip(&mut min).zip(&mut max) {
+                if v.is_finite() {
+                    *lo = lo.min(*v);
+                    *hi = hi.max(*v);
+                }
+            }
+        }
+        let affine = min
+            .iter()
+            .zip(&max)
+            .map(|(&lo, &hi)| {
+                let range = hi - lo;
+                (range > 0.0 && range.is_finite()).then(|| (lo, 1.0 / range))
+            })
+            .collect();
+        Scaling { affine }
+    }
+
+    /// Values per row.
+    pub fn dim(&self) -> usize {
+        self.affine.len()
+    }
+
+    /// Scales `rows` (whole rows of [`Scaling::dim`] values) in place.
+    pub fn apply_in_place(&self, rows: &mut [f32]) {
+        for row in rows.chunks_exact_mut(self.dim()) {
+            for (v, a) in row.iter_mut().zip(&self.affine) {
+                *v = Scaling::map(*v, a);
             }
         }
     }
-    // Per column: v -> offset + v * scale, or a constant 1 when the range is empty.
-    let affine: Vec<Option<(f32, f32)>> = min
-        .iter()
-        .zip(&max)
-        .map(|(&lo, &hi)| {
-            let range = hi - lo;
-            (range > 0.0 && range.is_finite()).then(|| (lo, 1.0 / range))
-        })
-        .collect();
-    for row in features.chunks_exact_mut(dim) {
-        for (v, a) in row.iter_mut().zip(&affine) {
-            *v = match a {
-                Some((lo, inv_range)) if v.is_finite() => {
-                    1.0 + ((*v - lo) * inv_range).clamp(0.0, 1.0)
-                }
-                _ => 1.0,
-            };
+
+    /// Writes `rows` scaled and then multiplied by `weights` (one per column) to `out`,
+    /// which is refilled.
+    pub fn apply(&self, rows: &[f32], weights: &[f32], out: &mut Vec<f32>) {
+        assert_eq!(weights.len(), self.dim(), "one weight per column");
+        out.clear();
+        out.reserve(rows.len());
+        for row in rows.chunks_exact(self.dim()) {
+            for ((v, a), w) in row.iter().zip(&self.affine).zip(weights) {
+                out.push(Scaling::map(*v, a) * w);
+            }
         }
+    }
+
+    fn map(v: f32, affine: &Option<(f32, f32)>) -> f32 {
+        match affine {
+            Some((lo, inv_range)) if v.is_finite() => 1.0 + ((v - lo) * inv_range).clamp(0.0, 1.0),
+            _ => 1.0,
+        }
+    }
+
+    /// Bytes held.
+    pub fn bytes(&self) -> usize {
+        self.affine.len() * std::mem::size_of::<Option<(f32, f32)>>()
     }
 }
 

@@ -20,6 +20,9 @@
 //! | `zenoh_set` | `--zenoh-set` | — | none |
 //! | `client_overrides` | `--client-overrides` | `FARSIGHT_CLIENT_OVERRIDES` | every parameter |
 //! | `zenoh_vehicles` | `--zenoh-vehicles` | `FARSIGHT_ZENOH_VEHICLES` | none: every vehicle |
+//! | `memory_vehicle_bytes` | `--memory-vehicle-bytes` | `FARSIGHT_MEMORY_VEHICLE_BYTES` | `16777216` (16 MiB); at most `1073741824` |
+//! | `memory_total_bytes` | `--memory-total-bytes` | `FARSIGHT_MEMORY_TOTAL_BYTES` | `536870912` (512 MiB); at most `68719476736` |
+//! | `memory_ttl_s` | `--memory-ttl-s` | `FARSIGHT_MEMORY_TTL_S` | `300`; in `1..=86400` |
 //! | `[params]` table | `--set KEY=VALUE` | — | `Params` defaults |
 //!
 //! The file is named by `--config FILE` (`FARSIGHT_CONFIG`). Precedence: flag, then
@@ -39,6 +42,10 @@
 //! subscribes to those vehicles only, and shares them by rendezvous hashing with the
 //! other servers that take them (`super::fleet`).
 //!
+//! The `memory_*` keys bound the model memory (parameter `memory`; `crate::memory`): the
+//! bytes of past models one vehicle and all vehicles keep, and how long a model, or a
+//! quiet vehicle's bank, is kept.
+//!
 //! **Security rule:** an HTTP address outside the loopback range without an API token is
 //! refused unless `allow_unauthenticated` is set; so is a Zenoh listener outside the
 //! loopback range that does not authenticate who connects (no user/password dictionary,
@@ -56,6 +63,8 @@ use farsight_proto::zenoh_config::{
 use farsight_proto::{ParamError, Params};
 use serde::{Deserialize, Serialize};
 
+use crate::memory::MemoryLimits;
+
 /// The server's default HTTP address.
 pub const DEFAULT_HTTP_ADDR: &str = "127.0.0.1:8080";
 /// The server's default Zenoh listen endpoint (when it connects nowhere).
@@ -67,6 +76,13 @@ pub const DEFAULT_REQUEST_TIMEOUT_MS: u64 = 30_000;
 /// Ceiling of `max_pixels` (8192 x 8192): per-pixel buffers of a frame this large already
 /// take gigabytes.
 pub const MAX_PIXELS_CEILING: u64 = 1 << 26;
+
+/// Ceiling of `memory_vehicle_bytes` (1 GiB).
+pub const MEMORY_VEHICLE_BYTES_CEILING: usize = 1 << 30;
+/// Ceiling of `memory_total_bytes` (64 GiB).
+pub const MEMORY_TOTAL_BYTES_CEILING: usize = 1 << 36;
+/// Ceiling of `memory_ttl_s` (a day).
+pub const MEMORY_TTL_S_CEILING: u64 = 86_400;
 
 /// One layer of configuration (file, or flags and environment); every field optional.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -123,6 +139,15 @@ pub struct ConfigLayer {
     /// The vehicles this server takes (a key-expression chunk); all when unset.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub zenoh_vehicles: Option<String>,
+    /// Most bytes of past models one vehicle keeps.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub memory_vehicle_bytes: Option<usize>,
+    /// Most bytes of past models all vehicles keep.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub memory_total_bytes: Option<usize>,
+    /// Seconds a past model, or a quiet vehicle's bank, is kept.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub memory_ttl_s: Option<u64>,
     /// Pipeline parameters.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub params: Option<Params>,
@@ -153,7 +178,8 @@ impl ConfigLayer {
         merge_fields!(high, lower; http_addr, workers, queue_capacity, max_body_bytes,
             max_pixels, request_timeout_ms, api_token_file, allow_unauthenticated,
             zenoh_enabled, zenoh_mode, zenoh_connect, zenoh_listen, zenoh_config,
-            zenoh_scouting, zenoh_set, client_overrides, zenoh_vehicles, params)
+            zenoh_scouting, zenoh_set, client_overrides, zenoh_vehicles, memory_vehicle_bytes,
+            memory_total_bytes, memory_ttl_s, params)
     }
 
     /// Fills the defaults, reads the token file and checks the security rule.
@@ -204,6 +230,37 @@ impl ConfigLayer {
                 "max_pixels {max_pixels} is not in 1..={MAX_PIXELS_CEILING}"
             )));
         }
+        let memory = MemoryLimits {
+            vehicle_bytes: self
+                .memory_vehicle_bytes
+                .unwrap_or(MemoryLimits::default().vehicle_bytes),
+            total_bytes: self
+                .memory_total_bytes
+                .unwrap_or(MemoryLimits::default().total_bytes),
+            ttl: self
+                .memory_ttl_s
+                .map_or(MemoryLimits::default().ttl, Duration::from_secs),
+        };
+        let ceiling = |key: &str, value: u64, hi: u64| {
+            if (1..=hi).contains(&value) {
+                Ok(())
+            } else {
+                Err(ConfigError::Invalid(format!(
+                    "{key} {value} is not in 1..={hi}"
+                )))
+            }
+        };
+        ceiling(
+            "memory_vehicle_bytes",
+            memory.vehicle_bytes as u64,
+            MEMORY_VEHICLE_BYTES_CEILING as u64,
+        )?;
+        ceiling(
+            "memory_total_bytes",
+            memory.total_bytes as u64,
+            MEMORY_TOTAL_BYTES_CEILING as u64,
+        )?;
+        ceiling("memory_ttl_s", memory.ttl.as_secs(), MEMORY_TTL_S_CEILING)?;
         let zenoh_vehicles = self
             .zenoh_vehicles
             .as_deref()
@@ -259,6 +316,7 @@ impl ConfigLayer {
             zenoh,
             client_overrides,
             zenoh_vehicles,
+            memory,
             params,
         })
     }
@@ -312,6 +370,8 @@ pub struct ServiceConfig {
     /// The vehicles this server takes over Zenoh (canonical key-expression chunk);
     /// `None` for every vehicle.
     pub zenoh_vehicles: Option<zenoh::key_expr::OwnedKeyExpr>,
+    /// The model memory's ceilings (`memory_*`).
+    pub memory: MemoryLimits,
     /// Base parameters of every frame (a frame's overrides go on top).
     pub params: Params,
 }
@@ -366,6 +426,9 @@ impl ServiceConfig {
             zenoh_set: zenoh.map(|z| z.overrides.clone()),
             client_overrides: Some(self.client_overrides.clone()),
             zenoh_vehicles: self.zenoh_vehicles.as_ref().map(|v| v.to_string()),
+            memory_vehicle_bytes: Some(self.memory.vehicle_bytes),
+            memory_total_bytes: Some(self.memory.total_bytes),
+            memory_ttl_s: Some(self.memory.ttl.as_secs()),
             params: Some(self.params.clone()),
         };
         toml::to_string(&layer).expect("the configuration serialises to TOML")

@@ -41,6 +41,7 @@ use zenoh::sample::{Sample, SampleKind};
 
 use super::metrics::{DropReason, Metrics};
 use super::zenoh::vehicle_of;
+use crate::memory::ModelMemory;
 
 /// The key expression prefix of the servers' liveliness tokens.
 pub const SERVERS_PREFIX: &str = "farsight/@servers";
@@ -182,11 +183,13 @@ pub struct Fleet {
     me: Member,
     view: Mutex<View>,
     metrics: Arc<Metrics>,
+    memory: Arc<ModelMemory>,
 }
 
 impl Fleet {
-    /// A fleet of one: `me`.
-    pub fn new(me: Member, metrics: Arc<Metrics>) -> Self {
+    /// A fleet of one: `me`. A vehicle that moves to another server has its past models
+    /// dropped from `memory` (its new owner starts an empty bank).
+    pub fn new(me: Member, metrics: Arc<Metrics>, memory: Arc<ModelMemory>) -> Self {
         let mut view = View::default();
         view.members.insert(me.id.clone(), me.clone());
         metrics.fleet_servers(1);
@@ -194,6 +197,7 @@ impl Fleet {
             me,
             view: Mutex::new(view),
             metrics,
+            memory,
         }
     }
 
@@ -277,7 +281,10 @@ impl Fleet {
             let now = owner(members.values(), vehicle).is_some_and(|m| m.id == self.me.id);
             match (*mine, now) {
                 (false, true) => gained += 1,
-                (true, false) => lost += 1,
+                (true, false) => {
+                    lost += 1;
+                    self.memory.forget(vehicle);
+                }
                 _ => {}
             }
             *mine = now;
@@ -463,16 +470,29 @@ mod tests {
     #[test]
     fn the_view_follows_tokens_and_counts_moved_vehicles() {
         let metrics = Arc::new(Metrics::default());
-        let fleet = Fleet::new(member("me", 1), Arc::clone(&metrics));
+        let memory = Arc::new(ModelMemory::default());
+        let fleet = Fleet::new(member("me", 1), Arc::clone(&metrics), Arc::clone(&memory));
         let vs = vehicles(200);
         assert!(
             vs.iter().all(|v| fleet.owns(v)),
             "alone, it owns everything"
         );
+        let now = std::time::Instant::now();
+        for v in &vs {
+            memory.store(v, crate::memory::tests::model(4), 10, now);
+        }
         let other = member("other", 1);
         fleet.apply(&other.token_key(), SampleKind::Put);
         let kept = vs.iter().filter(|v| fleet.owns(v)).count();
         assert!((60..140).contains(&kept), "kept {kept} of 200");
+        // The vehicles that moved lost their past models; the others kept theirs.
+        for v in &vs {
+            assert_eq!(
+                memory.recall(v, now).len(),
+                usize::from(fleet.owns(v)),
+                "{v}"
+            );
+        }
         assert!(!fleet.admits(&format!("farsight/{}/frame", {
             vs.iter().find(|v| !fleet.owns(v)).unwrap()
         })));

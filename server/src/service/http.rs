@@ -27,7 +27,7 @@ use axum::{Json, Router, middleware};
 use super::auth::{Tokens, require_token};
 use super::codec::{frame_from_cbor, frame_from_multipart, result_to_cbor, result_to_json};
 use super::error::{ApiError, ErrorCode};
-use super::metrics::Transport;
+use super::metrics::{Metrics, Transport};
 use super::openapi;
 use super::state::ServiceState;
 
@@ -88,11 +88,12 @@ async fn get_openapi() -> Json<serde_json::Value> {
 }
 
 async fn get_metrics(State(state): State<Arc<ServiceState>>) -> impl IntoResponse {
-    let text = state.metrics.render(
+    let mut text = state.metrics.render(
         state.pool.queue_depth(),
         state.pool.in_flight(),
         state.pool.workers(),
     );
+    Metrics::render_memory(&mut text, state.memory.usage());
     (
         [(
             header::CONTENT_TYPE,

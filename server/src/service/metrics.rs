@@ -166,6 +166,33 @@ impl Metrics {
         self.frames[transport.index()].load(Ordering::Relaxed)
     }
 
+    /// Appends the model memory's gauges (what [`crate::memory::ModelMemory::usage`]
+    /// reports) to a [`Metrics::render`] text.
+    pub fn render_memory(out: &mut String, usage: crate::memory::MemoryUsage) {
+        for (name, help, value) in [
+            (
+                "farsight_memory_vehicles",
+                "Vehicles with past models in the model memory.",
+                usage.vehicles,
+            ),
+            (
+                "farsight_memory_models",
+                "Past models kept in the model memory.",
+                usage.models,
+            ),
+            (
+                "farsight_memory_bytes",
+                "Bytes of the past models kept in the model memory.",
+                usage.bytes,
+            ),
+        ] {
+            let _ = writeln!(
+                out,
+                "# HELP {name} {help}\n# TYPE {name} gauge\n{name} {value}"
+            );
+        }
+    }
+
     /// The Prometheus text exposition, with the current queue depth and worker count.
     pub fn render(&self, queue_depth: usize, in_flight: usize, workers: usize) -> String {
         let mut out = String::new();

@@ -211,6 +211,13 @@ mod tests {
             origin_y_m: -0.1,
             data: vec![-1, 100],
         });
+        result.model_source = Some(farsight_proto::ModelSource::Memory);
+        result.memory_models = vec![farsight_proto::MemoryModel {
+            age_frames: 2,
+            support_vectors: 9,
+            weight: 1.0,
+        }];
+        result.own_weight = Some(0.0);
         result
     }
 

@@ -12,6 +12,7 @@ use super::config::ServiceConfig;
 use super::error::{ApiError, ErrorCode};
 use super::metrics::{Metrics, Transport};
 use super::workers::{ProcessError, ProcessorFactory, Refused, WorkerPool};
+use crate::memory::ModelMemory;
 
 /// How long a refused client should wait before retrying.
 pub const RETRY_AFTER: Duration = Duration::from_secs(1);
@@ -23,6 +24,8 @@ pub struct ServiceState {
     pub pool: WorkerPool,
     /// The metrics.
     pub metrics: Arc<Metrics>,
+    /// Every vehicle's past models (parameter `memory`).
+    pub memory: Arc<ModelMemory>,
     /// The resolved configuration.
     pub config: ServiceConfig,
     draining: AtomicBool,
@@ -32,16 +35,19 @@ impl ServiceState {
     /// Starts the worker pool of `config` with processors from `factory`.
     pub fn new(config: ServiceConfig, factory: ProcessorFactory) -> std::io::Result<Arc<Self>> {
         let metrics = Arc::new(Metrics::default());
+        let memory = Arc::new(ModelMemory::new(config.memory));
         let pool = WorkerPool::new(
             config.workers,
             config.queue_capacity,
             config.params.clone(),
+            Arc::clone(&memory),
             factory,
             Arc::clone(&metrics),
         )?;
         Ok(Arc::new(ServiceState {
             pool,
             metrics,
+            memory,
             config,
             draining: AtomicBool::new(false),
         }))

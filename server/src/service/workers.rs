@@ -26,19 +26,27 @@ use farsight_proto::{Frame, FrameResult, Params};
 use tokio::sync::oneshot;
 
 use super::metrics::{DropReason, Metrics};
+use crate::memory::{ModelMemory, run_remembering};
 use crate::pipeline::{FrameError, Pipeline};
 
-/// One worker's frame processor (it may keep scratch state across frames).
-pub type Processor = Box<dyn FnMut(&Frame, &Params) -> Result<FrameResult, FrameError> + Send>;
+/// One worker's frame processor (it may keep scratch state across frames): a frame, its
+/// base parameters and the service's model memory in, a result out.
+pub type Processor =
+    Box<dyn FnMut(&Frame, &Params, &ModelMemory) -> Result<FrameResult, FrameError> + Send>;
 
 /// Makes a [`Processor`] per worker, and a fresh one after a panic.
 pub type ProcessorFactory = Arc<dyn Fn() -> Processor + Send + Sync>;
 
-/// The factory of the real learning cycle: one [`Pipeline`] per worker.
+/// The factory of the real learning cycle: one [`Pipeline`] per worker, with the
+/// service's model memory.
 pub fn pipeline_factory() -> ProcessorFactory {
     Arc::new(|| -> Processor {
         let mut pipeline = Pipeline::new();
-        Box::new(move |frame: &Frame, params: &Params| pipeline.run(frame, params))
+        Box::new(
+            move |frame: &Frame, params: &Params, memory: &ModelMemory| {
+                run_remembering(&mut pipeline, memory, frame, params)
+            },
+        )
     })
 }
 
@@ -117,6 +125,7 @@ struct Shared {
     work: Condvar,
     capacity: usize,
     params: Params,
+    memory: Arc<ModelMemory>,
     metrics: Arc<Metrics>,
 }
 
@@ -146,12 +155,13 @@ impl std::fmt::Debug for WorkerPool {
 
 impl WorkerPool {
     /// Starts `workers` threads (at least one) running processors from `factory` with
-    /// `params` as every frame's base parameters; at most `capacity` (at least one)
-    /// frames wait.
+    /// `params` as every frame's base parameters and `memory` as the model memory; at
+    /// most `capacity` (at least one) frames wait.
     pub fn new(
         workers: usize,
         capacity: usize,
         params: Params,
+        memory: Arc<ModelMemory>,
         factory: ProcessorFactory,
         metrics: Arc<Metrics>,
     ) -> std::io::Result<Self> {
@@ -161,6 +171,7 @@ impl WorkerPool {
             work: Condvar::new(),
             capacity: capacity.max(1),
             params,
+            memory,
             metrics,
         });
         let threads = (0..workers)
@@ -323,8 +334,9 @@ fn work(shared: &Shared, factory: &ProcessorFactory) {
             (job, skipped)
         };
         let queue_seconds = job.enqueued.elapsed().as_secs_f64();
-        let outcome = match catch_unwind(AssertUnwindSafe(|| processor(&job.frame, &shared.params)))
-        {
+        let outcome = match catch_unwind(AssertUnwindSafe(|| {
+            processor(&job.frame, &shared.params, &shared.memory)
+        })) {
             Ok(Ok(mut result)) => {
                 result.skipped_frames = skipped;
                 Ok(Processed {
@@ -398,13 +410,16 @@ pub(crate) mod tests {
             timings_ms: Timings::default(),
             skipped_frames: 0,
             costmap: None,
+            model_source: None,
+            memory_models: Vec::new(),
+            own_weight: None,
         }
     }
 
     /// A processor that sleeps `delay`, panics on `seq == 666`, and echoes the frame.
     pub(crate) fn fake(delay: Duration) -> ProcessorFactory {
         Arc::new(move || -> Processor {
-            Box::new(move |frame: &Frame, _: &Params| {
+            Box::new(move |frame: &Frame, _: &Params, _: &ModelMemory| {
                 std::thread::sleep(delay);
                 if frame.seq == 666 {
                     panic!("injected panic");
@@ -419,6 +434,7 @@ pub(crate) mod tests {
             workers,
             capacity,
             Params::default(),
+            Arc::default(),
             fake(delay),
             Arc::new(Metrics::default()),
         )
@@ -469,6 +485,7 @@ pub(crate) mod tests {
             1,
             4,
             Params::default(),
+            Arc::default(),
             fake(Duration::from_millis(100)),
             Arc::clone(&metrics),
         )
@@ -527,12 +544,13 @@ pub(crate) mod tests {
         let counter = Arc::clone(&made);
         let factory: ProcessorFactory = Arc::new(move || -> Processor {
             counter.fetch_add(1, Ordering::SeqCst);
-            Box::new(|frame: &Frame, _: &Params| Ok(echo(frame)))
+            Box::new(|frame: &Frame, _: &Params, _: &ModelMemory| Ok(echo(frame)))
         });
         let pool = WorkerPool::new(
             3,
             1,
             Params::default(),
+            Arc::default(),
             factory,
             Arc::new(Metrics::default()),
         )

@@ -103,7 +103,11 @@ impl ZenohFrontEnd {
             workers: u32::try_from(state.config.workers).unwrap_or(u32::MAX),
             vehicles: state.config.zenoh_vehicles.clone(),
         };
-        let fleet = Arc::new(Fleet::new(me, Arc::clone(&state.metrics)));
+        let fleet = Arc::new(Fleet::new(
+            me,
+            Arc::clone(&state.metrics),
+            Arc::clone(&state.memory),
+        ));
         let membership = fleet::join(&session, Arc::clone(&fleet), stop.clone()).await?;
         let subscriber = session.declare_subscriber(fleet.frame_keys()).await?;
         let queryable = session.declare_queryable(fleet.process_keys()).await?;

@@ -146,6 +146,19 @@ impl SvmModel {
         self.kernel
     }
 
+    /// Bytes held by the model's buffers (what keeping it in a model memory costs).
+    pub fn bytes(&self) -> usize {
+        let eval = match &self.eval {
+            Evaluator::Linear { w } => w.capacity() * std::mem::size_of::<f64>(),
+            Evaluator::Rbf(e) => e.bytes(),
+        };
+        std::mem::size_of::<Self>()
+            + self.support.capacity() * std::mem::size_of::<usize>()
+            + self.vectors.capacity() * std::mem::size_of::<f32>()
+            + self.coef.capacity() * std::mem::size_of::<f64>()
+            + eval
+    }
+
     /// `f(row)` evaluated plainly in f64, support vector by support vector: the reference
     /// for [`Self::decision_values`]. A row of the wrong length gives NaN.
     pub fn decision_value(&self, row: &[f32]) -> f64 {

@@ -30,6 +30,12 @@ pub(super) struct RbfEvaluator {
 }
 
 impl RbfEvaluator {
+    /// Bytes held by its buffers.
+    pub(super) fn bytes(&self) -> usize {
+        (self.panels.capacity() + self.norms.capacity() + self.coef.capacity())
+            * std::mem::size_of::<f32>()
+    }
+
     /// From row-major support `vectors` (`coef.len()` rows of `dim`).
     pub(super) fn new(gamma: f64, vectors: &[f32], coef: &[f64], dim: usize) -> Self {
         let padded = coef.len().div_ceil(LANES) * LANES;
