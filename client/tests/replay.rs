@@ -146,7 +146,8 @@ fn scores_and_reports_match_hand_counts() {
     let out = scratch_dir("replay-out");
     write_tiny_dataset(&data, 2);
     let mut dataset = DirDataset::open(&data).unwrap();
-    let rows = Row::ablation();
+    // The paper's three rows (the ablation's model-memory rows are left out here).
+    let rows = Row::ablation()[..3].to_vec();
     let mut seen = 0;
     let run = run_dataset(
         &mut dataset,
@@ -403,7 +404,7 @@ fn a_panicking_lane_fails_its_frame_and_the_replay_goes_on() {
 
 /// Every row of every frame came back `ok` with a model, and scores sensibly.
 fn check_embedded_run(run: &DatasetRun, frames: usize, min_g_mean: f64) {
-    assert_eq!(run.records.len(), frames * 3);
+    assert_eq!(run.records.len(), frames * Row::ablation().len());
     for record in &run.records {
         assert_eq!(
             record.outcome,
@@ -491,7 +492,7 @@ fn the_binary_replays_and_writes_reports() {
     let json: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
     assert_eq!(json["processor"], "embedded pipeline");
     assert_eq!(json["datasets"][0]["frames"], 1);
-    assert_eq!(json["datasets"][0]["rows"].as_array().unwrap().len(), 3);
+    assert_eq!(json["datasets"][0]["rows"].as_array().unwrap().len(), 5);
     for file in ["frames.csv", "summary.json", "report.html"] {
         assert!(out.join(file).is_file(), "{file}");
     }
@@ -501,9 +502,9 @@ fn the_binary_replays_and_writes_reports() {
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
     let grids = files.iter().filter(|f| f.ends_with("_grid.png")).count();
-    assert_eq!((files.len() - grids, grids), (1, 3), "{files:?}");
+    assert_eq!((files.len() - grids, grids), (1, 5), "{files:?}");
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
-    assert_eq!(html.matches(": cost grid</figcaption>").count(), 3);
+    assert_eq!(html.matches(": cost grid</figcaption>").count(), 5);
     std::fs::remove_dir_all(&data).unwrap();
     std::fs::remove_dir_all(&out).unwrap();
 }

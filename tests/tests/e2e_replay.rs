@@ -55,14 +55,23 @@ async fn replays_over_http_and_zenoh_score_as_embedded() {
             "2 lanes"
         );
         let mut http = RemoteProcessor::http(HttpClient::new(&url).unwrap(), &url).unwrap();
+        // The server's model memory starts empty, as the embedded one did: every row,
+        // the model-memory rows too, scores the same.
         assert_eq!(scores(&mut http, 1), embedded, "HTTP");
         let report = http.latency_report().expect("latencies");
-        assert_eq!(report.frames, 6);
+        assert_eq!(report.frames, 10);
         assert!(report.p50_ms <= report.p95_ms && report.p95_ms <= report.p99_ms);
         assert!(report.throughput_hz > 0.0);
+        // From here on the server remembers the earlier replays' models: the paper's rows
+        // (no memory) must still score the same.
+        let paper = |s: Vec<_>| s[..3].to_vec();
         // Three lanes: their latencies are pooled in the one report.
-        assert_eq!(scores(&mut http, 3), embedded, "HTTP, 3 lanes");
-        assert_eq!(http.latency_report().expect("latencies").frames, 12);
+        assert_eq!(
+            paper(scores(&mut http, 3)),
+            paper(embedded.clone()),
+            "HTTP, 3 lanes"
+        );
+        assert_eq!(http.latency_report().expect("latencies").frames, 20);
         let zenoh = ZenohArgs {
             mode: Some(ZenohMode::Client),
             connect: vec![endpoint],
@@ -73,8 +82,8 @@ async fn replays_over_http_and_zenoh_score_as_embedded() {
                 .unwrap()
                 .with_rate(Some(50.0));
             assert_eq!(
-                scores(&mut remote, concurrency),
-                embedded,
+                paper(scores(&mut remote, concurrency)),
+                paper(embedded.clone()),
                 "Zenoh, pubsub = {pubsub}, {concurrency} lanes"
             );
         }
