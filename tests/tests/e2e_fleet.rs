@@ -252,27 +252,22 @@ async fn settle(results: &Results) {
     .await;
 }
 
-/// Asserts that no frame of `seqs` was answered twice and every vehicle was answered;
-/// returns the frames lost.
+/// Asserts that no frame of `seqs` was answered twice; returns the frames lost (neither
+/// answered nor superseded), per vehicle that lost any.
 fn check_once(
     results: &Results,
     vehicles: &[String],
     seqs: std::ops::RangeInclusive<u64>,
-) -> usize {
-    let mut lost_total = 0;
+) -> BTreeMap<String, Vec<u64>> {
+    let mut lost_by_vehicle = BTreeMap::new();
     for v in vehicles {
         let (duplicates, lost) = account(results, v, seqs.clone());
         assert_eq!(duplicates, 0, "{v}: frames of {seqs:?} answered twice");
-        assert!(
-            lost.len() < seqs.clone().count(),
-            "{v}: nothing of {seqs:?} answered"
-        );
         if !lost.is_empty() {
-            println!("FIXME {v}: frames {lost:?} of {seqs:?} unanswered");
+            lost_by_vehicle.insert(v.clone(), lost);
         }
-        lost_total += lost.len();
     }
-    lost_total
+    lost_by_vehicle
 }
 
 /// What happened to the frames `seqs` of `v`: how many were answered twice, and which
@@ -353,14 +348,14 @@ async fn three_servers_serve_each_frame_once_through_a_kill_and_a_restart() {
         .collect();
     assert!(!of_b.is_empty() && of_b.len() < VEHICLES, "b owns {of_b:?}");
 
-    // Steady state: every frame once, every query answered by one server.
-    // FIXME: every frame should be answered once; on the loaded development machine
-    // now and then the last frames of a vehicle go unanswered with every server alive
-    // (not understood yet; not tied to ownership). They are counted and printed, and
-    // only duplicates fail the test.
+    // Steady state: every frame exactly once, every query answered by one server.
     stream(&client, 1..=15, async |_| {}).await;
     settle(&results).await;
     let steady_lost = check_once(&results, &vehicles, 1..=15);
+    assert!(
+        steady_lost.is_empty(),
+        "lost in the steady state: {steady_lost:?}"
+    );
     for v in &vehicles {
         assert_eq!(replies_to_one_query(&client, v, 1).await, 1, "{v}");
     }
@@ -384,7 +379,20 @@ async fn three_servers_serve_each_frame_once_through_a_kill_and_a_restart() {
     .await
     .unwrap();
     assert_eq!(queried.seq, 99);
-    let lost_total = check_once(&results, &vehicles, 16..=60);
+    // Only b's vehicles lose frames, and only those b held when it died (sent within two
+    // rounds before the kill) or sent before the survivors saw it go.
+    let lost = check_once(&results, &vehicles, 16..=60);
+    for (v, seqs) in &lost {
+        assert!(of_b.contains(v), "{v}, not b's, lost {seqs:?}");
+        for seq in seqs {
+            let sent_at = sent[seq];
+            assert!(
+                sent_at + ROUND * 2 >= killed && sent_at <= killed + GAP_BOUND,
+                "{v}: frame {seq} lost outside the failover gap"
+            );
+        }
+    }
+    let lost_total: usize = lost.values().map(Vec::len).sum();
     let takeover = of_b
         .iter()
         .filter_map(|v| {
@@ -399,8 +407,7 @@ async fn three_servers_serve_each_frame_once_through_a_kill_and_a_restart() {
         .unwrap();
     println!(
         "failover: {} vehicles of b; {lost_total} frames unanswered in rounds 16-60 \
-         ({steady_lost} in the steady rounds 1-15); b's vehicles answered again {takeover:?} \
-         after the kill",
+         ({lost:?}); b's vehicles answered again {takeover:?} after the kill",
         of_b.len(),
     );
     assert!(
@@ -436,7 +443,12 @@ async fn three_servers_serve_each_frame_once_through_a_kill_and_a_restart() {
     let rejoin = wait_for_fleet(&http, &[&a, &b, &c], 3).await;
     stream(&client, 61..=75, async |_| {}).await;
     settle(&results).await;
-    check_once(&results, &vehicles, 61..=75);
+    // The fleet saw b come back before these rounds: none lost, none twice.
+    let rejoined_lost = check_once(&results, &vehicles, 61..=75);
+    assert!(
+        rejoined_lost.is_empty(),
+        "lost after the rejoin: {rejoined_lost:?}"
+    );
     let answered_by_b: usize = of_b
         .iter()
         .map(|v| {
