@@ -523,7 +523,8 @@ async fn servers_and_clients_rejoin_a_restarted_router() {
     let from = seq + 1;
     stream(&client, from..=from + 9, async |_| {}).await;
     settle(&results).await;
-    check_once(&results, &vehicles, from..=from + 9);
+    let lost = check_once(&results, &vehicles, from..=from + 9);
+    assert!(lost.is_empty(), "lost after the router restart: {lost:?}");
     collector.abort();
     within("client close", client.close()).await.unwrap();
     drop((a, b));
