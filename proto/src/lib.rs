@@ -17,8 +17,9 @@
 //! - `zenoh_config` (feature `zenoh`): the one builder of every Zenoh configuration.
 //! - Feature `schema`: `schemars::JsonSchema` on every wire type, from which the server
 //!   generates its OpenAPI document.
-//! - [`pixels`]: decoding [`ImageData`] to buffers, and PNG encodings of masks and
-//!   disparity maps.
+//! - [`pixels`]: decoding [`ImageData`] to buffers, and PNG (and JPEG) encodings of
+//!   masks, disparity maps and pictures.
+//! - [`overlay`]: a label mask tinted over its image (ground green, obstacle red).
 //!
 //! All types derive serde; the service speaks JSON and CBOR (see `proto/README.md` for
 //! the encodings).
@@ -47,6 +48,7 @@ mod api_error;
 pub mod costmap;
 mod frame;
 mod labels;
+pub mod overlay;
 mod params;
 pub mod pixels;
 mod result;

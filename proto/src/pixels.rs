@@ -346,6 +346,20 @@ pub fn encode_rgb_png(width: usize, height: usize, rgb: Vec<u8>) -> Vec<u8> {
     out
 }
 
+/// Encodes 8-bit RGB pixels as a baseline JPEG of `quality` (clamped to 1..=100).
+pub fn encode_rgb_jpeg(width: usize, height: usize, rgb: &[u8], quality: u8) -> Vec<u8> {
+    let mut out = Vec::new();
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, quality.clamp(1, 100))
+        .encode(
+            rgb,
+            width as u32,
+            height as u32,
+            image::ExtendedColorType::Rgb8,
+        )
+        .expect("JPEG encoding of a matching buffer to memory cannot fail");
+    out
+}
+
 /// Decodes an 8-bit label PNG (codes 0/1/2; any other value becomes unknown).
 pub fn decode_labels(png: &[u8], max_pixels: u64) -> Result<Pixels, PixelError> {
     let grey = decode_file(png, ImageFormat::Png, max_pixels)?.into_luma8();

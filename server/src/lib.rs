@@ -2,5 +2,7 @@
 #![deny(missing_docs)]
 
 pub mod pipeline;
+pub mod record;
+pub mod render;
 pub mod service;
 pub mod stereo;

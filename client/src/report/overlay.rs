@@ -9,8 +9,9 @@
 
 use std::path::{Path, PathBuf};
 
+use farsight_proto::Costmap;
+use farsight_proto::overlay::{Unknown, blend, tint_mask};
 use farsight_proto::pixels::{self, Pixels};
-use farsight_proto::{Costmap, GROUND, OBSTACLE};
 use serde::Serialize;
 
 use crate::datasets::vehicle_id;
@@ -20,8 +21,6 @@ pub const TILES_PER_LINE: usize = 3;
 /// White gap between tiles, pixels.
 pub const GAP: usize = 4;
 
-const GROUND_TINT: [u8; 3] = [0, 200, 0];
-const OBSTACLE_TINT: [u8; 3] = [230, 0, 0];
 const FAR_TINT: [u8; 3] = [40, 80, 255];
 
 /// What one figure shows.
@@ -61,21 +60,9 @@ pub struct GridRef {
     pub path: String,
 }
 
-/// Blends `tint` over `rgb` at half strength.
-fn blend(rgb: &[u8], tint: [u8; 3]) -> [u8; 3] {
-    [0, 1, 2].map(|c| ((rgb[c] as u16 + tint[c] as u16) / 2) as u8)
-}
-
 /// A mask drawn over the image: ground green, obstacle red, unknown dimmed.
 fn label_tile(rgb: &[u8], mask: &[u8], out: &mut Vec<u8>) {
-    out.clear();
-    for (px, &code) in rgb.chunks_exact(3).zip(mask) {
-        out.extend_from_slice(&match code {
-            GROUND => blend(px, GROUND_TINT),
-            OBSTACLE => blend(px, OBSTACLE_TINT),
-            _ => [px[0] / 2, px[1] / 2, px[2] / 2],
-        });
-    }
+    tint_mask(rgb, mask, Unknown::Dim, out);
 }
 
 /// The far field tinted blue over the image.
@@ -175,6 +162,8 @@ pub fn write_figure(
 
 #[cfg(test)]
 mod tests {
+    use farsight_proto::{GROUND, OBSTACLE};
+
     use super::*;
 
     #[test]

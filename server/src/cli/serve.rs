@@ -63,6 +63,16 @@ pub struct ServeArgs {
     /// vehicle name, e.g. `ugv-north-*` [default: every vehicle].
     #[arg(long, env = "FARSIGHT_ZENOH_VEHICLES", value_name = "KEYEXPR")]
     pub zenoh_vehicles: Option<String>,
+    /// Most live-page (`GET /`) streams open at once, at most 64 [default: 8].
+    #[arg(long, env = "FARSIGHT_VIEWER_MAX", value_name = "N")]
+    pub viewer_max: Option<usize>,
+    /// JPEG quality of the live page's and recordings' overlays, 1..=100 [default: 75].
+    #[arg(long, env = "FARSIGHT_VIEWER_JPEG_QUALITY", value_name = "Q")]
+    pub viewer_jpeg_quality: Option<u8>,
+    /// Record every processed frame (image, overlay, cost grid, figures) to this MCAP
+    /// file, finished on SIGINT/SIGTERM.
+    #[arg(long, env = "FARSIGHT_RECORD", value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
     /// Pipeline parameters.
     #[command(flatten)]
     pub params: ParamArgs,
@@ -97,6 +107,9 @@ impl ServeArgs {
             zenoh_set: non_empty(&self.zenoh.overrides),
             client_overrides: self.client_overrides.clone(),
             zenoh_vehicles: self.zenoh_vehicles.clone(),
+            viewer_max: self.viewer_max,
+            viewer_jpeg_quality: self.viewer_jpeg_quality,
+            record: self.record.clone(),
             params: None,
         };
         let mut layer = flags.over(file);

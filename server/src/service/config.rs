@@ -20,6 +20,9 @@
 //! | `zenoh_set` | `--zenoh-set` | — | none |
 //! | `client_overrides` | `--client-overrides` | `FARSIGHT_CLIENT_OVERRIDES` | every parameter |
 //! | `zenoh_vehicles` | `--zenoh-vehicles` | `FARSIGHT_ZENOH_VEHICLES` | none: every vehicle |
+//! | `viewer_max` | `--viewer-max` | `FARSIGHT_VIEWER_MAX` | `8` live-page streams at once; at most `64` |
+//! | `viewer_jpeg_quality` | `--viewer-jpeg-quality` | `FARSIGHT_VIEWER_JPEG_QUALITY` | `75`, in `1..=100` (the page's and recordings' overlays) |
+//! | `record` | `--record` | `FARSIGHT_RECORD` | none; an MCAP file to write every frame to |
 //! | `[params]` table | `--set KEY=VALUE` | — | `Params` defaults |
 //!
 //! The file is named by `--config FILE` (`FARSIGHT_CONFIG`). Precedence: flag, then
@@ -67,6 +70,11 @@ pub const DEFAULT_REQUEST_TIMEOUT_MS: u64 = 30_000;
 /// Ceiling of `max_pixels` (8192 x 8192): per-pixel buffers of a frame this large already
 /// take gigabytes.
 pub const MAX_PIXELS_CEILING: u64 = 1 << 26;
+/// Default `viewer_max`.
+pub const DEFAULT_VIEWER_MAX: usize = 8;
+/// Ceiling of `viewer_max`: each stream costs a connection and, per watched vehicle, one
+/// overlay encoding per frame on the viewer's render thread.
+pub const VIEWER_MAX_CEILING: usize = 64;
 
 /// One layer of configuration (file, or flags and environment); every field optional.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -123,6 +131,15 @@ pub struct ConfigLayer {
     /// The vehicles this server takes (a key-expression chunk); all when unset.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub zenoh_vehicles: Option<String>,
+    /// Most live-page streams at once.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub viewer_max: Option<usize>,
+    /// JPEG quality of overlays (live page and recordings).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub viewer_jpeg_quality: Option<u8>,
+    /// MCAP file every processed frame is recorded to.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub record: Option<PathBuf>,
     /// Pipeline parameters.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub params: Option<Params>,
@@ -153,7 +170,8 @@ impl ConfigLayer {
         merge_fields!(high, lower; http_addr, workers, queue_capacity, max_body_bytes,
             max_pixels, request_timeout_ms, api_token_file, allow_unauthenticated,
             zenoh_enabled, zenoh_mode, zenoh_connect, zenoh_listen, zenoh_config,
-            zenoh_scouting, zenoh_set, client_overrides, zenoh_vehicles, params)
+            zenoh_scouting, zenoh_set, client_overrides, zenoh_vehicles, viewer_max,
+            viewer_jpeg_quality, record, params)
     }
 
     /// Fills the defaults, reads the token file and checks the security rule.
@@ -202,6 +220,20 @@ impl ConfigLayer {
         if !(1..=MAX_PIXELS_CEILING).contains(&max_pixels) {
             return Err(ConfigError::Invalid(format!(
                 "max_pixels {max_pixels} is not in 1..={MAX_PIXELS_CEILING}"
+            )));
+        }
+        let viewer_max = self.viewer_max.unwrap_or(DEFAULT_VIEWER_MAX);
+        if viewer_max > VIEWER_MAX_CEILING {
+            return Err(ConfigError::Invalid(format!(
+                "viewer_max {viewer_max} is over the ceiling of {VIEWER_MAX_CEILING}"
+            )));
+        }
+        let viewer_jpeg_quality = self
+            .viewer_jpeg_quality
+            .unwrap_or(crate::render::DEFAULT_JPEG_QUALITY);
+        if !(1..=100).contains(&viewer_jpeg_quality) {
+            return Err(ConfigError::Invalid(format!(
+                "viewer_jpeg_quality {viewer_jpeg_quality} is not in 1..=100"
             )));
         }
         let zenoh_vehicles = self
@@ -259,6 +291,9 @@ impl ConfigLayer {
             zenoh,
             client_overrides,
             zenoh_vehicles,
+            viewer_max,
+            viewer_jpeg_quality,
+            record: self.record,
             params,
         })
     }
@@ -312,6 +347,12 @@ pub struct ServiceConfig {
     /// The vehicles this server takes over Zenoh (canonical key-expression chunk);
     /// `None` for every vehicle.
     pub zenoh_vehicles: Option<zenoh::key_expr::OwnedKeyExpr>,
+    /// Most live-page streams at once (`viewer_max`, 0 turns the page's data off).
+    pub viewer_max: usize,
+    /// JPEG quality of overlays, 1..=100.
+    pub viewer_jpeg_quality: u8,
+    /// The MCAP file every processed frame is recorded to, if any.
+    pub record: Option<PathBuf>,
     /// Base parameters of every frame (a frame's overrides go on top).
     pub params: Params,
 }
@@ -366,6 +407,9 @@ impl ServiceConfig {
             zenoh_set: zenoh.map(|z| z.overrides.clone()),
             client_overrides: Some(self.client_overrides.clone()),
             zenoh_vehicles: self.zenoh_vehicles.as_ref().map(|v| v.to_string()),
+            viewer_max: Some(self.viewer_max),
+            viewer_jpeg_quality: Some(self.viewer_jpeg_quality),
+            record: self.record.clone(),
             params: Some(self.params.clone()),
         };
         toml::to_string(&layer).expect("the configuration serialises to TOML")
@@ -517,6 +561,36 @@ mod tests {
             Err(ConfigError::Invalid(_))
         ));
         assert!(matches!(layer(0).resolve(), Err(ConfigError::Invalid(_))));
+    }
+
+    #[test]
+    fn viewer_limits_have_ceilings() {
+        let viewers = |n| ConfigLayer {
+            viewer_max: Some(n),
+            ..ConfigLayer::default()
+        };
+        assert_eq!(
+            viewers(VIEWER_MAX_CEILING).resolve().unwrap().viewer_max,
+            64
+        );
+        assert!(matches!(
+            viewers(VIEWER_MAX_CEILING + 1).resolve(),
+            Err(ConfigError::Invalid(_))
+        ));
+        let quality = |q| ConfigLayer {
+            viewer_jpeg_quality: Some(q),
+            ..ConfigLayer::default()
+        };
+        assert_eq!(quality(100).resolve().unwrap().viewer_jpeg_quality, 100);
+        for bad in [0, 101, 255] {
+            assert!(matches!(
+                quality(bad).resolve(),
+                Err(ConfigError::Invalid(_))
+            ));
+        }
+        let defaults = ConfigLayer::default().resolve().unwrap();
+        assert_eq!((defaults.viewer_max, defaults.viewer_jpeg_quality), (8, 75));
+        assert_eq!(defaults.record, None);
     }
 
     #[test]

@@ -6,11 +6,14 @@
 //! | `GET /v1/params` | the base `Params` (defaults with the server's `[params]` and `--set`) |
 //! | `GET /v1/openapi.json` | the OpenAPI 3.1 description |
 //! | `GET /metrics` | Prometheus text |
+//! | `GET /` | the live page for teleoperators ([`viewer`](super::viewer)) |
+//! | `GET /v1/viewer/vehicles` | the vehicles seen, with their counters (JSON) |
+//! | `GET /v1/viewer/stream?vehicle=V` | Server-Sent Events: `V`'s live updates |
 //! | `GET /healthz` | 200 while the process serves |
 //! | `GET /readyz` | 200 while frames are accepted, 503 during shutdown |
 //!
 //! With API tokens configured, `/v1/*` and `/metrics` need `Authorization: Bearer TOKEN`;
-//! the health probes never do. Every refusal is a JSON [`ApiError`] body, an unknown
+//! the health probes and the page's shell (`GET /`, which holds no data) never do. Every refusal is a JSON [`ApiError`] body, an unknown
 //! route's 404 and a wrong method's 405 included. Every body, multipart ones included, is
 //! bounded by `max_body_bytes` (413 above).
 
@@ -30,6 +33,7 @@ use super::error::{ApiError, ErrorCode};
 use super::metrics::Transport;
 use super::openapi;
 use super::state::ServiceState;
+use super::viewer;
 
 /// The CBOR media type.
 pub const CBOR: &str = "application/cbor";
@@ -42,12 +46,15 @@ pub fn app(state: Arc<ServiceState>) -> Router {
         .route("/v1/params", get(get_params))
         .route("/v1/openapi.json", get(get_openapi))
         .route("/metrics", get(get_metrics))
+        .route("/v1/viewer/vehicles", get(viewer::stream::vehicles))
+        .route("/v1/viewer/stream", get(viewer::stream::stream))
         .route_layer(middleware::from_fn_with_state(tokens, require_token));
     // The body is read whole, up to `max_body_bytes`, in `frame_response`; the multipart
     // parser then gets the same limit instead of axum's default of 2 MiB.
     let body_limit = DefaultBodyLimit::max(state.config.max_body_bytes);
     Router::new()
         .merge(protected)
+        .route("/", get(viewer::page::page))
         .route("/healthz", get(healthz))
         .route("/readyz", get(readyz))
         .method_not_allowed_fallback(method_not_allowed)

@@ -7,6 +7,8 @@
 //!   owns a vehicle (liveliness tokens, rendezvous hashing).
 //! - [`workers`]: the bounded queue and the worker threads (latest-wins per vehicle for
 //!   pub/sub, panics caught per frame).
+//! - [`viewer`]: the live page `GET /` and its push channel (a tap of the pool; see
+//!   also [`crate::record`], the other tap, for `record = FILE.mcap`).
 //! - [`state`]: what the front ends share; [`error`]: every refusal, written once;
 //!   [`auth`]: bearer tokens; [`metrics`]: Prometheus text; [`openapi`]: the API document.
 //!
@@ -36,6 +38,7 @@ pub mod http;
 pub mod metrics;
 pub mod openapi;
 pub mod state;
+pub mod viewer;
 pub mod workers;
 pub mod zenoh;
 
@@ -76,6 +79,9 @@ pub enum ServiceError {
     /// The worker threads could not be started, or serving failed.
     #[error("{0}")]
     Io(#[from] std::io::Error),
+    /// The recording could not be created or finished.
+    #[error(transparent)]
+    Record(#[from] crate::record::RecordError),
 }
 
 /// A started service.
@@ -151,10 +157,13 @@ impl RunningService {
         self.zenoh.as_ref().map(ZenohFrontEnd::fleet)
     }
 
-    /// Graceful shutdown: stop accepting (HTTP and Zenoh), answer every frame already
-    /// accepted, close the Zenoh session, join the workers.
+    /// Graceful shutdown: stop accepting (HTTP and Zenoh), end the live page's streams,
+    /// answer every frame already accepted, close the Zenoh session, join the workers,
+    /// finish the recording.
     pub async fn shutdown(self) -> Result<(), ServiceError> {
         self.state.begin_drain();
+        // Open streams would hold the HTTP server's graceful shutdown forever.
+        self.state.viewer.close();
         // Nobody may be listening any more; that is fine.
         let _ = self.stop.send(true);
         let served = self
@@ -169,12 +178,27 @@ impl RunningService {
             None => Ok(()),
         };
         let state = Arc::clone(&self.state);
-        tokio::task::spawn_blocking(move || state.pool.shutdown())
-            .await
-            .map_err(|e| ServiceError::Io(std::io::Error::other(e)))?;
+        let recorded = tokio::task::spawn_blocking(move || {
+            state.pool.shutdown();
+            state.finish_recording()
+        })
+        .await
+        .map_err(|e| ServiceError::Io(std::io::Error::other(e)))?;
+        match &recorded {
+            Some(Ok(summary)) => tracing::info!(
+                frames = summary.frames,
+                messages = summary.messages,
+                unrecorded = summary.unrecorded,
+                "recording finished"
+            ),
+            Some(Err(e)) => tracing::error!("recording: {e}"),
+            None => {}
+        }
         tracing::info!("farsight service stopped");
         served?;
-        closed
+        closed?;
+        recorded.transpose()?;
+        Ok(())
     }
 }
 

@@ -1,17 +1,20 @@
 //! [`ServiceState`]: what the HTTP and Zenoh front ends share — the worker pool, the
 //! metrics, the limits — and the one path a request/reply frame takes through them.
 
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use farsight_proto::{Frame, FrameResult, Params};
 
+use super::ServiceError;
 use super::codec::check_pixels;
 use super::config::ServiceConfig;
 use super::error::{ApiError, ErrorCode};
 use super::metrics::{Metrics, Transport};
-use super::workers::{ProcessError, ProcessorFactory, Refused, WorkerPool};
+use super::viewer::{Viewer, ViewerConfig};
+use super::workers::{ProcessError, ProcessorFactory, Refused, Tap, WorkerPool};
+use crate::record::{RecordError, RecordOptions, RecordSummary, Recorder};
 
 /// How long a refused client should wait before retrying.
 pub const RETRY_AFTER: Duration = Duration::from_secs(1);
@@ -25,26 +28,69 @@ pub struct ServiceState {
     pub metrics: Arc<Metrics>,
     /// The resolved configuration.
     pub config: ServiceConfig,
+    /// The live page's source of updates (a tap of the pool).
+    pub viewer: Viewer,
+    /// The recording (`record`), until it is finished.
+    recorder: Mutex<Option<Recorder>>,
     draining: AtomicBool,
 }
 
 impl ServiceState {
-    /// Starts the worker pool of `config` with processors from `factory`.
-    pub fn new(config: ServiceConfig, factory: ProcessorFactory) -> std::io::Result<Arc<Self>> {
+    /// Starts the viewer, the recording (when `config.record` names a file) and the
+    /// worker pool of `config` with processors from `factory`.
+    pub fn new(
+        config: ServiceConfig,
+        factory: ProcessorFactory,
+    ) -> Result<Arc<Self>, ServiceError> {
         let metrics = Arc::new(Metrics::default());
-        let pool = WorkerPool::new(
+        let viewer = Viewer::start(ViewerConfig {
+            viewer_max: config.viewer_max,
+            jpeg_quality: config.viewer_jpeg_quality,
+            max_pixels: config.max_pixels,
+        })?;
+        let recorder = match &config.record {
+            Some(path) => Some(Recorder::create(
+                path,
+                RecordOptions {
+                    jpeg_quality: config.viewer_jpeg_quality,
+                    max_pixels: config.max_pixels,
+                },
+            )?),
+            None => None,
+        };
+        let mut taps = vec![viewer.tap()];
+        taps.extend(
+            recorder
+                .as_ref()
+                .map(|r| Arc::new(r.handle()) as Arc<dyn Tap>),
+        );
+        let pool = WorkerPool::with_taps(
             config.workers,
             config.queue_capacity,
             config.params.clone(),
             factory,
             Arc::clone(&metrics),
+            taps,
         )?;
         Ok(Arc::new(ServiceState {
             pool,
             metrics,
             config,
+            viewer,
+            recorder: Mutex::new(recorder),
             draining: AtomicBool::new(false),
         }))
+    }
+
+    /// Finishes the recording, if there is one (after the workers have stopped, so that
+    /// it holds every frame). Blocking.
+    pub fn finish_recording(&self) -> Option<Result<RecordSummary, RecordError>> {
+        let recorder = self
+            .recorder
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .take()?;
+        Some(recorder.finish())
     }
 
     /// Marks the service as shutting down (`GET /readyz` answers 503 from then on).

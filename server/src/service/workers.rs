@@ -9,6 +9,9 @@
 //!   vehicles, since clients choose the names).
 //! - A panic while processing a frame is caught, answered as [`ProcessError::Panicked`]
 //!   for that frame alone, and the worker goes on with a fresh processor.
+//! - Every frame processed without error is shown to the pool's [`Tap`]s (the live
+//!   viewer, a recording) on the worker thread, before it is answered; a tap that has
+//!   nothing to do must return at once (the viewer's "is anyone watching?" check).
 //! - [`WorkerPool::shutdown`] refuses new frames, lets the workers finish every queued and
 //!   in-flight frame, and joins them.
 //!
@@ -33,6 +36,16 @@ pub type Processor = Box<dyn FnMut(&Frame, &Params) -> Result<FrameResult, Frame
 
 /// Makes a [`Processor`] per worker, and a fresh one after a panic.
 pub type ProcessorFactory = Arc<dyn Fn() -> Processor + Send + Sync>;
+
+/// Something shown every processed frame, on the worker thread that processed it: the
+/// live viewer ([`super::viewer`]) and MCAP recordings ([`crate::record`]).
+///
+/// It must not hold the worker up when it has nothing to do; heavy work (decoding,
+/// drawing, encoding) belongs on a thread of its own.
+pub trait Tap: Send + Sync {
+    /// `frame` was processed into `result` (with `skipped_frames` filled in).
+    fn processed(&self, frame: &Arc<Frame>, result: &FrameResult);
+}
 
 /// The factory of the real learning cycle: one [`Pipeline`] per worker.
 pub fn pipeline_factory() -> ProcessorFactory {
@@ -118,6 +131,7 @@ struct Shared {
     capacity: usize,
     params: Params,
     metrics: Arc<Metrics>,
+    taps: Vec<Arc<dyn Tap>>,
 }
 
 impl Shared {
@@ -155,6 +169,18 @@ impl WorkerPool {
         factory: ProcessorFactory,
         metrics: Arc<Metrics>,
     ) -> std::io::Result<Self> {
+        Self::with_taps(workers, capacity, params, factory, metrics, Vec::new())
+    }
+
+    /// [`Self::new`], every processed frame shown to `taps`.
+    pub fn with_taps(
+        workers: usize,
+        capacity: usize,
+        params: Params,
+        factory: ProcessorFactory,
+        metrics: Arc<Metrics>,
+        taps: Vec<Arc<dyn Tap>>,
+    ) -> std::io::Result<Self> {
         let workers = workers.max(1);
         let shared = Arc::new(Shared {
             state: Mutex::new(State::default()),
@@ -162,6 +188,7 @@ impl WorkerPool {
             capacity: capacity.max(1),
             params,
             metrics,
+            taps,
         });
         let threads = (0..workers)
             .map(|i| {
@@ -327,6 +354,12 @@ fn work(shared: &Shared, factory: &ProcessorFactory) {
         {
             Ok(Ok(mut result)) => {
                 result.skipped_frames = skipped;
+                if !shared.taps.is_empty() {
+                    let frame = Arc::new(job.frame);
+                    for tap in &shared.taps {
+                        tap.processed(&frame, &result);
+                    }
+                }
                 Ok(Processed {
                     result,
                     queue_seconds,

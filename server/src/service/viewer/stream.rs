@@ -1,0 +1,84 @@
+//! The viewer's HTTP side: `GET /v1/viewer/vehicles` (the vehicles seen, with their
+//! counters) and `GET /v1/viewer/stream?vehicle=V` (Server-Sent Events: one `update`
+//! event, JSON, per drawn frame of `V`). Both sit behind the API tokens when tokens are
+//! configured; the page sends them in an `Authorization` header, never in the URL.
+
+use std::convert::Infallible;
+use std::sync::Arc;
+
+use axum::Json;
+use axum::extract::{Query, State, rejection::QueryRejection};
+use axum::response::sse::{Event, KeepAlive, Sse};
+use futures_util::Stream;
+use serde::Deserialize;
+
+use super::{VehicleEntry, Watch, WatchRefused};
+use crate::service::error::{ApiError, ErrorCode};
+use crate::service::state::{RETRY_AFTER, ServiceState};
+
+/// The answer of `GET /v1/viewer/vehicles`.
+#[derive(Debug, serde::Serialize)]
+pub struct VehicleList {
+    /// Streams open now.
+    pub viewers: usize,
+    /// Most streams allowed (`viewer_max`).
+    pub viewer_max: usize,
+    /// The vehicles seen, by name (at most `MAX_LISTED_VEHICLES`).
+    pub vehicles: Vec<VehicleEntry>,
+}
+
+/// `GET /v1/viewer/vehicles`.
+pub async fn vehicles(State(state): State<Arc<ServiceState>>) -> Json<VehicleList> {
+    let viewer = &state.viewer;
+    Json(VehicleList {
+        viewers: viewer.viewers(),
+        viewer_max: viewer.config().viewer_max,
+        vehicles: viewer.vehicles(),
+    })
+}
+
+/// The query of `GET /v1/viewer/stream`.
+#[derive(Debug, Deserialize)]
+pub struct StreamQuery {
+    /// The vehicle to watch.
+    pub vehicle: String,
+}
+
+/// `GET /v1/viewer/stream?vehicle=V`: 422 for a bad or missing vehicle name, 503 at
+/// the viewer limit.
+pub async fn stream(
+    State(state): State<Arc<ServiceState>>,
+    query: Result<Query<StreamQuery>, QueryRejection>,
+) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ApiError> {
+    let Query(query) = query.map_err(|e| {
+        ApiError::new(
+            ErrorCode::Unprocessable,
+            format!("give ?vehicle=NAME: {}", e.body_text()),
+        )
+    })?;
+    farsight_proto::validate_vehicle(&query.vehicle)
+        .map_err(|e| ApiError::new(ErrorCode::Unprocessable, e.to_string()))?;
+    let watch = state
+        .viewer
+        .watch(&query.vehicle)
+        .map_err(|e @ WatchRefused::Full(_)| ApiError {
+            retry_after: Some(RETRY_AFTER),
+            ..ApiError::new(ErrorCode::Overloaded, e.to_string())
+        })?;
+    Ok(Sse::new(updates(watch)).keep_alive(KeepAlive::default()))
+}
+
+/// The stream's events: the latest update each time there is a newer one; it ends when
+/// the viewer closes (shutdown). Dropping it closes the [`Watch`].
+fn updates(watch: Watch) -> impl Stream<Item = Result<Event, Infallible>> {
+    futures_util::stream::unfold(watch, |mut watch| async move {
+        loop {
+            watch.updates.changed().await.ok()?;
+            let latest = watch.updates.borrow_and_update().clone();
+            if let Some(update) = latest {
+                let event = Event::default().event("update").data(&*update);
+                return Some((Ok(event), watch));
+            }
+        }
+    })
+}
