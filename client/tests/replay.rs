@@ -463,6 +463,56 @@ fn embedded_ablation_on_a_tiny_dir_dataset() {
 }
 
 #[test]
+fn the_binary_records_every_frame_to_an_mcap_file() {
+    let data = scratch_dir("replay-record-data");
+    write_tiny_dataset(&data, 3);
+    let file = data.join("replay.mcap");
+    let output = std::process::Command::new(env!("CARGO_BIN_EXE_farsight-replay"))
+        .arg(&data)
+        .args(["--no-progress", "--concurrency", "2", "--record"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "{stderr}");
+    assert!(stderr.contains("recorded 3 frames"), "{stderr}");
+    let bytes = std::fs::read(&file).unwrap();
+    assert!(
+        mcap::Summary::read(&bytes).unwrap().is_some(),
+        "a finished file"
+    );
+    let mut topics: BTreeMap<String, Vec<u32>> = BTreeMap::new();
+    for message in mcap::MessageStream::new(&bytes).unwrap() {
+        let message = message.unwrap();
+        let schema = message.channel.schema.as_ref().unwrap().name.clone();
+        let expected = match message.channel.topic.rsplit('/').next().unwrap() {
+            "image" | "overlay" => "foxglove.CompressedImage",
+            "costmap" => "foxglove.Grid",
+            _ => "farsight.Figures",
+        };
+        assert_eq!(schema, expected, "{}", message.channel.topic);
+        let topic = message.channel.topic.rsplit('/').next().unwrap().to_owned();
+        topics.entry(topic).or_default().push(message.sequence);
+    }
+    for topic in ["image", "overlay", "figures"] {
+        let mut seqs = topics.remove(topic).unwrap_or_default();
+        seqs.sort();
+        seqs.dedup();
+        assert_eq!(seqs.len(), 3, "{topic}: {seqs:?}");
+    }
+    let refused = std::process::Command::new(env!("CARGO_BIN_EXE_farsight-replay"))
+        .arg(&data)
+        .args(["--ablation", "--record"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(
+        !refused.status.success(),
+        "--record conflicts with --ablation"
+    );
+}
+
+#[test]
 fn the_binary_replays_and_writes_reports() {
     let data = scratch_dir("replay-bin-data");
     let out = scratch_dir("replay-bin-out");

@@ -9,8 +9,11 @@ use clap::Parser;
 use farsight_client::http::HttpClient;
 use farsight_client::replay::args::{ReplayArgs, ReplayCli, ReplayCommand};
 use farsight_client::replay::cli::{run_replay, run_synth};
-use farsight_client::replay::{EmbeddedProcessor, FrameProcessor, RemoteProcessor};
+use farsight_client::replay::{
+    EmbeddedProcessor, FrameProcessor, RecordingProcessor, RemoteProcessor,
+};
 use farsight_proto::zenoh_config::{ZenohArgs, ZenohMode};
+use farsight_server::record::{RecordOptions, Recorder};
 
 /// The service named on the command line, if any.
 fn remote(args: &ReplayArgs) -> anyhow::Result<Option<RemoteProcessor>> {
@@ -35,6 +38,27 @@ fn remote(args: &ReplayArgs) -> anyhow::Result<Option<RemoteProcessor>> {
     Ok(Some(processor.with_rate(args.rate)))
 }
 
+/// Runs the replay through `processor`; with `--record`, every result goes to the file,
+/// which is finished (summary and footer) before the replay's outcome is returned.
+fn replay(args: &ReplayArgs, processor: &mut dyn FrameProcessor) -> anyhow::Result<()> {
+    let Some(path) = &args.record else {
+        return run_replay(args, processor).map(drop);
+    };
+    let recorder = Recorder::create(path, RecordOptions::default())?;
+    let replayed = run_replay(
+        args,
+        &mut RecordingProcessor::new(processor, recorder.handle()),
+    );
+    let summary = recorder.finish()?;
+    eprintln!(
+        "recorded {} frames ({} messages) to {}",
+        summary.frames,
+        summary.messages,
+        path.display()
+    );
+    replayed.map(drop)
+}
+
 fn main() -> anyhow::Result<()> {
     let cli = ReplayCli::parse();
     match &cli.command {
@@ -44,7 +68,7 @@ fn main() -> anyhow::Result<()> {
         None => match remote(&cli.replay)? {
             Some(mut processor) => {
                 // The latency report comes before a failed replay's error.
-                let replayed = run_replay(&cli.replay, &mut processor);
+                let replayed = replay(&cli.replay, &mut processor);
                 if let Some(r) = processor.latency_report() {
                     eprintln!(
                         "{}: {} frames, latency p50 {:.1} ms, p95 {:.1} ms, p99 {:.1} ms, throughput {:.1} frames/s",
@@ -59,7 +83,7 @@ fn main() -> anyhow::Result<()> {
                 replayed?;
             }
             None => {
-                run_replay(&cli.replay, &mut EmbeddedProcessor::new())?;
+                replay(&cli.replay, &mut EmbeddedProcessor::new())?;
             }
         },
     }

@@ -120,6 +120,10 @@ pub struct ReplayArgs {
     #[arg(long, value_name = "N", default_value_t = 1,
           value_parser = clap::value_parser!(u16).range(1..=256))]
     pub concurrency: u16,
+    /// Record every frame's image, mask overlay, cost grid and figures to this MCAP file
+    /// (Foxglove opens it); one row per frame, so not with `--ablation`.
+    #[arg(long, value_name = "FILE.mcap", conflicts_with = "ablation")]
+    pub record: Option<PathBuf>,
     /// Bearer token file for `--server`.
     #[arg(long, value_name = "FILE", requires = "server")]
     pub api_token_file: Option<PathBuf>,

@@ -27,6 +27,8 @@
 pub mod args;
 pub mod cli;
 mod processor;
+#[cfg(feature = "embedded")]
+mod record;
 mod remote;
 
 use std::collections::VecDeque;
@@ -48,6 +50,8 @@ use crate::report::overlay::{self, OverlayRef};
 #[cfg(feature = "embedded")]
 pub use processor::EmbeddedProcessor;
 pub use processor::{FrameProcessor, ProcessError};
+#[cfg(feature = "embedded")]
+pub use record::RecordingProcessor;
 pub use remote::{LatencyReport, RemoteProcessor};
 
 /// One configuration of the learning cycle compared in the report.

@@ -446,3 +446,90 @@ impl Drop for Viewer {
         self.close();
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::time::Duration;
+
+    use super::*;
+    use crate::service::workers::tests::{echo, tiny_frame};
+
+    fn viewer(viewer_max: usize) -> Viewer {
+        Viewer::start(ViewerConfig {
+            viewer_max,
+            jpeg_quality: 80,
+            max_pixels: 1 << 20,
+        })
+        .unwrap()
+    }
+
+    fn processed(viewer: &Viewer, vehicle: &str, seq: u64) {
+        let frame = Arc::new(tiny_frame(vehicle, seq));
+        viewer.tap().processed(&frame, &echo(&frame));
+    }
+
+    #[test]
+    fn unwatched_frames_are_counted_and_not_drawn() {
+        let viewer = viewer(2);
+        for seq in 1..=3 {
+            processed(&viewer, "ugv", seq);
+        }
+        assert!(viewer.hub.lock().pending.is_empty());
+        let list = viewer.vehicles();
+        assert_eq!(list.len(), 1);
+        assert_eq!((list[0].stats.frames, list[0].stats.seq), (3, 3));
+        assert!(list[0].stats.frame_rate_hz > 0.0);
+    }
+
+    #[test]
+    fn a_watched_vehicle_gets_its_latest_update_and_the_limit_holds() {
+        let viewer = viewer(2);
+        let mut watch = viewer.watch("ugv").unwrap();
+        let _other = viewer.watch("other").unwrap();
+        assert_eq!(viewer.watch("third").unwrap_err(), WatchRefused::Full(2));
+        processed(&viewer, "ugv", 7);
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .enable_time()
+            .build()
+            .unwrap();
+        let update = runtime.block_on(async {
+            tokio::time::timeout(Duration::from_secs(10), watch.updates.changed())
+                .await
+                .unwrap()
+                .unwrap();
+            watch.updates.borrow_and_update().clone().unwrap()
+        });
+        let json: serde_json::Value = serde_json::from_str(&update).unwrap();
+        assert_eq!(
+            (json["vehicle"].as_str(), json["seq"].as_u64()),
+            (Some("ugv"), Some(7))
+        );
+        assert!(
+            json["overlay_jpeg_base64"]
+                .as_str()
+                .is_some_and(|s| !s.is_empty())
+        );
+        assert_eq!(json["stats"]["frames"], 1);
+        drop(watch);
+        assert_eq!(viewer.viewers(), 1);
+        assert!(
+            viewer.watch("third").is_ok(),
+            "a closed stream frees its place"
+        );
+        assert!(!viewer.hub.lock().watched.contains_key("ugv"));
+    }
+
+    #[test]
+    fn listed_vehicles_stay_bounded() {
+        let viewer = viewer(1);
+        for i in 0..MAX_LISTED_VEHICLES + 50 {
+            processed(&viewer, &format!("v{i}"), 1);
+        }
+        let list = viewer.vehicles();
+        assert_eq!(list.len(), MAX_LISTED_VEHICLES);
+        assert!(
+            list.iter()
+                .any(|v| v.vehicle == format!("v{}", MAX_LISTED_VEHICLES + 49))
+        );
+    }
+}
