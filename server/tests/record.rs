@@ -11,10 +11,10 @@ use std::time::{Duration, Instant};
 use base64::Engine as _;
 use farsight_proto::{Camera, Frame, FrameImages, ImageData, pixels};
 
-/// A 160 x 120 road scene: sky above the middle row, a ground plane seen from 1.2 m
+/// A 320 x 240 road scene: sky above the middle row, a ground plane seen from 1.2 m
 /// below it and a box standing on it (raw RGB and f32 disparity).
 fn frame(seq: u64) -> Frame {
-    let (w, h) = (160usize, 120usize);
+    let (w, h) = (320usize, 240usize);
     let slope = 0.12f32 / 1.2;
     let (mut rgb, mut disparity) = (Vec::new(), Vec::new());
     for y in 0..h {
@@ -22,11 +22,11 @@ fn frame(seq: u64) -> Frame {
             let noise =
                 ((x as u32).wrapping_mul(73_856_093) ^ (y as u32).wrapping_mul(19_349_663)) % 29;
             let noise = noise as u8;
-            let in_box = (64..88).contains(&x) && (75..105).contains(&y);
+            let in_box = (128..176).contains(&x) && (150..210).contains(&y);
             let (pixel, d) = if in_box {
-                ([40 + noise, 110 + noise, 40], slope * (105.0 - 60.0))
-            } else if y > 60 {
-                ([150 + noise, 120 + noise, 80], slope * (y as f32 - 60.0))
+                ([40 + noise, 110 + noise, 40], slope * (210.0 - 120.0))
+            } else if y > 120 {
+                ([150 + noise, 120 + noise, 80], slope * (y as f32 - 120.0))
             } else {
                 ([120, 170, 230], f32::NAN)
             };
@@ -93,16 +93,20 @@ fn serve_records_every_frame_and_finishes_the_file_on_sigterm() {
         .stderr(Stdio::null())
         .spawn()
         .expect("the server starts");
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let addr = line
-        .trim()
-        .rsplit("http://")
-        .next()
-        .expect("the listening line")
-        .to_owned();
+    // Log lines share standard output; the address is on the `listening on` line.
+    let mut stdout = BufReader::new(child.stdout.take().unwrap());
+    let addr = loop {
+        let mut line = String::new();
+        assert!(
+            stdout.read_line(&mut line).unwrap() > 0,
+            "no listening line"
+        );
+        if let Some((_, addr)) = line.trim().split_once("listening on http://") {
+            break addr.to_owned();
+        }
+    };
+    // Keep draining the log so that the server never blocks on a full pipe.
+    std::thread::spawn(move || std::io::copy(&mut stdout, &mut std::io::sink()));
     let frames = 4;
     for seq in 1..=frames {
         assert_eq!(post(&addr, &frame(seq)), 200, "frame {seq}");
@@ -147,7 +151,7 @@ fn serve_records_every_frame_and_finishes_the_file_on_sigterm() {
                     .decode(json["data"].as_str().unwrap())
                     .unwrap();
                 let image = pixels::decode_rgb(&ImageData::Jpeg { data }, 1 << 20).unwrap();
-                assert_eq!((image.width, image.height), (160, 120));
+                assert_eq!((image.width, image.height), (320, 240));
                 assert_eq!(json["format"], "jpeg");
             }
             "/rec1/costmap" => {

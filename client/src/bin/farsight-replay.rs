@@ -40,7 +40,7 @@ fn remote(args: &ReplayArgs) -> anyhow::Result<Option<RemoteProcessor>> {
 
 /// Runs the replay through `processor`; with `--record`, every result goes to the file,
 /// which is finished (summary and footer) before the replay's outcome is returned.
-fn replay(args: &ReplayArgs, processor: &mut dyn FrameProcessor) -> anyhow::Result<()> {
+fn replay(args: &ReplayArgs, processor: &mut (dyn FrameProcessor + 'static)) -> anyhow::Result<()> {
     let Some(path) = &args.record else {
         return run_replay(args, processor).map(drop);
     };
