@@ -3,5 +3,7 @@
 
 pub mod memory;
 pub mod pipeline;
+pub mod record;
+pub mod render;
 pub mod service;
 pub mod stereo;

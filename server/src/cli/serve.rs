@@ -73,6 +73,16 @@ pub struct ServeArgs {
     /// Seconds a past model, or a quiet vehicle's bank, is kept [default: 300].
     #[arg(long, env = "FARSIGHT_MEMORY_TTL_S", value_name = "S")]
     pub memory_ttl_s: Option<u64>,
+    /// Most live-page (`GET /`) streams open at once, at most 64 [default: 8].
+    #[arg(long, env = "FARSIGHT_VIEWER_MAX", value_name = "N")]
+    pub viewer_max: Option<usize>,
+    /// JPEG quality of the live page's and recordings' overlays, 1..=100 [default: 75].
+    #[arg(long, env = "FARSIGHT_VIEWER_JPEG_QUALITY", value_name = "Q")]
+    pub viewer_jpeg_quality: Option<u8>,
+    /// Record every processed frame (image, overlay, cost grid, figures) to this MCAP
+    /// file, finished on SIGINT/SIGTERM.
+    #[arg(long, env = "FARSIGHT_RECORD", value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
     /// Pipeline parameters.
     #[command(flatten)]
     pub params: ParamArgs,
@@ -110,6 +120,9 @@ impl ServeArgs {
             memory_vehicle_bytes: self.memory_vehicle_bytes,
             memory_total_bytes: self.memory_total_bytes,
             memory_ttl_s: self.memory_ttl_s,
+            viewer_max: self.viewer_max,
+            viewer_jpeg_quality: self.viewer_jpeg_quality,
+            record: self.record.clone(),
             params: None,
         };
         let mut layer = flags.over(file);
