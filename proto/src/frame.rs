@@ -15,15 +15,61 @@ use crate::params::ParamValue;
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct Camera {
     /// Focal length in pixels.
+    #[serde(deserialize_with = "real::number")]
     pub focal_px: f64,
     /// Stereo baseline in metres.
+    #[serde(deserialize_with = "real::number")]
     pub baseline_m: f64,
     /// Principal point, column in pixels (default: the image centre, `(width - 1) / 2`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "real::optional"
+    )]
     pub cx_px: Option<f64>,
     /// Principal point, row in pixels (default: the image centre, `(height - 1) / 2`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "real::optional"
+    )]
     pub cy_px: Option<f64>,
+}
+
+/// Real-number fields that take whole numbers too: CBOR keeps integers and floats apart
+/// (a Python client writes `430` as an integer), and a camera of focal length 430 is not
+/// an error. JSON readers already accept both.
+mod real {
+    use serde::{Deserialize, Deserializer};
+
+    /// A number of either kind, as it arrives.
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Number {
+        Float(f64),
+        Unsigned(u64),
+        Signed(i64),
+    }
+
+    impl From<Number> for f64 {
+        fn from(n: Number) -> f64 {
+            match n {
+                Number::Float(x) => x,
+                Number::Unsigned(u) => u as f64,
+                Number::Signed(i) => i as f64,
+            }
+        }
+    }
+
+    /// A real number, written as a float or an integer.
+    pub fn number<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Number::deserialize(d).map(f64::from)
+    }
+
+    /// An optional real number, written as a float or an integer.
+    pub fn optional<'de, D: Deserializer<'de>>(d: D) -> Result<Option<f64>, D::Error> {
+        Option::<Number>::deserialize(d).map(|n| n.map(f64::from))
+    }
 }
 
 impl Camera {

@@ -123,3 +123,25 @@ fn wire_tags_are_documented_names() {
     assert_eq!(json["images"]["kind"], "stereo");
     assert_eq!(json["images"]["left"]["format"], "png");
 }
+
+#[test]
+fn whole_numbers_are_accepted_for_real_fields_in_cbor_as_in_json() {
+    // {"focal_px": 430, "baseline_m": 1, "cx_px": 320}: integers, as a Python client
+    // writes them, where the fields are real numbers.
+    let text = |s: &str| ciborium::Value::Text(s.into());
+    let camera = ciborium::Value::Map(vec![
+        (text("focal_px"), ciborium::Value::Integer(430.into())),
+        (text("baseline_m"), ciborium::Value::Integer(1.into())),
+        (text("cx_px"), ciborium::Value::Integer(320.into())),
+    ]);
+    let mut bytes = Vec::new();
+    ciborium::into_writer(&camera, &mut bytes).unwrap();
+    let from_cbor: Camera = ciborium::from_reader(bytes.as_slice()).unwrap();
+    let from_json: Camera =
+        serde_json::from_str(r#"{"focal_px": 430, "baseline_m": 1, "cx_px": 320}"#).unwrap();
+    let want = Camera {
+        cx_px: Some(320.0),
+        ..Camera::new(430.0, 1.0)
+    };
+    assert_eq!((from_cbor, from_json), (want, want));
+}

@@ -179,7 +179,15 @@ impl WorkerPool {
         factory: ProcessorFactory,
         metrics: Arc<Metrics>,
     ) -> std::io::Result<Self> {
-        Self::with_taps(workers, capacity, params, memory, factory, metrics, Vec::new())
+        Self::with_taps(
+            workers,
+            capacity,
+            params,
+            memory,
+            factory,
+            metrics,
+            Vec::new(),
+        )
     }
 
     /// [`Self::new`], every processed frame shown to `taps`.
