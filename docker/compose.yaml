@@ -29,8 +29,10 @@ services:
     command: ["serve", "--http-addr", "0.0.0.0:8080", "--api-token-file", "/run/secrets/api_tokens", "--zenoh-mode", "client", "--zenoh-connect", "tcp/zenohd:7447"]
     secrets: [api_tokens]
     healthcheck:
-      # No curl in the slim image: the probe is the server's own HTTP port.
-      test: ["CMD-SHELL", "exec 3<>/dev/tcp/127.0.0.1/8080 && printf 'GET /readyz HTTP/1.0\\r\\n\\r\\n' >&3 && grep -q '200 OK' <&3"]
+      # No curl in the slim image: bash's /dev/tcp probes the server's own HTTP port
+      # (bash, not CMD-SHELL's /bin/sh, which is dash there and has no /dev/tcp; the
+      # probe is run against a real server by tests/tests/e2e_http.rs).
+      test: ["CMD", "bash", "-c", "exec 3<>/dev/tcp/127.0.0.1/8080 && printf 'GET /readyz HTTP/1.0\\r\\n\\r\\n' >&3 && grep -q '200 OK' <&3"]
       interval: 10s
 
   # Round-robin HTTP over the replicas (Docker's DNS gives nginx every replica's

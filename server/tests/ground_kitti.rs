@@ -4,6 +4,7 @@
 use farsight_proto::ImageData;
 use farsight_proto::pixels::{DEFAULT_MAX_PIXELS, decode_disparity};
 use farsight_server::pipeline::ground::{GroundScratch, RansacConfig, fit_ground_plane};
+use farsight_server::pipeline::{FRAME_PLANE_STRIDE, frame_plane_iterations};
 
 const KITTI: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
@@ -47,8 +48,9 @@ fn fit_frame(frame: &str, config: &RansacConfig) -> farsight_server::pipeline::g
     fit_ground_plane(&mut scratch, config).unwrap_or_else(|| panic!("{frame}: no plane"))
 }
 
-/// The frame-wide fit (`FrameResult::frame_plane`): every valid pixel on every second
-/// row and column, as the pipeline samples them.
+/// The frame-wide fit (`FrameResult::frame_plane`): every valid pixel on every
+/// `FRAME_PLANE_STRIDE`-th row and column, with the pipeline's share of the RANSAC
+/// hypotheses, as the pipeline fits it.
 fn fit_frame_wide(
     frame: &str,
     config: &RansacConfig,
@@ -58,8 +60,12 @@ fn fit_frame_wide(
     let mut scratch = GroundScratch::default();
     scratch
         .points
-        .collect_valid(&disparity.data, disparity.width, 2);
-    fit_ground_plane(&mut scratch, config).unwrap_or_else(|| panic!("{frame}: no plane"))
+        .collect_valid(&disparity.data, disparity.width, FRAME_PLANE_STRIDE);
+    let config = RansacConfig {
+        iterations: frame_plane_iterations(config.iterations),
+        ..*config
+    };
+    fit_ground_plane(&mut scratch, &config).unwrap_or_else(|| panic!("{frame}: no plane"))
 }
 
 #[test]
@@ -67,6 +73,10 @@ fn the_frame_wide_fit_with_the_true_principal_point_gives_kittis_camera_height()
     // KITTI's colour cameras are mounted 1.65 m above the road (Geiger et al., IJRR 2013).
     for frame in ["000000_10", "000001_10"] {
         let fit = fit_frame_wide(frame, &config_at(20.0, PRINCIPAL_POINT));
+        println!(
+            "{frame}: frame-wide fit, camera height {:.3} m",
+            fit.camera_height_m
+        );
         assert!(
             (fit.camera_height_m - 1.65).abs() < 0.05,
             "{frame}: {fit:?}"
@@ -75,6 +85,10 @@ fn the_frame_wide_fit_with_the_true_principal_point_gives_kittis_camera_height()
         // The near field alone (rows below ~340 at 7 m) leaves the slope loose: its fit
         // implies a camera 10-25 cm too high, with the true principal point or without.
         let near = fit_frame(frame, &config_at(20.0, PRINCIPAL_POINT));
+        println!(
+            "{frame}: near-field fit, camera height {:.3} m",
+            near.camera_height_m
+        );
         assert!(near.camera_height_m > 1.74, "{frame}: {near:?}");
     }
 }

@@ -325,7 +325,12 @@ fn the_cost_grid_puts_near_and_far_obstacles_at_their_distance() {
     // (u 40..120 at 5 m) spans y 0.66..1.99, the far one (u 200..260 at 14 m) y -4.69..-1.89.
     let near_block = |x: f64, y: f64| (4.4..5.6).contains(&x) && (0.4..2.2).contains(&y);
     // The far block's foot is found to within a patch row: 10 rows at 14 m span 12..18 m.
-    let far_block = |x: f64, y: f64| (11.5..18.5).contains(&x) && (-5.2..-1.4).contains(&y);
+    // Placed at distance x, its columns (u 200..260, give or take a patch) span
+    // y = -(u - 159.5) x / 300, plus a cell.
+    let far_block = |x: f64, y: f64| {
+        let (lo, hi) = (-110.5 * x / 300.0 - 0.2, -30.5 * x / 300.0 + 0.2);
+        (11.5..18.5).contains(&x) && (lo..hi).contains(&y)
+    };
     let (mut near, mut far, mut elsewhere, mut free) = (0, 0, Vec::new(), 0);
     for row in 0..grid.height as usize {
         for col in 0..grid.width as usize {

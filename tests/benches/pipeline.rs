@@ -67,7 +67,32 @@ fn main() {
             println!("  {stage:<10} median_ms {ms:8.3}");
         }
     }
+    costmap_cost(&frame, runs);
     memory_cost(&mut dataset, &frame, runs);
+}
+
+/// The whole cycle with the cost grid on (its stage and the frame-wide ground refit it
+/// needs) and off, alternating, wall-clock medians.
+fn costmap_cost(frame: &farsight_proto::Frame, runs: usize) {
+    let on = Params::default();
+    let off = Params {
+        costmap_enabled: false,
+        ..Params::default()
+    };
+    let mut pipeline = Pipeline::new();
+    let (mut with, mut without) = (Vec::new(), Vec::new());
+    for _ in 0..runs {
+        for (params, times) in [(&on, &mut with), (&off, &mut without)] {
+            let t = Instant::now();
+            pipeline.run(frame, params).expect("frame runs");
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    let (with, without) = (median(with), median(without));
+    println!(
+        "cost grid: off median_ms {without:8.3}, on median_ms {with:8.3}   (+{:.3} ms)",
+        with - without
+    );
 }
 
 /// `none` against `ensemble` with K = 10 on `frame`, alternating, wall-clock medians.
@@ -79,10 +104,18 @@ fn memory_cost(dataset: &mut LagrDataset, frame: &farsight_proto::Frame, runs: u
     };
     let memory = ModelMemory::default();
     let mut pipeline = Pipeline::new();
-    for index in 1..=10.min(dataset.len() - 1) {
-        let mut past = dataset.frame(index).expect("a fixture frame").frame;
+    // Ten past models: the fixture's frames in turn, each with its own RANSAC seed.
+    for k in 0..10 {
+        let mut past = dataset
+            .frame(k % dataset.len())
+            .expect("a fixture frame")
+            .frame;
         past.vehicle = frame.vehicle.clone();
-        run_remembering(&mut pipeline, &memory, &past, &ensemble).expect("frame runs");
+        let seeded = Params {
+            ransac_seed: k as u64 + 2,
+            ..ensemble.clone()
+        };
+        run_remembering(&mut pipeline, &memory, &past, &seeded).expect("frame runs");
     }
     let bank = memory.recall(&frame.vehicle, Instant::now());
     let usage = memory.usage();

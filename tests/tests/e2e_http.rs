@@ -670,3 +670,35 @@ async fn a_wrong_method_gets_the_json_error_body() {
     assert_eq!(body["error"]["code"], "method_not_allowed", "{body}");
     server.shutdown().await;
 }
+
+/// The compose file's health probe, run as Docker runs it (`CMD`: no shell of its own),
+/// passes against a ready server and fails where nothing listens.
+#[tokio::test(flavor = "multi_thread")]
+async fn the_compose_health_probe_passes_against_a_ready_server() {
+    let compose = include_str!("../../docker/compose.yaml");
+    let line = compose
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("test: "))
+        .expect("the server's healthcheck in docker/compose.yaml");
+    let argv: Vec<String> = serde_json::from_str(line).unwrap();
+    // Not CMD-SHELL: /bin/sh is dash in the image, and dash has no /dev/tcp.
+    assert_eq!(argv[..3], ["CMD", "bash", "-c"]);
+    let server = start(1).await;
+    let port = server.url().rsplit(':').next().unwrap().to_owned();
+    let probe = |port: String| {
+        let script = argv[3].replace("127.0.0.1/8080", &format!("127.0.0.1/{port}"));
+        let (program, args) = (argv[1].clone(), argv[2].clone());
+        tokio::task::spawn_blocking(move || {
+            std::process::Command::new(program)
+                .args([args, script])
+                .status()
+                .unwrap()
+        })
+    };
+    assert!(probe(port).await.unwrap().success(), "ready server");
+    assert!(
+        !probe(free_port().to_string()).await.unwrap().success(),
+        "nothing listening"
+    );
+    server.shutdown().await;
+}

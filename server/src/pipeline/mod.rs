@@ -129,8 +129,20 @@ impl Default for Pipeline {
     }
 }
 
-/// Every how many rows and columns a frame-wide ground fit samples the disparity.
-const FRAME_PLANE_STRIDE: usize = 2;
+/// Every how many rows and columns a frame-wide ground fit samples the disparity (4:
+/// 19 200 points of a full 640x480 map, plenty for three plane parameters, and a quarter
+/// of the least-squares refits' work at stride 2).
+pub const FRAME_PLANE_STRIDE: usize = 2;
+
+/// RANSAC hypotheses of the frame-wide ground fit, out of the near field's `iterations`:
+/// a third (at least 1). The frame-wide points are mostly ground, so a plausible
+/// hypothesis is on it far more often than in a cluttered near field.
+pub fn frame_plane_iterations(iterations: u32) -> u32 {
+    (iterations / FRAME_PLANE_ITERATION_SHARE).max(1)
+}
+
+/// The near field's hypotheses per frame-wide one ([`frame_plane_iterations`]).
+const FRAME_PLANE_ITERATION_SHARE: u32 = 3;
 
 /// What the learning stages produced.
 struct Learned {
@@ -419,8 +431,9 @@ impl Pipeline {
             cy_px,
         };
         let fit = ground::fit_ground_plane(&mut self.ground, &config);
-        if fit.is_some() {
-            // The ground frame's plane: the same fit over every valid pixel of the frame.
+        if fit.is_some() && params.costmap_enabled {
+            // The ground frame's plane (needed by the cost grid alone, so fitted only when
+            // the grid is on): the same fit over every valid pixel of the frame.
             // The near field alone is a narrow band of rows that leaves the plane's slope
             // loose (on KITTI it implies a 1.9 m camera height where the frame-wide fit
             // gives 1.69 m, against the true 1.65 m); LAGR-style frames have little
@@ -428,7 +441,11 @@ impl Pipeline {
             self.frame_ground
                 .points
                 .collect_valid(frame.disparity, width, FRAME_PLANE_STRIDE);
-            learned.frame_plane = ground::fit_ground_plane(&mut self.frame_ground, &config)
+            let frame_config = ground::RansacConfig {
+                iterations: frame_plane_iterations(config.iterations),
+                ..config
+            };
+            learned.frame_plane = ground::fit_ground_plane(&mut self.frame_ground, &frame_config)
                 .map(|fit| ground_plane_of(&fit));
         }
         timings.ground = ms_since(t);
@@ -604,18 +621,64 @@ impl Pipeline {
             );
         }
         let patches = grid.len();
+        self.train_labels.clear();
+        self.train_labels
+            .extend(self.training.iter().map(|p| p.label));
+        // Whole-frame decisions of the bank's models, `decided[i]` for bank model `i`
+        // (an index into `recalled_decisions`), made once each.
+        let mut decided: Vec<Option<usize>> = vec![None; bank.len()];
+        let mut made = 0;
+        // Decides the whole frame with bank model `i` into the next free slot.
+        let decide_frame = |i: usize,
+                            made: &mut usize,
+                            slots: &mut Vec<Vec<f32>>,
+                            rows: &mut Vec<f32>,
+                            raw: &[f32]| {
+            if slots.len() <= *made {
+                slots.push(Vec::new());
+            }
+            let slot = &mut slots[*made];
+            slot.clear();
+            slot.resize(patches, 0.0);
+            bank[i].model.decide(raw, rows, slot);
+            *made += 1;
+            *made - 1
+        };
         // (index into the bank, score), the voters.
         let chosen: Vec<(usize, f64)> = match params.memory {
             Memory::None => return None,
             Memory::Last => vec![(0, 1.0)],
+            Memory::Ensemble if params.memory_k as usize >= bank.len() => {
+                // Every model votes unless it scores 0: decide the whole frame with each
+                // and score on the training patches' share of it.
+                let scores: Vec<Option<f64>> = (0..bank.len())
+                    .map(|i| {
+                        let slot = decide_frame(
+                            i,
+                            &mut made,
+                            &mut self.recalled_decisions,
+                            &mut self.recalled_rows,
+                            &self.raw_features,
+                        );
+                        decided[i] = Some(slot);
+                        let on_training: Vec<f32> = self
+                            .training
+                            .iter()
+                            .map(|p| self.recalled_decisions[slot][p.index])
+                            .collect();
+                        memory::score(&on_training, &self.train_labels)
+                    })
+                    .collect();
+                memory::choose(&scores, params.memory_k as usize)
+            }
             Memory::Ensemble => {
-                self.train_labels.clear();
+                // Score every model on the training patches alone, then decide the whole
+                // frame with the chosen few.
                 self.train_rows.clear();
                 for p in &self.training {
                     self.train_rows.extend_from_slice(
                         &self.raw_features[p.index * FEATURE_COUNT..(p.index + 1) * FEATURE_COUNT],
                     );
-                    self.train_labels.push(p.label);
                 }
                 let mut on_training = vec![0.0f32; self.training.len()];
                 let scores: Vec<Option<f64>> = bank
@@ -635,17 +698,20 @@ impl Pipeline {
         if chosen.is_empty() {
             return None;
         }
-        self.recalled_decisions.resize_with(chosen.len(), Vec::new);
-        for (&(i, _), out) in chosen.iter().zip(&mut self.recalled_decisions) {
-            out.clear();
-            out.resize(patches, 0.0);
-            bank[i]
-                .model
-                .decide(&self.raw_features, &mut self.recalled_rows, out);
+        for &(i, _) in &chosen {
+            if decided[i].is_none() {
+                decided[i] = Some(decide_frame(
+                    i,
+                    &mut made,
+                    &mut self.recalled_decisions,
+                    &mut self.recalled_rows,
+                    &self.raw_features,
+                ));
+            }
         }
-        let mut voters: Vec<&[f32]> = self.recalled_decisions[..chosen.len()]
+        let mut voters: Vec<&[f32]> = chosen
             .iter()
-            .map(Vec::as_slice)
+            .map(|&(i, _)| self.recalled_decisions[decided[i].expect("decided")].as_slice())
             .collect();
         let mut weights: Vec<f64> = chosen.iter().map(|&(_, s)| s).collect();
         let own_decisions = std::mem::take(&mut self.decisions);

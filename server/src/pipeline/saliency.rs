@@ -41,8 +41,10 @@ pub fn scale_positive(features: &mut [f32], dim: usize) -> Scaling {
 /// way. Values outside the fitted range are clamped into it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Scaling {
-    /// Per column `(min, 1 / (max - min))`, or `None` for a column that maps to 1.
-    affine: Vec<Option<(f32, f32)>>,
+    /// Per column, the fitted minimum.
+    lo: Vec<f32>,
+    /// Per column `1 / (max - min)`, or 0 for a column that maps to 1 (empty range).
+    inv_range: Vec<f32>,
 }
 
 impl Scaling {
@@ -66,27 +68,31 @@ impl Scaling {
                 }
             }
         }
-        let affine = min
+        let (lo, inv_range) = min
             .iter()
             .zip(&max)
             .map(|(&lo, &hi)| {
                 let range = hi - lo;
-                (range > 0.0 && range.is_finite()).then(|| (lo, 1.0 / range))
+                if range > 0.0 && range.is_finite() {
+                    (lo, 1.0 / range)
+                } else {
+                    (0.0, 0.0)
+                }
             })
-            .collect();
-        Scaling { affine }
+            .unzip();
+        Scaling { lo, inv_range }
     }
 
     /// Values per row.
     pub fn dim(&self) -> usize {
-        self.affine.len()
+        self.lo.len()
     }
 
     /// Scales `rows` (whole rows of [`Scaling::dim`] values) in place.
     pub fn apply_in_place(&self, rows: &mut [f32]) {
         for row in rows.chunks_exact_mut(self.dim()) {
-            for (v, a) in row.iter_mut().zip(&self.affine) {
-                *v = Scaling::map(*v, a);
+            for ((v, &lo), &inv) in row.iter_mut().zip(&self.lo).zip(&self.inv_range) {
+                *v = map(*v, lo, inv);
             }
         }
     }
@@ -96,25 +102,34 @@ impl Scaling {
     pub fn apply(&self, rows: &[f32], weights: &[f32], out: &mut Vec<f32>) {
         assert_eq!(weights.len(), self.dim(), "one weight per column");
         out.clear();
-        out.reserve(rows.len());
-        for row in rows.chunks_exact(self.dim()) {
-            for ((v, a), w) in row.iter().zip(&self.affine).zip(weights) {
-                out.push(Scaling::map(*v, a) * w);
+        out.resize(rows.len() - rows.len() % self.dim(), 0.0);
+        for (row, scaled) in rows
+            .chunks_exact(self.dim())
+            .zip(out.chunks_exact_mut(self.dim()))
+        {
+            for ((((s, &v), &lo), &inv), &w) in scaled
+                .iter_mut()
+                .zip(row)
+                .zip(&self.lo)
+                .zip(&self.inv_range)
+                .zip(weights)
+            {
+                *s = map(v, lo, inv) * w;
             }
-        }
-    }
-
-    fn map(v: f32, affine: &Option<(f32, f32)>) -> f32 {
-        match affine {
-            Some((lo, inv_range)) if v.is_finite() => 1.0 + ((v - lo) * inv_range).clamp(0.0, 1.0),
-            _ => 1.0,
         }
     }
 
     /// Bytes held.
     pub fn bytes(&self) -> usize {
-        self.affine.len() * std::mem::size_of::<Option<(f32, f32)>>()
+        (self.lo.capacity() + self.inv_range.capacity()) * std::mem::size_of::<f32>()
     }
+}
+
+/// `1 + clamp((v - lo) inv, 0, 1)`, and 1 for a non-finite `v`: branch-free, so the loops
+/// above vectorise.
+fn map(v: f32, lo: f32, inv: f32) -> f32 {
+    let t = ((v - lo) * inv).clamp(0.0, 1.0);
+    if v.is_finite() { 1.0 + t } else { 1.0 }
 }
 
 /// Eq. 4-5 weights from the (already positive) training rows and their labels
@@ -265,5 +280,20 @@ mod tests {
     fn a_non_positive_class_mean_gets_weight_one_not_nan() {
         let w = saliency_weights(&[0.0, 2.0, 1.0, 1.0], &[1.0, -1.0], 2);
         assert_close(&w, &[2.0 / 3.0, 4.0 / 3.0]);
+    }
+
+    #[test]
+    fn a_stored_scaling_maps_other_rows_as_it_mapped_its_own() {
+        let rows = vec![0.0, 5.0, 7.0, 10.0, 5.0, 7.0, f32::NAN, 0.0, 7.0];
+        let mut scaled = rows.clone();
+        let scaling = scale_positive(&mut scaled, 3);
+        let mut out = Vec::new();
+        scaling.apply(&rows, &[1.0; 3], &mut out);
+        assert_eq!(out, scaled, "the same rows, weights 1: the same values");
+        // Another frame: beyond the fitted range clamps to [1, 2]; weights multiply; the
+        // constant column stays 1; non-finite values map to 1.
+        let other = [-5.0, 2.5, 1.0, 20.0, 10.0, f32::INFINITY];
+        scaling.apply(&other, &[2.0, 1.0, 3.0], &mut out);
+        assert_eq!(out, [2.0, 1.5, 3.0, 4.0, 2.0, 3.0]);
     }
 }
