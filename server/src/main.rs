@@ -28,7 +28,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// HTTP and Zenoh service (the default command).
-    Serve(cli::serve::ServeArgs),
+    Serve(Box<cli::serve::ServeArgs>),
     /// Run one learning cycle on an image and its disparity map.
     RunFrame(cli::run_frame::RunFrameArgs),
     /// Compute the disparity of a rectified stereo pair (16-bit PNG, value = disparity x 256).
@@ -38,7 +38,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let outcome = match cli.command {
-        Some(Command::Serve(args)) => cli::serve::run(args),
+        Some(Command::Serve(args)) => cli::serve::run(*args),
         Some(Command::RunFrame(args)) => cli::run_frame::run(&args),
         Some(Command::Disparity(args)) => cli::disparity::run(&args),
         None => cli::serve::run(cli.serve),
