@@ -8,7 +8,8 @@
 //! horizon is unknown and placed nowhere): each of the patch's four corners gets a
 //! disparity, and the quadrilateral of their ground points (z dropped) is filled:
 //!
-//! - where the patch has measured disparity (a quarter of the pixels of its top or its
+//! - where the patch has measured disparity (a quarter of the sampled pixels, every second
+//!   column, of its top or its
 //!   bottom half valid), at its measured 3-D position: an obstacle patch at the median
 //!   disparity of its nearer half, as a line across its width at that half's centre row
 //!   (an obstacle is a surface facing the camera; the nearer half is the obstacle where
@@ -199,8 +200,9 @@ fn foot_rows(codes: &[u8], grid: PatchGrid, out: &mut Vec<f64>) {
 /// A half patch's measured disparity: `(median disparity, centre row)`.
 type Half = Option<(f64, f64)>;
 
-/// The medians of the valid disparities of a patch's top and bottom halves (each needs a
-/// quarter of its pixels valid), or `None` where neither half has enough.
+/// The medians of the valid disparities of a patch's top and bottom halves (every second
+/// column; each half needs a quarter of those valid), or `None` where neither half has
+/// enough.
 fn measured(
     disparity: &[f32],
     grid: PatchGrid,
@@ -214,11 +216,18 @@ fn measured(
         }
         let values = &mut scratch.values;
         values.clear();
+        // Every second column: a median of half the pixels is as good a placement (a
+        // patch is a few cells wide at most) at half the cost.
         for y in rows.clone() {
             let row = &disparity[y * grid.width + x0..y * grid.width + x0 + w];
-            values.extend(row.iter().copied().filter(|d| *d > 0.0 && d.is_finite()));
+            values.extend(
+                row.iter()
+                    .step_by(2)
+                    .copied()
+                    .filter(|d| *d > 0.0 && d.is_finite()),
+            );
         }
-        if values.len() < (rows.len() * w).div_ceil(4) {
+        if values.len() < (rows.len() * w.div_ceil(2)).div_ceil(4) {
             return None;
         }
         let mid = values.len() / 2;

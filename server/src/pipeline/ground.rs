@@ -213,21 +213,23 @@ fn plane_through(p: [(f64, f64, f64); 3]) -> Option<Plane> {
 fn refit(points: &NearPoints, plane: &Plane, band: f32) -> Option<(Plane, usize)> {
     // Normal equations of d = a u + b v + c, accumulated in f64 about the centroid-free
     // form; 3x3, so solving it is negligible next to the accumulation.
-    let mut ata = Matrix3::<f64>::zeros();
-    let mut atb = Vector3::<f64>::zeros();
+    // The nine distinct sums of the symmetric system, accumulated as plain scalars (a
+    // 3x3 outer product per point through nalgebra cost three times as much).
+    let [mut uu, mut uv, mut u1, mut vv, mut v1, mut ud, mut vd, mut d1] = [0.0f64; 8];
     let mut n = 0usize;
     for i in 0..points.len() {
         let (u, v, d) = (points.u[i] as f64, points.v[i] as f64, points.d[i] as f64);
         if (plane.disparity(u, v) - d).abs() <= band as f64 {
-            let row = Vector3::new(u, v, 1.0);
-            ata += row * row.transpose();
-            atb += row * d;
+            (uu, uv, u1, vv, v1) = (uu + u * u, uv + u * v, u1 + u, vv + v * v, v1 + v);
+            (ud, vd, d1) = (ud + u * d, vd + v * d, d1 + d);
             n += 1;
         }
     }
     if n < 3 {
         return None;
     }
+    let ata = Matrix3::new(uu, uv, u1, uv, vv, v1, u1, v1, n as f64);
+    let atb = Vector3::new(ud, vd, d1);
     let x = ata.cholesky()?.solve(&atb);
     Some((
         Plane {

@@ -132,7 +132,7 @@ impl Default for Pipeline {
 /// Every how many rows and columns a frame-wide ground fit samples the disparity (4:
 /// 19 200 points of a full 640x480 map, plenty for three plane parameters, and a quarter
 /// of the least-squares refits' work at stride 2).
-pub const FRAME_PLANE_STRIDE: usize = 2;
+pub const FRAME_PLANE_STRIDE: usize = 4;
 
 /// RANSAC hypotheses of the frame-wide ground fit, out of the near field's `iterations`:
 /// a third (at least 1). The frame-wide points are mostly ground, so a plausible
@@ -142,7 +142,7 @@ pub fn frame_plane_iterations(iterations: u32) -> u32 {
 }
 
 /// The near field's hypotheses per frame-wide one ([`frame_plane_iterations`]).
-const FRAME_PLANE_ITERATION_SHARE: u32 = 3;
+const FRAME_PLANE_ITERATION_SHARE: u32 = 6;
 
 /// What the learning stages produced.
 struct Learned {
