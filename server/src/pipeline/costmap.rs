@@ -95,7 +95,8 @@ pub struct CostmapInput<'a> {
 /// Reusable buffers for [`build_costmap`].
 #[derive(Debug, Default)]
 pub struct CostmapScratch {
-    values: Vec<f32>,
+    /// A half patch's valid disparities as bits (positive floats order as their bits).
+    values: Vec<u32>,
     foot_rows: Vec<f64>,
 }
 
@@ -220,19 +221,22 @@ fn measured(
         // patch is a few cells wide at most) at half the cost.
         for y in rows.clone() {
             let row = &disparity[y * grid.width + x0..y * grid.width + x0 + w];
-            values.extend(
-                row.iter()
-                    .step_by(2)
-                    .copied()
-                    .filter(|d| *d > 0.0 && d.is_finite()),
-            );
+            for x in (0..w).step_by(2) {
+                let d = row[x];
+                if d > 0.0 && d.is_finite() {
+                    values.push(d.to_bits());
+                }
+            }
         }
         if values.len() < (rows.len() * w.div_ceil(2)).div_ceil(4) {
             return None;
         }
         let mid = values.len() / 2;
-        let (_, median, _) = values.select_nth_unstable_by(mid, f32::total_cmp);
-        Some((*median as f64, (rows.start + rows.end - 1) as f64 / 2.0))
+        let (_, median, _) = values.select_nth_unstable(mid);
+        Some((
+            f32::from_bits(*median) as f64,
+            (rows.start + rows.end - 1) as f64 / 2.0,
+        ))
     };
     let top = median_of_rows(y0..y0 + half);
     let bottom = median_of_rows(y0 + half..y0 + h);

@@ -215,7 +215,16 @@ fn refit(points: &NearPoints, plane: &Plane, band: f32) -> Option<(Plane, usize)
     // form; 3x3, so solving it is negligible next to the accumulation.
     // The nine distinct sums of the symmetric system, accumulated as plain scalars (a
     // 3x3 outer product per point through nalgebra cost three times as much).
-    let [mut uu, mut uv, mut u1, mut vv, mut v1, mut ud, mut vd, mut d1] = [0.0f64; 8];
+    let [
+        mut uu,
+        mut uv,
+        mut u1,
+        mut vv,
+        mut v1,
+        mut ud,
+        mut vd,
+        mut d1,
+    ] = [0.0f64; 8];
     let mut n = 0usize;
     for i in 0..points.len() {
         let (u, v, d) = (points.u[i] as f64, points.v[i] as f64, points.d[i] as f64);
