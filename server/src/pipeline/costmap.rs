@@ -8,14 +8,14 @@
 //! horizon is unknown and placed nowhere): each of the patch's four corners gets a
 //! disparity, and the quadrilateral of their ground points (z dropped) is filled:
 //!
-//! - where the patch has measured disparity (a quarter of the sampled pixels, every second
-//!   column, of its top or its
-//!   bottom half valid), at its measured 3-D position: an obstacle patch at the median
-//!   disparity of its nearer half, as a line across its width at that half's centre row
-//!   (an obstacle is a surface facing the camera; the nearer half is the obstacle where
-//!   a patch straddles its top edge); a traversable patch through the medians of its two
-//!   halves, extrapolated linearly to its top and bottom edges (exact on a plane, whose
-//!   disparity is linear in `(u, v)`), or one half's median for the whole patch;
+//! - where the patch has measured disparity (a quarter of the sampled pixels, every
+//!   second row and column, of its top or its bottom half valid), at its measured 3-D
+//!   position: an obstacle patch at the median disparity of its nearer half, as a line
+//!   across its width at that half's centre row (an obstacle is a surface facing the
+//!   camera; the nearer half is the obstacle where a patch straddles its top edge); a
+//!   traversable patch through the medians of its two halves, extrapolated linearly to
+//!   its top and bottom edges (exact on a plane, whose disparity is linear in `(u, v)`),
+//!   or one half's median for the whole patch;
 //! - elsewhere, by the flat-ground rule: a traversable patch lies on the plane (its
 //!   corners take the plane's disparity), an obstacle patch stands where its column meets
 //!   the ground, at the foot of the run of obstacle patches it belongs to (the bottom edge
@@ -202,8 +202,8 @@ fn foot_rows(codes: &[u8], grid: PatchGrid, out: &mut Vec<f64>) {
 type Half = Option<(f64, f64)>;
 
 /// The medians of the valid disparities of a patch's top and bottom halves (every second
-/// column; each half needs a quarter of those valid), or `None` where neither half has
-/// enough.
+/// row and column; each half needs a quarter of those valid), or `None` where neither
+/// half has enough.
 fn measured(
     disparity: &[f32],
     grid: PatchGrid,
@@ -217,9 +217,9 @@ fn measured(
         }
         let values = &mut scratch.values;
         values.clear();
-        // Every second column: a median of half the pixels is as good a placement (a
-        // patch is a few cells wide at most) at half the cost.
-        for y in rows.clone() {
+        // Every second row and column: a median of a quarter of the pixels is as good a
+        // placement (a patch is a few cells wide at most) at a quarter of the cost.
+        for y in rows.clone().step_by(2) {
             let row = &disparity[y * grid.width + x0..y * grid.width + x0 + w];
             for x in (0..w).step_by(2) {
                 let d = row[x];
@@ -228,7 +228,7 @@ fn measured(
                 }
             }
         }
-        if values.len() < (rows.len() * w.div_ceil(2)).div_ceil(4) {
+        if values.len() < (rows.len().div_ceil(2) * w.div_ceil(2)).div_ceil(4) {
             return None;
         }
         let mid = values.len() / 2;

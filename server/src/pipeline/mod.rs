@@ -142,7 +142,7 @@ pub fn frame_plane_iterations(iterations: u32) -> u32 {
 }
 
 /// The near field's hypotheses per frame-wide one ([`frame_plane_iterations`]).
-const FRAME_PLANE_ITERATION_SHARE: u32 = 6;
+const FRAME_PLANE_ITERATION_SHARE: u32 = 10;
 
 /// What the learning stages produced.
 struct Learned {
