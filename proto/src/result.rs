@@ -192,8 +192,9 @@ pub struct FrameResult {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ground_plane: Option<GroundPlane>,
     /// The same fit (RANSAC with the same plausibility bounds) over every valid pixel of
-    /// the frame (every 4th row and column), once the near field has a plane: it fixes the
-    /// ground frame and the cost grid, and its camera height and tilt are the camera's.
+    /// the frame (every 4th row and column, a tenth of the hypotheses), once the near field
+    /// has a plane: it fixes the ground frame and the cost grid, and its camera height and
+    /// tilt are the camera's.
     /// It is the near-field plane where the frame has no disparity beyond the near field,
     /// and when the cost grid is off (`costmap_enabled = false`), which skips the refit.
     #[serde(default, skip_serializing_if = "Option::is_none")]
