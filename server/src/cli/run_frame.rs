@@ -169,6 +169,7 @@ fn json_report(result: &FrameResult, confusion: Option<&Confusion>) -> serde_jso
         "support_vectors": result.support_vectors,
         "feature_weights": weights,
         "ground_plane": result.ground_plane,
+        "frame_plane": result.frame_plane,
         "label_counts": result.label_counts,
         "timings_ms": timings,
         "costmap": result.costmap,

@@ -173,9 +173,16 @@ pub fn owner<'a>(
 struct View {
     /// Live servers by id, this one included.
     members: BTreeMap<String, Member>,
-    /// Vehicles seen so far, and whether this server owned each at the last change.
+    /// Vehicles seen so far (at most [`MAX_SEEN_VEHICLES`]), and whether this server
+    /// owned each at the last change.
     seen: HashMap<String, bool>,
 }
+
+/// Most vehicles a server remembers for counting ownership changes: names are chosen by
+/// clients, so the map is bounded; vehicles beyond it are served as any other, only
+/// their moves are not counted in `farsight_ownership_changes_total` (nor their past
+/// models dropped on a move: the model memory bounds and ages those on its own).
+pub const MAX_SEEN_VEHICLES: usize = 65_536;
 
 /// This server's view of the fleet: who is alive, and so which vehicles are its own.
 #[derive(Debug)]
@@ -235,7 +242,7 @@ impl Fleet {
     pub fn owns(&self, vehicle: &str) -> bool {
         let mut view = self.lock();
         let mine = owner(view.members.values(), vehicle).is_some_and(|m| m.id == self.me.id);
-        if !view.seen.contains_key(vehicle) {
+        if view.seen.len() < MAX_SEEN_VEHICLES && !view.seen.contains_key(vehicle) {
             view.seen.insert(vehicle.to_owned(), mine);
         }
         mine
@@ -516,5 +523,21 @@ mod tests {
         );
         assert!(text.contains("farsight_dropped_frames_total{reason=\"not_owned\"} 1\n"));
         assert!(text.contains("farsight_fleet_servers 1\n"));
+    }
+
+    #[test]
+    fn the_vehicles_remembered_are_bounded_whatever_names_clients_send() {
+        let metrics = Arc::new(Metrics::default());
+        let fleet = Fleet::new(member("me", 1), metrics, Arc::default());
+        for i in 0..100_000 {
+            assert!(fleet.owns(&format!("v{i}")), "alone, it owns every vehicle");
+        }
+        assert_eq!(fleet.lock().seen.len(), MAX_SEEN_VEHICLES);
+        // Membership changes still count the remembered ones, and serve the rest.
+        fleet.apply(&member("other", 1).token_key(), SampleKind::Put);
+        let owned = (0..100_000)
+            .filter(|i| fleet.owns(&format!("v{i}")))
+            .count();
+        assert!((30_000..70_000).contains(&owned), "{owned}");
     }
 }
