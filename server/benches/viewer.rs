@@ -11,6 +11,10 @@ use farsight_proto::{Camera, Frame, FrameImages, ImageData, Params, pixels};
 use farsight_server::pipeline::Pipeline;
 use farsight_server::service::viewer::{Viewer, ViewerConfig};
 
+#[path = "../tests/common/box_scene.rs"]
+mod box_scene;
+use box_scene::box_scene;
+
 fn thread_cpu_ns() -> u64 {
     let mut ts = libc::timespec {
         tv_sec: 0,
@@ -29,25 +33,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 /// A 640 x 480 ground plane with a box, as PNG image + disparity.
 fn frame() -> Frame {
     let (w, h) = (640usize, 480usize);
-    let slope = 0.12f32 / 1.2;
-    let (mut rgb, mut disparity) = (Vec::new(), Vec::new());
-    for y in 0..h {
-        for x in 0..w {
-            let noise =
-                ((x as u32).wrapping_mul(73_856_093) ^ (y as u32).wrapping_mul(19_349_663)) % 29;
-            let noise = noise as u8;
-            let in_box = (256..352).contains(&x) && (300..420).contains(&y);
-            let (pixel, d) = if in_box {
-                ([40 + noise, 110 + noise, 40], slope * 180.0)
-            } else if y > 240 {
-                ([150 + noise, 120 + noise, 80], slope * (y as f32 - 240.0))
-            } else {
-                ([120, 170, 230], f32::NAN)
-            };
-            rgb.extend_from_slice(&pixel);
-            disparity.push(d);
-        }
-    }
+    let (rgb, disparity) = box_scene(w, h);
     Frame {
         vehicle: "bench".into(),
         seq: 1,

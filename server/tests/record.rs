@@ -11,29 +11,15 @@ use std::time::{Duration, Instant};
 use base64::Engine as _;
 use farsight_proto::{Camera, Frame, FrameImages, ImageData, pixels};
 
+#[path = "common/box_scene.rs"]
+mod box_scene;
+use box_scene::box_scene;
+
 /// A 320 x 240 road scene: sky above the middle row, a ground plane seen from 1.2 m
 /// below it and a box standing on it (raw RGB and f32 disparity).
 fn frame(seq: u64) -> Frame {
     let (w, h) = (320usize, 240usize);
-    let slope = 0.12f32 / 1.2;
-    let (mut rgb, mut disparity) = (Vec::new(), Vec::new());
-    for y in 0..h {
-        for x in 0..w {
-            let noise =
-                ((x as u32).wrapping_mul(73_856_093) ^ (y as u32).wrapping_mul(19_349_663)) % 29;
-            let noise = noise as u8;
-            let in_box = (128..176).contains(&x) && (150..210).contains(&y);
-            let (pixel, d) = if in_box {
-                ([40 + noise, 110 + noise, 40], slope * (210.0 - 120.0))
-            } else if y > 120 {
-                ([150 + noise, 120 + noise, 80], slope * (y as f32 - 120.0))
-            } else {
-                ([120, 170, 230], f32::NAN)
-            };
-            rgb.extend_from_slice(&pixel);
-            disparity.push(d);
-        }
-    }
+    let (rgb, disparity) = box_scene(w, h);
     Frame {
         vehicle: "rec1".into(),
         seq,

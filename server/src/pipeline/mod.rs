@@ -292,11 +292,7 @@ impl Pipeline {
             timings.classify += ms_since(t);
         }
         let grid = PatchGrid::new(image.width, image.height, params.patch_size as usize);
-        let plane = learned.plane.map(|p| ground::Plane {
-            a: p.a,
-            b: p.b,
-            c: p.c,
-        });
+        let plane = learned.plane.as_ref().map(plane_of);
         let mut mask = Vec::new();
         let classified = learned.status.is_ok() || learned.recall.is_some();
         let (support_vectors, degenerate) = match learned.status {
@@ -320,11 +316,7 @@ impl Pipeline {
             None if support_vectors > 0 => (Some(ModelSource::Frame), Vec::new(), Some(1.0)),
             None => (None, Vec::new(), None),
         };
-        let frame_plane = learned.frame_plane.map(|p| ground::Plane {
-            a: p.a,
-            b: p.b,
-            c: p.c,
-        });
+        let frame_plane = learned.frame_plane.as_ref().map(plane_of);
         let costmap = match frame_plane {
             Some(frame_plane) if params.costmap_enabled => {
                 let t = Instant::now();
@@ -766,6 +758,15 @@ impl Pipeline {
             );
             self.train_labels.push(p.label);
         }
+    }
+}
+
+/// The plane of a wire-form fit.
+fn plane_of(p: &GroundPlane) -> ground::Plane {
+    ground::Plane {
+        a: p.a,
+        b: p.b,
+        c: p.c,
     }
 }
 
