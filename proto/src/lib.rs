@@ -15,6 +15,7 @@
 //! - [`validate_vehicle`]: the rule every vehicle name keeps (one plain key chunk).
 //! - [`ErrorBody`]: the `{"error": {"code", "message"}}` body of every refused request.
 //! - `zenoh_config` (feature `zenoh`): the one builder of every Zenoh configuration.
+//! - `ros2` (feature `ros2`): ROS 2 Jazzy messages, CDR and rmw_zenoh names.
 //! - Feature `schema`: `schemars::JsonSchema` on every wire type, from which the server
 //!   generates its OpenAPI document.
 //! - [`pixels`]: decoding [`ImageData`] to buffers, and PNG (and JPEG) encodings of
@@ -52,6 +53,8 @@ pub mod overlay;
 mod params;
 pub mod pixels;
 mod result;
+#[cfg(feature = "ros2")]
+pub mod ros2;
 #[cfg(feature = "schema")]
 mod schema;
 pub mod score;

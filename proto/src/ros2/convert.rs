@@ -1,0 +1,348 @@
+//! Between ROS 2 messages and farsight's wire types: camera images and calibration in,
+//! the cost grid, the mask and the stats out (and back again, for clients that read
+//! farsight's topics).
+
+use crate::ros2::msg::{
+    CameraInfo, DisparityImage, Header, Image, MapMetaData, OccupancyGrid, Point, Pose, Quaternion,
+    StringMsg,
+};
+use crate::{Camera, Costmap, FrameResult, ImageData};
+
+/// Why a ROS 2 input cannot become part of a frame.
+#[derive(Debug, thiserror::Error)]
+pub enum InputError {
+    /// An image encoding farsight does not read.
+    #[error(
+        "image encoding `{0}` is not supported (rgb8, bgr8 and mono8 are; 32FC1 for disparity)"
+    )]
+    Encoding(String),
+    /// `step` or `data` too short for `width x height`.
+    #[error("a {width}x{height} `{encoding}` image needs {needed} bytes (step {step}), got {got}")]
+    Short {
+        /// Columns.
+        width: u32,
+        /// Rows.
+        height: u32,
+        /// Its encoding.
+        encoding: String,
+        /// Bytes per row given.
+        step: u32,
+        /// Bytes needed.
+        needed: u64,
+        /// Bytes given.
+        got: usize,
+    },
+    /// More pixels than the server takes.
+    #[error("a {width}x{height} image is over the limit of {max_pixels} pixels")]
+    TooLarge {
+        /// Columns.
+        width: u32,
+        /// Rows.
+        height: u32,
+        /// The limit.
+        max_pixels: u64,
+    },
+    /// A projection matrix without a usable focal length or baseline.
+    #[error("camera_info: {0}")]
+    Calibration(String),
+}
+
+/// Bytes per pixel of an encoding farsight reads.
+fn channels(encoding: &str) -> Option<usize> {
+    match encoding {
+        "rgb8" | "bgr8" => Some(3),
+        "mono8" => Some(1),
+        _ => None,
+    }
+}
+
+/// Checks `image` is `width x height` of `bytes_per_pixel`, within `max_pixels`, and
+/// returns its rows without the step's padding.
+fn rows(image: &Image, bytes_per_pixel: usize, max_pixels: u64) -> Result<Vec<u8>, InputError> {
+    let (width, height) = (image.width, image.height);
+    if u64::from(width) * u64::from(height) > max_pixels {
+        return Err(InputError::TooLarge {
+            width,
+            height,
+            max_pixels,
+        });
+    }
+    let row = width as usize * bytes_per_pixel;
+    let step = image.step as usize;
+    let needed = if height == 0 {
+        0
+    } else {
+        step as u64 * (u64::from(height) - 1) + row as u64
+    };
+    if step < row || (image.data.len() as u64) < needed {
+        return Err(InputError::Short {
+            width,
+            height,
+            encoding: image.encoding.clone(),
+            step: image.step,
+            needed,
+            got: image.data.len(),
+        });
+    }
+    if step == row {
+        return Ok(image.data[..row * height as usize].to_vec());
+    }
+    let mut out = Vec::with_capacity(row * height as usize);
+    for r in 0..height as usize {
+        out.extend_from_slice(&image.data[r * step..r * step + row]);
+    }
+    Ok(out)
+}
+
+/// A `rgb8`, `bgr8` or `mono8` image as raw [`ImageData`] (`Rgb8` or `Gray8`).
+pub fn image_data(image: &Image, max_pixels: u64) -> Result<ImageData, InputError> {
+    let encoding = image.encoding.as_str();
+    let channels = channels(encoding).ok_or_else(|| InputError::Encoding(encoding.to_owned()))?;
+    let mut data = rows(image, channels, max_pixels)?;
+    let (width, height) = (image.width, image.height);
+    Ok(match encoding {
+        "mono8" => ImageData::Gray8 {
+            width,
+            height,
+            data,
+        },
+        _ => {
+            if encoding == "bgr8" {
+                for pixel in data.chunks_exact_mut(3) {
+                    pixel.swap(0, 2);
+                }
+            }
+            ImageData::Rgb8 {
+                width,
+                height,
+                data,
+            }
+        }
+    })
+}
+
+/// The `32FC1` disparity of a `stereo_msgs/DisparityImage` as `DisparityF32Le`.
+pub fn disparity_data(
+    disparity: &DisparityImage,
+    max_pixels: u64,
+) -> Result<ImageData, InputError> {
+    let image = &disparity.image;
+    if image.encoding != "32FC1" {
+        return Err(InputError::Encoding(image.encoding.clone()));
+    }
+    let mut data = rows(image, 4, max_pixels)?;
+    if image.is_bigendian != 0 {
+        for value in data.chunks_exact_mut(4) {
+            value.reverse();
+        }
+    }
+    Ok(ImageData::DisparityF32Le {
+        width: image.width,
+        height: image.height,
+        data,
+    })
+}
+
+fn positive(value: f64, what: &str) -> Result<f64, InputError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(value)
+    } else {
+        Err(InputError::Calibration(format!(
+            "{what} is {value}, expected a positive number"
+        )))
+    }
+}
+
+/// The principal point of a rectified camera, from its `P`.
+fn principal_point(info: &CameraInfo) -> Result<(f64, f64), InputError> {
+    let (cx, cy) = (info.p[2], info.p[6]);
+    if cx.is_finite() && cy.is_finite() {
+        Ok((cx, cy))
+    } else {
+        Err(InputError::Calibration(format!(
+            "principal point ({cx}, {cy}) is not finite"
+        )))
+    }
+}
+
+/// A stereo camera from the rectified left and right `camera_info`: focal length and
+/// principal point from the left `P`, baseline from the right `P` (`Tx = -fx * B`).
+pub fn stereo_camera(left: &CameraInfo, right: &CameraInfo) -> Result<Camera, InputError> {
+    let focal = positive(left.p[0], "the left P's fx")?;
+    let right_fx = positive(right.p[0], "the right P's fx")?;
+    let baseline = positive(
+        -right.p[3] / right_fx,
+        "the baseline -Tx / fx of the right P",
+    )?;
+    let (cx, cy) = principal_point(left)?;
+    Ok(Camera {
+        cx_px: Some(cx),
+        cy_px: Some(cy),
+        ..Camera::new(focal, baseline)
+    })
+}
+
+/// The camera of a disparity image: its own `f` and `t`, and the principal point of the
+/// left `camera_info` when there is one (else the image centre).
+pub fn disparity_camera(
+    disparity: &DisparityImage,
+    left: Option<&CameraInfo>,
+) -> Result<Camera, InputError> {
+    let focal = positive(f64::from(disparity.f), "the disparity image's f")?;
+    let baseline = positive(f64::from(disparity.t), "the disparity image's t")?;
+    let (cx, cy) = match left {
+        Some(info) => principal_point(info).map(|(x, y)| (Some(x), Some(y)))?,
+        None => (None, None),
+    };
+    Ok(Camera {
+        cx_px: cx,
+        cy_px: cy,
+        ..Camera::new(focal, baseline)
+    })
+}
+
+/// The cost grid as a `nav_msgs/OccupancyGrid` with `header`'s stamp (also its
+/// `map_load_time`) and the grid's own ground frame.
+pub fn occupancy_grid(costmap: &Costmap, header: &Header) -> OccupancyGrid {
+    OccupancyGrid {
+        header: Header {
+            stamp: header.stamp,
+            frame_id: costmap.frame_id.clone(),
+        },
+        info: MapMetaData {
+            map_load_time: header.stamp,
+            resolution: costmap.resolution_m as f32,
+            width: costmap.width,
+            height: costmap.height,
+            origin: Pose {
+                position: Point {
+                    x: costmap.origin_x_m,
+                    y: costmap.origin_y_m,
+                    z: 0.0,
+                },
+                orientation: Quaternion::default(),
+            },
+        },
+        data: costmap.data.clone(),
+    }
+}
+
+/// An `OccupancyGrid` back as a [`Costmap`].
+pub fn costmap(grid: &OccupancyGrid) -> Costmap {
+    Costmap {
+        frame_id: grid.header.frame_id.clone(),
+        resolution_m: f64::from(grid.info.resolution),
+        width: grid.info.width,
+        height: grid.info.height,
+        origin_x_m: grid.info.origin.position.x,
+        origin_y_m: grid.info.origin.position.y,
+        data: grid.data.clone(),
+    }
+}
+
+/// A result's mask as a `mono8` image of label codes (0 ground, 1 obstacle, 2 unknown).
+pub fn mask_image(result: &FrameResult, header: &Header) -> Image {
+    Image {
+        header: header.clone(),
+        height: result.height,
+        width: result.width,
+        encoding: "mono8".to_owned(),
+        is_bigendian: 0,
+        step: result.width,
+        data: result.mask.clone(),
+    }
+}
+
+/// A result's JSON summary: every field but the per-pixel and per-patch arrays (the mask
+/// and decision values, left empty) and the grid (null), which have topics of their own.
+pub fn stats(result: &FrameResult) -> StringMsg {
+    let summary = FrameResult {
+        mask: Vec::new(),
+        decision_values: Vec::new(),
+        costmap: None,
+        ..result.clone()
+    };
+    StringMsg {
+        data: serde_json::to_string(&summary).expect("results serialise to JSON"),
+    }
+}
+
+/// A result put back together from its stats, mask and (when it had one) grid.
+pub fn result(
+    stats: &StringMsg,
+    mask: &Image,
+    grid: Option<&OccupancyGrid>,
+) -> Result<FrameResult, serde_json::Error> {
+    let mut result: FrameResult = serde_json::from_str(&stats.data)?;
+    result.mask = mask.data.clone();
+    result.costmap = grid.map(costmap);
+    Ok(result)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn image(encoding: &str, width: u32, height: u32, step: u32, data: Vec<u8>) -> Image {
+        Image {
+            encoding: encoding.into(),
+            width,
+            height,
+            step,
+            data,
+            ..Image::default()
+        }
+    }
+
+    #[test]
+    fn images_lose_their_padding_and_bgr_turns_rgb() {
+        let bgr = image("bgr8", 1, 2, 4, vec![1, 2, 3, 0, 4, 5, 6, 0]);
+        assert_eq!(
+            image_data(&bgr, 100).unwrap(),
+            ImageData::Rgb8 {
+                width: 1,
+                height: 2,
+                data: vec![3, 2, 1, 6, 5, 4]
+            }
+        );
+        let mono = image("mono8", 2, 1, 2, vec![7, 8]);
+        assert!(matches!(
+            image_data(&mono, 100).unwrap(),
+            ImageData::Gray8 { .. }
+        ));
+        let short = image("rgb8", 2, 2, 6, vec![0; 11]);
+        assert!(matches!(
+            image_data(&short, 100),
+            Err(InputError::Short { .. })
+        ));
+        let narrow_step = image("rgb8", 2, 1, 5, vec![0; 10]);
+        assert!(matches!(
+            image_data(&narrow_step, 100),
+            Err(InputError::Short { .. })
+        ));
+        assert!(matches!(
+            image_data(&image("yuv422", 1, 1, 2, vec![0; 2]), 100),
+            Err(InputError::Encoding(e)) if e == "yuv422"
+        ));
+        assert!(matches!(
+            image_data(&image("mono8", 100, 100, 100, vec![]), 9999),
+            Err(InputError::TooLarge { .. })
+        ));
+    }
+
+    #[test]
+    fn the_baseline_comes_from_the_right_projection() {
+        let mut left = CameraInfo::default();
+        left.p = [
+            700.0, 0.0, 600.0, 0.0, 0.0, 700.0, 170.0, 0.0, 0.0, 0.0, 1.0, 0.0,
+        ];
+        let mut right = left.clone();
+        right.p[3] = -700.0 * 0.5;
+        let camera = stereo_camera(&left, &right).unwrap();
+        assert_eq!((camera.focal_px, camera.baseline_m), (700.0, 0.5));
+        assert_eq!((camera.cx_px, camera.cy_px), (Some(600.0), Some(170.0)));
+        assert!(stereo_camera(&left, &left).is_err(), "Tx = 0: no baseline");
+        right.p[0] = f64::NAN;
+        assert!(stereo_camera(&left, &right).is_err());
+    }
+}

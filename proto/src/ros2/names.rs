@@ -1,0 +1,485 @@
+//! Where farsight's ROS 2 node reads and writes: topic names per vehicle, their rmw_zenoh
+//! key expressions, the liveliness tokens that make a node and its endpoints visible to
+//! `ros2 node list` / `ros2 topic list`, the QoS of each topic, and the attachment
+//! rmw_zenoh puts on every sample. The rules are rmw_zenoh's (Jazzy), as ZettaScale's
+//! `hiroz-protocol` also implements them: data on `<domain>/<topic>/<dds type>/<hash>`
+//! (the topic without its leading slash), liveliness tokens
+//! `@ros2_lv/<domain>/<zid>/<node id>/<entity id>/<kind>/%/<namespace>/<node>[/<topic>/<dds
+//! type>/<hash>/<qos>]` with every `/` of a name written `%`. Written here rather than
+//! taken from `hiroz-protocol`: that crate does not build without its `std` feature,
+//! which turns on every default zenoh transport (QUIC, TLS, WebSocket, ...) in the whole
+//! server.
+
+use zenoh::bytes::ZBytes;
+use zenoh::session::ZenohId;
+
+use super::msg::{
+    CameraInfo, CompressedImage, DisparityImage, Image, Message, OccupancyGrid, StringMsg,
+};
+
+/// The node's name (`ros2 node list` shows `<namespace>/farsight`).
+pub const NODE_NAME: &str = "farsight";
+
+/// A topic's type: name and hash.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TopicType {
+    /// `package/msg/Name`.
+    pub name: &'static str,
+    /// `RIHS01_...`.
+    pub hash: &'static str,
+}
+
+impl TopicType {
+    /// The type of message `M`.
+    pub const fn of<M: Message>() -> Self {
+        TopicType {
+            name: M::TYPE_NAME,
+            hash: M::TYPE_HASH,
+        }
+    }
+
+    /// The DDS spelling rmw_zenoh uses, `sensor_msgs::msg::dds_::Image_`.
+    pub fn dds_name(&self) -> String {
+        let (namespace, name) = self.name.rsplit_once('/').unwrap_or(("", self.name));
+        format!("{}::dds_::{name}_", namespace.replace('/', "::"))
+    }
+}
+
+/// Reliability of a topic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Reliability {
+    /// Every sample delivered (rmw_zenoh's default).
+    Reliable,
+    /// Samples may be dropped.
+    BestEffort,
+}
+
+/// Durability of a topic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Durability {
+    /// Only subscribers present at publication get a sample (the default).
+    Volatile,
+    /// A late subscriber gets the publisher's last `depth` samples.
+    TransientLocal,
+}
+
+/// The QoS of a topic, keep-last `depth` (deadline, lifespan and liveliness at their
+/// defaults).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Qos {
+    /// Reliability.
+    pub reliability: Reliability,
+    /// Durability.
+    pub durability: Durability,
+    /// Keep-last history depth.
+    pub depth: u32,
+}
+
+impl Qos {
+    /// rmw_zenoh's history depth when none is given; written as an empty field.
+    const DEFAULT_DEPTH: u32 = 42;
+
+    /// The QoS field of a liveliness token: `<reliability>:<durability>:<history>,<depth>:
+    /// <deadline>:<lifespan>:<liveliness>`, each value left empty where it is the default
+    /// (reliable, volatile, keep-last, 42, infinite, automatic), else its RMW enum value.
+    pub fn encode(&self) -> String {
+        let reliability = match self.reliability {
+            Reliability::Reliable => "",
+            Reliability::BestEffort => "2",
+        };
+        let durability = match self.durability {
+            Durability::Volatile => "",
+            Durability::TransientLocal => "1",
+        };
+        let depth = if self.depth == Self::DEFAULT_DEPTH {
+            String::new()
+        } else {
+            self.depth.to_string()
+        };
+        format!("{reliability}:{durability}:,{depth}:,:,:,,")
+    }
+}
+
+/// A topic farsight subscribes to under each vehicle's namespace (`stereo_image_proc`'s
+/// names).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Input {
+    /// `left/image_rect_color`, `sensor_msgs/Image`.
+    LeftColor,
+    /// `left/image_rect`, `sensor_msgs/Image` (a grey left camera).
+    LeftMono,
+    /// `right/image_rect`, `sensor_msgs/Image`.
+    Right,
+    /// `left/camera_info`, `sensor_msgs/CameraInfo`.
+    LeftInfo,
+    /// `right/camera_info`, `sensor_msgs/CameraInfo`.
+    RightInfo,
+    /// `disparity`, `stereo_msgs/DisparityImage` (in place of the right image).
+    Disparity,
+}
+
+impl Input {
+    /// Every input.
+    pub const ALL: [Input; 6] = [
+        Input::LeftColor,
+        Input::LeftMono,
+        Input::Right,
+        Input::LeftInfo,
+        Input::RightInfo,
+        Input::Disparity,
+    ];
+
+    /// The topic under the vehicle's namespace.
+    pub fn suffix(self) -> &'static str {
+        match self {
+            Input::LeftColor => "left/image_rect_color",
+            Input::LeftMono => "left/image_rect",
+            Input::Right => "right/image_rect",
+            Input::LeftInfo => "left/camera_info",
+            Input::RightInfo => "right/camera_info",
+            Input::Disparity => "disparity",
+        }
+    }
+
+    /// Its type.
+    pub fn topic_type(self) -> TopicType {
+        match self {
+            Input::LeftColor | Input::LeftMono | Input::Right => TopicType::of::<Image>(),
+            Input::LeftInfo | Input::RightInfo => TopicType::of::<CameraInfo>(),
+            Input::Disparity => TopicType::of::<DisparityImage>(),
+        }
+    }
+
+    /// The QoS farsight subscribes with (the sensor-data profile: best effort, the latest).
+    pub fn qos(self) -> Qos {
+        best_effort()
+    }
+}
+
+/// A topic farsight publishes under each vehicle's namespace.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Output {
+    /// `farsight/costmap`, `nav_msgs/OccupancyGrid` in the vehicle's ground frame.
+    Costmap,
+    /// `farsight/mask`, `sensor_msgs/Image`, `mono8` label codes.
+    Mask,
+    /// `farsight/overlay`, `sensor_msgs/CompressedImage`, JPEG.
+    Overlay,
+    /// `farsight/stats`, `std_msgs/String`: the result's JSON summary.
+    Stats,
+}
+
+impl Output {
+    /// Every output.
+    pub const ALL: [Output; 4] = [
+        Output::Costmap,
+        Output::Mask,
+        Output::Overlay,
+        Output::Stats,
+    ];
+
+    /// The topic under the vehicle's namespace.
+    pub fn suffix(self) -> &'static str {
+        match self {
+            Output::Costmap => "farsight/costmap",
+            Output::Mask => "farsight/mask",
+            Output::Overlay => "farsight/overlay",
+            Output::Stats => "farsight/stats",
+        }
+    }
+
+    /// Its type.
+    pub fn topic_type(self) -> TopicType {
+        match self {
+            Output::Costmap => TopicType::of::<OccupancyGrid>(),
+            Output::Mask => TopicType::of::<Image>(),
+            Output::Overlay => TopicType::of::<CompressedImage>(),
+            Output::Stats => TopicType::of::<StringMsg>(),
+        }
+    }
+
+    /// Its QoS: the grid reliable, keep-last 1 and transient local (a planner that starts
+    /// late gets the latest grid); the images best effort; the stats reliable.
+    pub fn qos(self) -> Qos {
+        match self {
+            Output::Costmap => Qos {
+                reliability: Reliability::Reliable,
+                durability: Durability::TransientLocal,
+                depth: 1,
+            },
+            Output::Mask | Output::Overlay => best_effort(),
+            Output::Stats => Qos {
+                reliability: Reliability::Reliable,
+                durability: Durability::Volatile,
+                depth: 1,
+            },
+        }
+    }
+}
+
+fn best_effort() -> Qos {
+    Qos {
+        reliability: Reliability::BestEffort,
+        durability: Durability::Volatile,
+        depth: 1,
+    }
+}
+
+/// A name in a liveliness token: `/` written `%`, and `%` alone for an empty one.
+fn mangle(name: &str) -> String {
+    if name.is_empty() {
+        "%".to_owned()
+    } else {
+        name.replace('/', "%")
+    }
+}
+
+/// Why a ROS 2 namespace is refused.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "ROS 2 namespace `{0}`: expected empty or `/name[/name...]`, each name of letters, \
+     digits and `_`, not starting with a digit"
+)]
+pub struct NamespaceError(pub String);
+
+/// Whether `token` is one ROS name token (`[A-Za-z_][A-Za-z0-9_]*`).
+fn is_ros_token(token: &str) -> bool {
+    let mut chars = token.chars();
+    chars
+        .next()
+        .is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+        && chars.all(|c| c.is_ascii_alphanumeric() || c == '_')
+}
+
+/// The names of one domain and namespace: `/<namespace>/<vehicle>/<suffix>`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Ros2Names {
+    domain_id: u32,
+    /// Empty, or `/a/b` (no trailing slash).
+    namespace: String,
+}
+
+impl Ros2Names {
+    /// The names of `domain_id` under `namespace` (empty or `/`: the root; a missing leading
+    /// slash is added).
+    pub fn new(domain_id: u32, namespace: &str) -> Result<Self, NamespaceError> {
+        let trimmed = namespace.trim_matches('/');
+        if !trimmed.is_empty() && !trimmed.split('/').all(is_ros_token) {
+            return Err(NamespaceError(namespace.to_owned()));
+        }
+        let namespace = if trimmed.is_empty() {
+            String::new()
+        } else {
+            format!("/{trimmed}")
+        };
+        Ok(Ros2Names {
+            domain_id,
+            namespace,
+        })
+    }
+
+    /// The ROS domain.
+    pub fn domain_id(&self) -> u32 {
+        self.domain_id
+    }
+
+    /// The node's namespace (`/` at the root).
+    pub fn node_namespace(&self) -> &str {
+        if self.namespace.is_empty() {
+            "/"
+        } else {
+            &self.namespace
+        }
+    }
+
+    /// The full topic name, `/<namespace>/<vehicle>/<suffix>`.
+    pub fn topic(&self, vehicle: &str, suffix: &str) -> String {
+        format!("{}/{vehicle}/{suffix}", self.namespace)
+    }
+
+    /// The data key expression of `topic` (a full topic name, which may hold `*` chunks
+    /// for a subscription pattern).
+    pub fn key(&self, topic: &str, topic_type: TopicType) -> String {
+        format!(
+            "{}/{}/{}/{}",
+            self.domain_id,
+            topic.trim_matches('/'),
+            topic_type.dds_name(),
+            topic_type.hash
+        )
+    }
+
+    /// The key expression of `input` for every vehicle (`*` in the vehicle's place).
+    pub fn input_pattern(&self, input: Input) -> String {
+        self.key(&self.topic("*", input.suffix()), input.topic_type())
+    }
+
+    /// The vehicle of a data key expression of this domain and namespace.
+    pub fn vehicle_of<'k>(&self, key: &'k str) -> Option<&'k str> {
+        let rest = key
+            .strip_prefix(&self.domain_id.to_string())?
+            .strip_prefix('/')?;
+        let rest = if self.namespace.is_empty() {
+            rest
+        } else {
+            rest.strip_prefix(&self.namespace[1..])?.strip_prefix('/')?
+        };
+        rest.split('/').next().filter(|v| !v.is_empty())
+    }
+
+    /// The node's part of every liveliness token: `@ros2_lv/<domain>/<zid>/<node id>/
+    /// <entity id>/<kind>/%/<namespace>/farsight`.
+    fn token_head(&self, zid: ZenohId, node_id: usize, entity_id: usize, kind: &str) -> String {
+        format!(
+            "@ros2_lv/{}/{zid}/{node_id}/{entity_id}/{kind}/%/{}/{NODE_NAME}",
+            self.domain_id,
+            mangle(&self.namespace)
+        )
+    }
+
+    /// The liveliness token of the node `node_id` of session `zid`.
+    pub fn node_token(&self, zid: ZenohId, node_id: usize) -> String {
+        self.token_head(zid, node_id, node_id, "NN")
+    }
+
+    /// The liveliness token of a publisher (`publisher`) or subscription of `topic`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn endpoint_token(
+        &self,
+        zid: ZenohId,
+        node_id: usize,
+        entity_id: usize,
+        publisher: bool,
+        topic: &str,
+        topic_type: TopicType,
+        qos: Qos,
+    ) -> String {
+        let kind = if publisher { "MP" } else { "MS" };
+        format!(
+            "{}/{}/{}/{}/{}",
+            self.token_head(zid, node_id, entity_id, kind),
+            mangle(topic),
+            topic_type.dds_name(),
+            topic_type.hash,
+            qos.encode()
+        )
+    }
+}
+
+/// The attachment rmw_zenoh puts on every sample: sequence number, source time
+/// (nanoseconds since the Unix epoch) and the publisher's 16-byte GID, in zenoh-ext's
+/// serialization.
+pub fn attachment(sequence: i64, source_ns: i64, gid: [u8; 16]) -> ZBytes {
+    let mut ser = zenoh_ext::ZSerializer::new();
+    ser.serialize(sequence);
+    ser.serialize(source_ns);
+    ser.serialize(gid);
+    ser.finish()
+}
+
+/// A publisher's GID from its liveliness token (unique per endpoint, stable for it).
+pub fn gid_of(token: &str) -> [u8; 16] {
+    use std::hash::{Hash, Hasher};
+    let mut gid = [0u8; 16];
+    for (half, seed) in gid.chunks_exact_mut(8).zip([0x5eed_u64, 0xfa25_1647]) {
+        let mut hasher = std::collections::hash_map::DefaultHasher::new();
+        seed.hash(&mut hasher);
+        token.hash(&mut hasher);
+        half.copy_from_slice(&hasher.finish().to_le_bytes());
+    }
+    gid
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_follow_rmw_zenoh() {
+        let names = Ros2Names::new(0, "").unwrap();
+        assert_eq!(
+            names.topic("ugv1", "left/image_rect"),
+            "/ugv1/left/image_rect"
+        );
+        assert_eq!(
+            names.key("/ugv1/farsight/stats", Output::Stats.topic_type()),
+            "0/ugv1/farsight/stats/std_msgs::msg::dds_::String_/\
+             RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18"
+        );
+        assert_eq!(
+            names.input_pattern(Input::Right),
+            format!(
+                "0/*/right/image_rect/sensor_msgs::msg::dds_::Image_/{}",
+                Image::TYPE_HASH
+            )
+        );
+        let fleet = Ros2Names::new(7, "fleet/a/").unwrap();
+        assert_eq!(fleet.node_namespace(), "/fleet/a");
+        let key = fleet.key(
+            &fleet.topic("ugv2", "disparity"),
+            Input::Disparity.topic_type(),
+        );
+        assert!(
+            key.starts_with("7/fleet/a/ugv2/disparity/stereo_msgs::msg::dds_::DisparityImage_/")
+        );
+        assert_eq!(fleet.vehicle_of(&key), Some("ugv2"));
+        assert_eq!(names.vehicle_of(&key), None);
+        assert_eq!(
+            names.vehicle_of("0/ugv1/left/camera_info/x/y"),
+            Some("ugv1")
+        );
+        assert!(Ros2Names::new(0, "/bad-name").is_err());
+        assert!(Ros2Names::new(0, "/9lives").is_err());
+    }
+
+    #[test]
+    fn tokens_follow_rmw_zenoh() {
+        let zid: ZenohId = "1234567890abcdef1234567890abcdef".parse().unwrap();
+        let names = Ros2Names::new(0, "").unwrap();
+        assert_eq!(
+            names.node_token(zid, 3),
+            "@ros2_lv/0/1234567890abcdef1234567890abcdef/3/3/NN/%/%/farsight"
+        );
+        let token = names.endpoint_token(
+            zid,
+            3,
+            5,
+            true,
+            "/ugv1/farsight/costmap",
+            Output::Costmap.topic_type(),
+            Output::Costmap.qos(),
+        );
+        assert_eq!(
+            token,
+            format!(
+                "@ros2_lv/0/1234567890abcdef1234567890abcdef/3/5/MP/%/%/farsight/\
+                 %ugv1%farsight%costmap/nav_msgs::msg::dds_::OccupancyGrid_/{}/{}",
+                OccupancyGrid::TYPE_HASH,
+                Output::Costmap.qos().encode()
+            )
+        );
+        // The QoS strings of hiroz-protocol's tests (tests/qos.rs) for these profiles.
+        assert_eq!(Output::Costmap.qos().encode(), ":1:,1:,:,:,,");
+        assert_eq!(Output::Mask.qos().encode(), "2::,1:,:,:,,");
+        let wire_default = Qos {
+            depth: 42,
+            ..Output::Stats.qos()
+        };
+        assert_eq!(wire_default.encode(), "::,:,:,:,,");
+    }
+
+    #[test]
+    fn attachments_are_33_bytes_in_zenoh_ext_order() {
+        let bytes = attachment(7, 1_700_000_000_123_456_789, [9; 16])
+            .to_bytes()
+            .to_vec();
+        assert_eq!(bytes.len(), 8 + 8 + 1 + 16);
+        assert_eq!(&bytes[..8], &7i64.to_le_bytes());
+        assert_eq!(&bytes[8..16], &1_700_000_000_123_456_789i64.to_le_bytes());
+        assert_eq!(
+            bytes[16], 16,
+            "the GID's length, as zenoh-ext writes arrays"
+        );
+        assert_ne!(gid_of("a"), gid_of("b"));
+    }
+}
