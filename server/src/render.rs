@@ -45,7 +45,17 @@ pub fn overlay(
     jpeg_quality: u8,
     max_pixels: u64,
 ) -> Result<Overlay, PixelError> {
-    let rgb = pixels::decode_rgb(left_image(frame), max_pixels)?;
+    image_overlay(left_image(frame), mask, jpeg_quality, max_pixels)
+}
+
+/// [`overlay`] of one image (at most `max_pixels`).
+pub fn image_overlay(
+    image: &ImageData,
+    mask: &[u8],
+    jpeg_quality: u8,
+    max_pixels: u64,
+) -> Result<Overlay, PixelError> {
+    let rgb = pixels::decode_rgb(image, max_pixels)?;
     let mut tinted = Vec::new();
     let mask = if mask.len() == rgb.width * rgb.height {
         mask

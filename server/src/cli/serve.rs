@@ -83,6 +83,20 @@ pub struct ServeArgs {
     /// file, finished on SIGINT/SIGTERM.
     #[arg(long, env = "FARSIGHT_RECORD", value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
+    /// Run farsight as a ROS 2 node over rmw_zenoh on the Zenoh session (README "ROS 2")
+    /// [default: false].
+    #[arg(long, env = "FARSIGHT_ROS2_ENABLED", value_name = "BOOL")]
+    pub ros2_enabled: Option<bool>,
+    /// ROS 2 domain id, at most 232 [default: 0].
+    #[arg(long, env = "FARSIGHT_ROS2_DOMAIN_ID", value_name = "ID")]
+    pub ros2_domain_id: Option<u32>,
+    /// ROS 2 namespace in front of each vehicle's, e.g. `/fleet` [default: none].
+    #[arg(long, env = "FARSIGHT_ROS2_NAMESPACE", value_name = "NS")]
+    pub ros2_namespace: Option<String>,
+    /// Largest header-stamp difference of a left and right image taken as one pair,
+    /// at most 1000 [default: 0, stamps equal].
+    #[arg(long, env = "FARSIGHT_ROS2_STAMP_TOLERANCE_MS", value_name = "MS")]
+    pub ros2_stamp_tolerance_ms: Option<u64>,
     /// Pipeline parameters.
     #[command(flatten)]
     pub params: ParamArgs,
@@ -123,6 +137,10 @@ impl ServeArgs {
             viewer_max: self.viewer_max,
             viewer_jpeg_quality: self.viewer_jpeg_quality,
             record: self.record.clone(),
+            ros2_enabled: self.ros2_enabled,
+            ros2_domain_id: self.ros2_domain_id,
+            ros2_namespace: self.ros2_namespace.clone(),
+            ros2_stamp_tolerance_ms: self.ros2_stamp_tolerance_ms,
             params: None,
         };
         let mut layer = flags.over(file);

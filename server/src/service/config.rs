@@ -26,6 +26,10 @@
 //! | `viewer_max` | `--viewer-max` | `FARSIGHT_VIEWER_MAX` | `8` live-page streams at once; at most `64` |
 //! | `viewer_jpeg_quality` | `--viewer-jpeg-quality` | `FARSIGHT_VIEWER_JPEG_QUALITY` | `75`, in `1..=100` (the page's and recordings' overlays) |
 //! | `record` | `--record` | `FARSIGHT_RECORD` | none; an MCAP file to write every frame to |
+//! | `ros2_enabled` | `--ros2-enabled` | `FARSIGHT_ROS2_ENABLED` | `false`; the ROS 2 node (needs Zenoh) |
+//! | `ros2_domain_id` | `--ros2-domain-id` | `FARSIGHT_ROS2_DOMAIN_ID` | `0`; at most `232` |
+//! | `ros2_namespace` | `--ros2-namespace` | `FARSIGHT_ROS2_NAMESPACE` | none: vehicles at the root, `/<vehicle>/...` |
+//! | `ros2_stamp_tolerance_ms` | `--ros2-stamp-tolerance-ms` | `FARSIGHT_ROS2_STAMP_TOLERANCE_MS` | `0` (stamps equal); at most `1000` |
 //! | `[params]` table | `--set KEY=VALUE` | — | `Params` defaults |
 //!
 //! The file is named by `--config FILE` (`FARSIGHT_CONFIG`). Precedence: flag, then
@@ -67,6 +71,7 @@ use farsight_proto::{ParamError, Params};
 use serde::{Deserialize, Serialize};
 
 use crate::memory::MemoryLimits;
+use farsight_proto::ros2::names::Ros2Names;
 
 /// The server's default HTTP address.
 pub const DEFAULT_HTTP_ADDR: &str = "127.0.0.1:8080";
@@ -84,6 +89,11 @@ pub const DEFAULT_VIEWER_MAX: usize = 8;
 /// Ceiling of `viewer_max`: each stream costs a connection and, per watched vehicle, one
 /// overlay encoding per frame on the viewer's render thread.
 pub const VIEWER_MAX_CEILING: usize = 64;
+
+/// Ceiling of `ros2_domain_id` (ROS 2's largest domain id).
+pub const ROS2_DOMAIN_ID_CEILING: u32 = 232;
+/// Ceiling of `ros2_stamp_tolerance_ms`: pairs further apart are not one exposure.
+pub const ROS2_STAMP_TOLERANCE_MS_CEILING: u64 = 1000;
 
 /// Ceiling of `memory_vehicle_bytes` (1 GiB).
 pub const MEMORY_VEHICLE_BYTES_CEILING: usize = 1 << 30;
@@ -165,6 +175,18 @@ pub struct ConfigLayer {
     /// MCAP file every processed frame is recorded to.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub record: Option<PathBuf>,
+    /// Whether the ROS 2 node runs.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ros2_enabled: Option<bool>,
+    /// ROS 2 domain.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ros2_domain_id: Option<u32>,
+    /// ROS 2 namespace in front of every vehicle's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ros2_namespace: Option<String>,
+    /// Largest stamp difference of a left and right image taken as one pair, ms.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ros2_stamp_tolerance_ms: Option<u64>,
     /// Pipeline parameters.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub params: Option<Params>,
@@ -196,7 +218,8 @@ impl ConfigLayer {
             max_pixels, request_timeout_ms, api_token_file, allow_unauthenticated,
             zenoh_enabled, zenoh_mode, zenoh_connect, zenoh_listen, zenoh_config,
             zenoh_scouting, zenoh_set, client_overrides, zenoh_vehicles, memory_vehicle_bytes,
-            memory_total_bytes, memory_ttl_s, viewer_max, viewer_jpeg_quality, record, params)
+            memory_total_bytes, memory_ttl_s, viewer_max, viewer_jpeg_quality, record, ros2_enabled,
+            ros2_domain_id, ros2_namespace, ros2_stamp_tolerance_ms, params)
     }
 
     /// Fills the defaults, reads the token file and checks the security rule.
@@ -331,6 +354,34 @@ impl ConfigLayer {
         } else {
             None
         };
+        let ros2 = if self.ros2_enabled.unwrap_or(false) {
+            if zenoh.is_none() {
+                return Err(ConfigError::Invalid(
+                    "ros2_enabled needs Zenoh (zenoh_enabled = true)".into(),
+                ));
+            }
+            let domain_id = self.ros2_domain_id.unwrap_or(0);
+            if domain_id > ROS2_DOMAIN_ID_CEILING {
+                return Err(ConfigError::Invalid(format!(
+                    "ros2_domain_id {domain_id} is over the ceiling of {ROS2_DOMAIN_ID_CEILING}"
+                )));
+            }
+            let tolerance_ms = self.ros2_stamp_tolerance_ms.unwrap_or(0);
+            if tolerance_ms > ROS2_STAMP_TOLERANCE_MS_CEILING {
+                return Err(ConfigError::Invalid(format!(
+                    "ros2_stamp_tolerance_ms {tolerance_ms} is over the ceiling of \
+                     {ROS2_STAMP_TOLERANCE_MS_CEILING}"
+                )));
+            }
+            let names = Ros2Names::new(domain_id, self.ros2_namespace.as_deref().unwrap_or(""))
+                .map_err(|e| ConfigError::Invalid(e.to_string()))?;
+            Some(Ros2Config {
+                names,
+                stamp_tolerance: Duration::from_millis(tolerance_ms),
+            })
+        } else {
+            None
+        };
         Ok(ServiceConfig {
             http_addr,
             workers,
@@ -351,6 +402,7 @@ impl ConfigLayer {
             viewer_max,
             viewer_jpeg_quality,
             record: self.record,
+            ros2,
             params,
         })
     }
@@ -374,6 +426,15 @@ fn read_tokens(path: &Path) -> Result<Vec<String>, ConfigError> {
         });
     }
     Ok(tokens)
+}
+
+/// The ROS 2 node's settings (`ros2_*`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ros2Config {
+    /// Domain and namespace, and so every topic's name and key.
+    pub names: Ros2Names,
+    /// Largest stamp difference of a left and right image taken as one pair.
+    pub stamp_tolerance: Duration,
 }
 
 /// The resolved configuration the service runs with.
@@ -412,6 +473,8 @@ pub struct ServiceConfig {
     pub viewer_jpeg_quality: u8,
     /// The MCAP file every processed frame is recorded to, if any.
     pub record: Option<PathBuf>,
+    /// The ROS 2 node, when it is on.
+    pub ros2: Option<Ros2Config>,
     /// Base parameters of every frame (a frame's overrides go on top).
     pub params: Params,
 }
@@ -472,6 +535,16 @@ impl ServiceConfig {
             viewer_max: Some(self.viewer_max),
             viewer_jpeg_quality: Some(self.viewer_jpeg_quality),
             record: self.record.clone(),
+            ros2_enabled: Some(self.ros2.is_some()),
+            ros2_domain_id: self.ros2.as_ref().map(|r| r.names.domain_id()),
+            ros2_namespace: self
+                .ros2
+                .as_ref()
+                .map(|r| r.names.node_namespace().to_owned()),
+            ros2_stamp_tolerance_ms: self
+                .ros2
+                .as_ref()
+                .map(|r| r.stamp_tolerance.as_millis() as u64),
             params: Some(self.params.clone()),
         };
         toml::to_string(&layer).expect("the configuration serialises to TOML")

@@ -19,13 +19,16 @@ pub enum Transport {
     ZenohPubSub,
     /// `farsight/<vehicle>/process` queries.
     ZenohQuery,
+    /// ROS 2 camera topics (`service::ros2`).
+    Ros2,
 }
 
 impl Transport {
-    const ALL: [Transport; 3] = [
+    const ALL: [Transport; 4] = [
         Transport::Http,
         Transport::ZenohPubSub,
         Transport::ZenohQuery,
+        Transport::Ros2,
     ];
 
     fn index(self) -> usize {
@@ -38,6 +41,7 @@ impl Transport {
             Transport::Http => "http",
             Transport::ZenohPubSub => "zenoh_pubsub",
             Transport::ZenohQuery => "zenoh_query",
+            Transport::Ros2 => "ros2",
         }
     }
 }
@@ -97,8 +101,8 @@ const STAGES: usize = 9;
 /// Counters and histograms of one service.
 #[derive(Debug, Default)]
 pub struct Metrics {
-    frames: [AtomicU64; 3],
-    errors: [[AtomicU64; ErrorCode::ALL.len()]; 3],
+    frames: [AtomicU64; Transport::ALL.len()],
+    errors: [[AtomicU64; ErrorCode::ALL.len()]; Transport::ALL.len()],
     dropped_superseded: AtomicU64,
     dropped_queue_full: AtomicU64,
     dropped_not_owned: AtomicU64,
@@ -108,7 +112,7 @@ pub struct Metrics {
     panics: AtomicU64,
     queue_wait: Histogram,
     stages: [Histogram; STAGES],
-    requests: [Histogram; 3],
+    requests: [Histogram; Transport::ALL.len()],
 }
 
 impl Metrics {

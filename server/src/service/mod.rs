@@ -4,7 +4,8 @@
 //! - [`config`]: flags, `FARSIGHT_*` environment and TOML file, one set of names.
 //! - [`http`]: the axum router; [`codec`]: multipart/CBOR bodies in, JSON/CBOR results out.
 //! - [`zenoh`]: subscriber, publisher and queryable; [`fleet`]: which server of many
-//!   owns a vehicle (liveliness tokens, rendezvous hashing).
+//!   owns a vehicle (liveliness tokens, rendezvous hashing); [`ros2`]: the ROS 2 node
+//!   over rmw_zenoh on the same session (camera topics in, cost grid and mask out).
 //! - [`workers`]: the bounded queue and the worker threads (latest-wins per vehicle for
 //!   pub/sub, panics caught per frame).
 //! - [`viewer`]: the live page `GET /` and its push channel (a tap of the pool; see
@@ -40,6 +41,7 @@ pub mod openapi;
 pub mod state;
 pub mod viewer;
 pub mod workers;
+pub mod ros2;
 pub mod zenoh;
 
 use std::net::SocketAddr;
@@ -53,6 +55,7 @@ pub use config::{ConfigError, ConfigLayer, ServiceConfig};
 pub use error::{ApiError, ErrorCode};
 pub use state::ServiceState;
 
+use self::ros2::Ros2FrontEnd;
 use self::zenoh::ZenohFrontEnd;
 use workers::ProcessorFactory;
 
@@ -92,6 +95,7 @@ pub struct RunningService {
     stop: watch::Sender<bool>,
     http: JoinHandle<std::io::Result<()>>,
     zenoh: Option<ZenohFrontEnd>,
+    ros2: Option<Ros2FrontEnd>,
 }
 
 impl RunningService {
@@ -102,6 +106,7 @@ impl RunningService {
         factory: ProcessorFactory,
     ) -> Result<Self, ServiceError> {
         let zenoh_args = config.zenoh.clone();
+        let ros2_config = config.ros2.clone();
         let addr = config.http_addr;
         let state = ServiceState::new(config, factory)?;
         let listener = tokio::net::TcpListener::bind(addr)
@@ -109,18 +114,32 @@ impl RunningService {
             .map_err(|source| ServiceError::Bind { addr, source })?;
         let http_addr = listener.local_addr()?;
         let (stop, stopped) = watch::channel(false);
-        let zenoh = match zenoh_args {
+        let zenoh_error = |e: ::zenoh::Error| ServiceError::Zenoh(e.to_string());
+        let (zenoh, ros2) = match zenoh_args {
             Some(args) => {
                 let zenoh_config = build_config(&args, ZenohMode::Peer, &[])?;
-                let session = ::zenoh::open(zenoh_config)
-                    .await
-                    .map_err(|e| ServiceError::Zenoh(e.to_string()))?;
-                let front = ZenohFrontEnd::start(session, Arc::clone(&state), stopped.clone())
-                    .await
-                    .map_err(|e| ServiceError::Zenoh(e.to_string()))?;
-                Some(front)
+                let session = ::zenoh::open(zenoh_config).await.map_err(zenoh_error)?;
+                let front =
+                    ZenohFrontEnd::start(session.clone(), Arc::clone(&state), stopped.clone())
+                        .await
+                        .map_err(zenoh_error)?;
+                let ros2 = match ros2_config {
+                    Some(config) => Some(
+                        Ros2FrontEnd::start(
+                            session,
+                            config,
+                            Arc::clone(&state),
+                            Arc::clone(front.fleet()),
+                            stopped.clone(),
+                        )
+                        .await
+                        .map_err(zenoh_error)?,
+                    ),
+                    None => None,
+                };
+                (Some(front), ros2)
             }
-            None => None,
+            None => (None, None),
         };
         let app = http::app(Arc::clone(&state));
         let mut http_stop = stopped;
@@ -139,6 +158,7 @@ impl RunningService {
             stop,
             http,
             zenoh,
+            ros2,
         })
     }
 
@@ -170,6 +190,9 @@ impl RunningService {
             .http
             .await
             .map_err(|e| ServiceError::Io(std::io::Error::other(e)))?;
+        if let Some(ros2) = self.ros2 {
+            ros2.close().await;
+        }
         let closed = match self.zenoh {
             Some(front) => front
                 .close()

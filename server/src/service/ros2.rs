@@ -1,0 +1,725 @@
+//! The ROS 2 front end (`ros2_enabled`): farsight as a native ROS 2 node over rmw_zenoh,
+//! on the server's Zenoh session, worker pool and limits; no DDS, no bridge. Names, QoS
+//! and messages are `farsight_proto::ros2`'s (ROS 2 Jazzy).
+//!
+//! - **In**, under each vehicle's namespace `/<vehicle>` (after `ros2_namespace`), the
+//!   `stereo_image_proc` topics: `left/image_rect_color` (or `left/image_rect`),
+//!   `right/image_rect` (or `disparity`, a `stereo_msgs/DisparityImage`),
+//!   `left/camera_info`, `right/camera_info`. A left image and a right image (or
+//!   disparity) whose header stamps differ by at most `ros2_stamp_tolerance_ms` are one
+//!   frame, with the latest `camera_info` of each side (focal length and principal point
+//!   from the left `P`, baseline from the right `P`; a disparity image brings its own `f`
+//!   and `t`). Frames go latest-wins per vehicle, as Zenoh pub/sub frames do.
+//! - **Out**, with the left image's header: `farsight/costmap` (`nav_msgs/OccupancyGrid`,
+//!   in `<vehicle>/ground`, reliable and transient local with depth 1, so a planner that
+//!   starts late gets the latest grid), `farsight/mask` (`mono8` label codes) and
+//!   `farsight/overlay` (JPEG, encoded only while somebody subscribes), both best
+//!   effort, and `farsight/stats` (`std_msgs/String`, the result's JSON summary).
+//! - **Graph**: the node `farsight` and, per vehicle once it is first heard, its
+//!   subscriptions and publishers declare the liveliness tokens rmw_zenoh declares, so
+//!   `ros2 node list` and `ros2 topic list` show them; every sample carries rmw_zenoh's
+//!   attachment (sequence number, time, publisher GID).
+//! - **Bounds**: payloads over `max_body_bytes` and images over `max_pixels` are refused
+//!   before they are decoded or copied; at most [`MAX_VEHICLES`] vehicles; at most
+//!   [`PENDING_PER_SIDE`] unmatched images a side per vehicle and [`PENDING_BYTES`] over
+//!   all (the oldest go first). Refused messages (unsupported encodings, bad calibration,
+//!   bad CDR) are logged and counted in `farsight_errors_total{transport="ros2"}`.
+//! - In a fleet only the vehicle's owner (`super::fleet`) processes and publishes.
+
+use std::collections::{HashMap, VecDeque};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicI64, AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+use farsight_proto::ros2::convert;
+use farsight_proto::ros2::msg::{
+    CameraInfo, CompressedImage, DisparityImage, Header, Image, Message, from_cdr, to_cdr,
+};
+use farsight_proto::ros2::names::{self, Durability, Input, Output, Reliability, Ros2Names};
+use farsight_proto::{Frame, FrameImages, FrameResult, ImageData};
+use tokio::sync::watch;
+use tokio::task::JoinSet;
+use zenoh::Session;
+use zenoh::handlers::RingChannel;
+use zenoh::liveliness::LivelinessToken;
+use zenoh::pubsub::Subscriber;
+use zenoh::qos::CongestionControl;
+use zenoh::sample::Sample;
+use zenoh_ext::{
+    AdvancedPublisher, AdvancedPublisherBuilderExt, CacheConfig, MissDetectionConfig,
+};
+
+use super::config::Ros2Config;
+use super::error::{ApiError, ErrorCode};
+use super::fleet::Fleet;
+use super::metrics::{DropReason, Transport};
+use super::state::{ServiceState, processing_error, refused};
+
+/// Most vehicles the node serves at once (their publishers and tokens stay declared).
+pub const MAX_VEHICLES: usize = 256;
+/// Most unmatched images kept per side of a vehicle.
+pub const PENDING_PER_SIDE: usize = 4;
+/// Most bytes of unmatched images kept over all vehicles (256 MiB).
+pub const PENDING_BYTES: usize = 256 << 20;
+/// Samples a subscriber holds before dropping the oldest.
+const SUBSCRIBER_RING: usize = 8;
+/// rmw_zenoh's heartbeat period of reliable transient-local publishers.
+const HEARTBEAT: Duration = Duration::from_millis(500);
+
+/// The right half of a pair.
+#[derive(Debug, Clone)]
+enum Right {
+    Image(Image),
+    Disparity(DisparityImage),
+}
+
+impl Right {
+    fn header(&self) -> &Header {
+        match self {
+            Right::Image(image) => &image.header,
+            Right::Disparity(disparity) => &disparity.header,
+        }
+    }
+
+    fn bytes(&self) -> usize {
+        match self {
+            Right::Image(image) => image.data.len(),
+            Right::Disparity(disparity) => disparity.image.data.len(),
+        }
+    }
+}
+
+/// One decoded input message.
+#[derive(Debug, Clone)]
+enum Incoming {
+    Left(Image),
+    Right(Right),
+    LeftInfo(CameraInfo),
+    RightInfo(CameraInfo),
+}
+
+/// A left image and its right half, stamps matched, with the calibration then known.
+#[derive(Debug, Clone)]
+struct Pair {
+    left: Image,
+    right: Right,
+    left_info: Option<CameraInfo>,
+    right_info: Option<CameraInfo>,
+}
+
+/// A vehicle's unmatched images and latest calibration.
+#[derive(Debug, Default)]
+struct Pending {
+    left: VecDeque<Image>,
+    right: VecDeque<Right>,
+    left_info: Option<CameraInfo>,
+    right_info: Option<CameraInfo>,
+}
+
+/// Stamp matching for every vehicle, bounded in vehicles and bytes.
+#[derive(Debug)]
+struct Pairing {
+    vehicles: HashMap<String, Pending>,
+    /// Bytes of the images in every `Pending`.
+    bytes: usize,
+    tolerance_ns: u64,
+}
+
+fn stamp_ns(header: &Header) -> u64 {
+    header.stamp.as_nanos()
+}
+
+impl Pairing {
+    fn new(tolerance: Duration) -> Self {
+        Pairing {
+            vehicles: HashMap::new(),
+            bytes: 0,
+            tolerance_ns: tolerance.as_nanos() as u64,
+        }
+    }
+
+    /// Adds a message of a vehicle already admitted; returns the pair it completes.
+    fn add(&mut self, vehicle: &str, message: Incoming) -> Option<Pair> {
+        let tolerance = self.tolerance_ns;
+        let pending = self.vehicles.entry(vehicle.to_owned()).or_default();
+        let near = |a: u64, b: u64| a.abs_diff(b) <= tolerance;
+        let (pair, added, freed) = match message {
+            Incoming::LeftInfo(info) => {
+                pending.left_info = Some(info);
+                return None;
+            }
+            Incoming::RightInfo(info) => {
+                pending.right_info = Some(info);
+                return None;
+            }
+            Incoming::Left(left) => {
+                let at = stamp_ns(&left.header);
+                match pending.right.iter().position(|r| near(stamp_ns(r.header()), at)) {
+                    Some(i) => {
+                        // Everything up to the match is older: it can no longer win.
+                        let mut freed: usize = pending.right.drain(..i).map(|r| r.bytes()).sum();
+                        let right = pending.right.pop_front().expect("position is in range");
+                        freed += right.bytes();
+                        freed += drain_older(&mut pending.left, at);
+                        (Some((left, right)), 0, freed)
+                    }
+                    None => {
+                        let added = left.data.len();
+                        pending.left.push_back(left);
+                        let freed = if pending.left.len() > PENDING_PER_SIDE {
+                            pending.left.pop_front().map_or(0, |l| l.data.len())
+                        } else {
+                            0
+                        };
+                        (None, added, freed)
+                    }
+                }
+            }
+            Incoming::Right(right) => {
+                let at = stamp_ns(right.header());
+                match pending.left.iter().position(|l| near(stamp_ns(&l.header), at)) {
+                    Some(i) => {
+                        let mut freed: usize = pending.left.drain(..i).map(|l| l.data.len()).sum();
+                        let left = pending.left.pop_front().expect("position is in range");
+                        freed += left.data.len();
+                        let older = pending.right.iter().take_while(|r| stamp_ns(r.header()) < at);
+                        let count = older.count();
+                        freed += pending.right.drain(..count).map(|r| r.bytes()).sum::<usize>();
+                        (Some((left, right)), 0, freed)
+                    }
+                    None => {
+                        let added = right.bytes();
+                        pending.right.push_back(right);
+                        let freed = if pending.right.len() > PENDING_PER_SIDE {
+                            pending.right.pop_front().map_or(0, |r| r.bytes())
+                        } else {
+                            0
+                        };
+                        (None, added, freed)
+                    }
+                }
+            }
+        };
+        self.bytes = self.bytes + added - freed;
+        let pair = pair.map(|(left, right)| Pair {
+            left,
+            right,
+            left_info: pending.left_info.clone(),
+            right_info: pending.right_info.clone(),
+        });
+        self.shed();
+        pair
+    }
+
+    /// Drops the oldest unmatched images of the fullest vehicles until the budget holds.
+    fn shed(&mut self) {
+        while self.bytes > PENDING_BYTES {
+            let Some(pending) = self
+                .vehicles
+                .values_mut()
+                .max_by_key(|p| p.left.len() + p.right.len())
+            else {
+                return;
+            };
+            let freed = if pending.left.len() >= pending.right.len() {
+                pending.left.pop_front().map(|l| l.data.len())
+            } else {
+                pending.right.pop_front().map(|r| r.bytes())
+            };
+            match freed {
+                Some(bytes) => self.bytes -= bytes,
+                None => return,
+            }
+        }
+    }
+}
+
+/// Removes the images older than `at` from the front of `queue`; their bytes.
+fn drain_older(queue: &mut VecDeque<Image>, at: u64) -> usize {
+    let count = queue.iter().take_while(|l| stamp_ns(&l.header) < at).count();
+    queue.drain(..count).map(|l| l.data.len()).sum()
+}
+
+/// The frame of a pair: raw images, the camera from the calibration.
+fn frame_of(vehicle: &str, seq: u64, pair: &Pair, max_pixels: u64) -> Result<Frame, ApiError> {
+    let bad = |e: convert::InputError| ApiError::new(ErrorCode::Unprocessable, e.to_string());
+    let left = convert::image_data(&pair.left, max_pixels).map_err(bad)?;
+    let (camera, images) = match &pair.right {
+        Right::Image(right) => {
+            let (Some(left_info), Some(right_info)) = (&pair.left_info, &pair.right_info) else {
+                return Err(ApiError::new(
+                    ErrorCode::Unprocessable,
+                    "a stereo pair arrived before both left/camera_info and right/camera_info",
+                ));
+            };
+            let camera = convert::stereo_camera(left_info, right_info).map_err(bad)?;
+            let right = convert::image_data(right, max_pixels).map_err(bad)?;
+            (camera, FrameImages::Stereo { left, right })
+        }
+        Right::Disparity(disparity) => {
+            let camera =
+                convert::disparity_camera(disparity, pair.left_info.as_ref()).map_err(bad)?;
+            let disparity = convert::disparity_data(disparity, max_pixels).map_err(bad)?;
+            (
+                camera,
+                FrameImages::Disparity {
+                    image: left,
+                    disparity,
+                },
+            )
+        }
+    };
+    Ok(Frame {
+        vehicle: vehicle.to_owned(),
+        seq,
+        timestamp_ns: stamp_ns(&pair.left.header),
+        camera,
+        images,
+        overrides: Default::default(),
+    })
+}
+
+/// One publisher of a vehicle's output, with its rmw_zenoh identity.
+struct Publisher {
+    inner: AdvancedPublisher<'static>,
+    gid: [u8; 16],
+    sequence: AtomicI64,
+    _token: LivelinessToken,
+}
+
+impl Publisher {
+    async fn publish<M: Message>(&self, message: &M) {
+        let sequence = self.sequence.fetch_add(1, Ordering::Relaxed) + 1;
+        let now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as i64);
+        let put = self
+            .inner
+            .put(to_cdr(message))
+            .attachment(names::attachment(sequence, now, self.gid))
+            .await;
+        if let Err(e) = put {
+            tracing::error!(key = %self.inner.key_expr(), "publishing failed: {e}");
+        }
+    }
+
+    async fn has_subscribers(&self) -> bool {
+        self.inner
+            .matching_status()
+            .await
+            .is_ok_and(|status| status.matching())
+    }
+}
+
+/// What the node declared for one vehicle: its publishers, and its subscriptions'
+/// tokens.
+struct Outputs {
+    costmap: Publisher,
+    mask: Publisher,
+    overlay: Publisher,
+    stats: Publisher,
+    _subscription_tokens: Vec<LivelinessToken>,
+}
+
+impl Outputs {
+    /// Publishes a result on every output with the left image's `header`; the overlay
+    /// only when `left` is given (somebody subscribes to it), encoded off the runtime.
+    async fn publish(
+        &self,
+        header: &Header,
+        result: &FrameResult,
+        left: Option<ImageData>,
+        jpeg_quality: u8,
+        max_pixels: u64,
+    ) {
+        if let Some(costmap) = &result.costmap {
+            self.costmap.publish(&convert::occupancy_grid(costmap, header)).await;
+        }
+        self.mask.publish(&convert::mask_image(result, header)).await;
+        if let Some(image) = left {
+            let mask = result.mask.clone();
+            let drawn = tokio::task::spawn_blocking(move || {
+                crate::render::image_overlay(&image, &mask, jpeg_quality, max_pixels)
+            })
+            .await;
+            match drawn {
+                Ok(Ok(overlay)) => {
+                    let message = CompressedImage {
+                        header: header.clone(),
+                        format: "jpeg".to_owned(),
+                        data: overlay.jpeg,
+                    };
+                    self.overlay.publish(&message).await;
+                }
+                Ok(Err(e)) => tracing::warn!("drawing an overlay failed: {e}"),
+                Err(e) => tracing::error!("the overlay task failed: {e}"),
+            }
+        }
+        // Last, so that a client that sees the stats has had the frame's other outputs.
+        self.stats.publish(&convert::stats(result)).await;
+    }
+}
+
+/// A vehicle the node serves.
+struct Served {
+    /// Frames made of its pairs so far.
+    seq: u64,
+    outputs: Arc<Outputs>,
+}
+
+/// The node's identity on the session.
+struct Node {
+    session: Session,
+    names: Ros2Names,
+    entities: AtomicUsize,
+}
+
+/// The node's id within its session (it is the session's only ROS 2 node).
+const NODE_ID: usize = 0;
+
+impl Node {
+    fn next_entity(&self) -> usize {
+        self.entities.fetch_add(1, Ordering::Relaxed)
+    }
+
+    async fn publisher(&self, vehicle: &str, output: Output) -> zenoh::Result<Publisher> {
+        let topic = self.names.topic(vehicle, output.suffix());
+        let key = self.names.key(&topic, output.topic_type());
+        let qos = output.qos();
+        let token = self.names.endpoint_token(
+            self.session.zid(),
+            NODE_ID,
+            self.next_entity(),
+            true,
+            &topic,
+            output.topic_type(),
+            qos,
+        );
+        let congestion = match qos.reliability {
+            Reliability::Reliable => CongestionControl::Block,
+            Reliability::BestEffort => CongestionControl::Drop,
+        };
+        let mut builder = self
+            .session
+            .declare_publisher(key)
+            .congestion_control(congestion)
+            .advanced();
+        if qos.durability == Durability::TransientLocal {
+            builder = builder
+                .publisher_detection()
+                .cache(CacheConfig::default().max_samples(qos.depth as usize))
+                .sample_miss_detection(MissDetectionConfig::default().sporadic_heartbeat(HEARTBEAT));
+        }
+        let inner = builder.await?;
+        let gid = names::gid_of(&token);
+        let token = self.session.liveliness().declare_token(token).await?;
+        Ok(Publisher {
+            inner,
+            gid,
+            sequence: AtomicI64::new(0),
+            _token: token,
+        })
+    }
+
+    /// Declares a vehicle's publishers and its subscriptions' tokens.
+    async fn vehicle(&self, vehicle: &str) -> zenoh::Result<Outputs> {
+        let mut tokens = Vec::new();
+        for input in Input::ALL {
+            let topic = self.names.topic(vehicle, input.suffix());
+            let token = self.names.endpoint_token(
+                self.session.zid(),
+                NODE_ID,
+                self.next_entity(),
+                false,
+                &topic,
+                input.topic_type(),
+                input.qos(),
+            );
+            tokens.push(self.session.liveliness().declare_token(token).await?);
+        }
+        Ok(Outputs {
+            costmap: self.publisher(vehicle, Output::Costmap).await?,
+            mask: self.publisher(vehicle, Output::Mask).await?,
+            overlay: self.publisher(vehicle, Output::Overlay).await?,
+            stats: self.publisher(vehicle, Output::Stats).await?,
+            _subscription_tokens: tokens,
+        })
+    }
+}
+
+/// The running node.
+pub struct Ros2FrontEnd {
+    loops: JoinSet<()>,
+}
+
+impl std::fmt::Debug for Ros2FrontEnd {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Ros2FrontEnd").finish_non_exhaustive()
+    }
+}
+
+impl Ros2FrontEnd {
+    /// Declares the node and its subscriptions on `session` and starts its loop; it stops
+    /// taking messages when `stop` turns true.
+    pub async fn start(
+        session: Session,
+        config: Ros2Config,
+        state: Arc<ServiceState>,
+        fleet: Arc<Fleet>,
+        stop: watch::Receiver<bool>,
+    ) -> zenoh::Result<Self> {
+        let node_token = session
+            .liveliness()
+            .declare_token(config.names.node_token(session.zid(), NODE_ID))
+            .await?;
+        let mut subscribers = Vec::new();
+        for input in Input::ALL {
+            let subscriber = session
+                .declare_subscriber(config.names.input_pattern(input))
+                .with(RingChannel::new(SUBSCRIBER_RING))
+                .await?;
+            subscribers.push((input, subscriber));
+        }
+        tracing::info!(
+            domain_id = config.names.domain_id(),
+            namespace = config.names.node_namespace(),
+            "ROS 2 node `farsight` started"
+        );
+        let node = Arc::new(Node {
+            session,
+            names: config.names.clone(),
+            entities: AtomicUsize::new(NODE_ID + 1),
+        });
+        let mut loops = JoinSet::new();
+        loops.spawn(async move {
+            let _node_token = node_token;
+            run(node, config, state, fleet, subscribers, stop).await;
+        });
+        Ok(Ros2FrontEnd { loops })
+    }
+
+    /// Waits for the loop (after `stop`) and the results it is still publishing; the
+    /// node's tokens go with it.
+    pub async fn close(mut self) {
+        while self.loops.join_next().await.is_some() {}
+    }
+}
+
+type RingSubscriber = Subscriber<zenoh::handlers::RingChannelHandler<Sample>>;
+
+/// Waits for the next sample of any subscriber.
+async fn next_sample(subscribers: &[(Input, RingSubscriber)]) -> Option<(Input, Sample)> {
+    let receives = subscribers.iter().map(|(input, subscriber)| {
+        Box::pin(async move { subscriber.recv_async().await.ok().map(|s| (*input, s)) })
+    });
+    futures_util::future::select_all(receives).await.0
+}
+
+async fn run(
+    node: Arc<Node>,
+    config: Ros2Config,
+    state: Arc<ServiceState>,
+    fleet: Arc<Fleet>,
+    subscribers: Vec<(Input, RingSubscriber)>,
+    mut stop: watch::Receiver<bool>,
+) {
+    let mut pairing = Pairing::new(config.stamp_tolerance);
+    let mut served: HashMap<String, Served> = HashMap::new();
+    let mut publishing = JoinSet::new();
+    loop {
+        let (input, sample) = tokio::select! {
+            _ = stop.wait_for(|s| *s) => break,
+            next = next_sample(&subscribers) => match next {
+                Some(next) => next,
+                None => break,
+            },
+        };
+        let arrived = Instant::now();
+        // Reap finished publications so the set holds only pending ones.
+        while publishing.try_join_next().is_some() {}
+        let key = sample.key_expr().as_str();
+        let Some(vehicle) = node.names.vehicle_of(key).map(str::to_owned) else {
+            continue;
+        };
+        if !fleet.owns(&vehicle) {
+            state.metrics.dropped(DropReason::NotOwned);
+            continue;
+        }
+        let message = match decode(input, &sample, state.config.max_body_bytes) {
+            Ok(message) => message,
+            Err(e) => {
+                refuse(&state, key, &e);
+                continue;
+            }
+        };
+        if !served.contains_key(&vehicle) {
+            if let Err(e) = farsight_proto::validate_vehicle(&vehicle) {
+                refuse(&state, key, &ApiError::new(ErrorCode::Unprocessable, e.to_string()));
+                continue;
+            }
+            if served.len() >= MAX_VEHICLES {
+                let message = format!("the node serves {MAX_VEHICLES} vehicles already");
+                refuse(&state, key, &ApiError::new(ErrorCode::Overloaded, message));
+                continue;
+            }
+            match node.vehicle(&vehicle).await {
+                Ok(outputs) => {
+                    let outputs = Arc::new(outputs);
+                    served.insert(vehicle.clone(), Served { seq: 0, outputs });
+                }
+                Err(e) => {
+                    tracing::error!(vehicle, "declaring the vehicle's ROS 2 endpoints failed: {e}");
+                    continue;
+                }
+            }
+        }
+        let Some(pair) = pairing.add(&vehicle, message) else {
+            continue;
+        };
+        let entry = served.get_mut(&vehicle).expect("declared above");
+        entry.seq += 1;
+        let frame = match frame_of(&vehicle, entry.seq, &pair, state.config.max_pixels)
+            .and_then(|frame| state.admit(&frame).map(|()| frame))
+        {
+            Ok(frame) => frame,
+            Err(e) => {
+                refuse(&state, key, &e);
+                continue;
+            }
+        };
+        let outputs = Arc::clone(&entry.outputs);
+        let left = if outputs.overlay.has_subscribers().await {
+            Some(crate::render::left_image(&frame).clone())
+        } else {
+            None
+        };
+        let receiver = match state.pool.submit_latest(frame) {
+            Ok(receiver) => receiver,
+            Err(e) => {
+                refuse(&state, key, &refused(e));
+                continue;
+            }
+        };
+        let state = Arc::clone(&state);
+        let header = pair.left.header;
+        publishing.spawn(async move {
+            // A closed channel means a newer pair of the vehicle replaced this one.
+            let Ok(outcome) = receiver.await else { return };
+            match outcome {
+                Ok(processed) => {
+                    let result = &processed.result;
+                    state
+                        .metrics
+                        .frame_done(Transport::Ros2, result, processed.queue_seconds);
+                    let config = &state.config;
+                    outputs
+                        .publish(&header, result, left, config.viewer_jpeg_quality, config.max_pixels)
+                        .await;
+                    let seconds = arrived.elapsed().as_secs_f64();
+                    state.metrics.request_seconds(Transport::Ros2, seconds);
+                }
+                Err(e) => {
+                    let e = processing_error(e);
+                    state.metrics.error(Transport::Ros2, e.code);
+                    tracing::warn!(vehicle, code = e.code.as_str(), "frame failed: {}", e.message);
+                }
+            }
+        });
+    }
+    // Pairs already queued are still processed and published.
+    while publishing.join_next().await.is_some() {}
+}
+
+/// Decodes a sample of `input`, refusing payloads over `max_bytes` unread.
+fn decode(input: Input, sample: &Sample, max_bytes: usize) -> Result<Incoming, ApiError> {
+    let payload = sample.payload();
+    if payload.len() > max_bytes {
+        return Err(ApiError::new(
+            ErrorCode::PayloadTooLarge,
+            format!("payload of {} bytes over the limit of {max_bytes} bytes", payload.len()),
+        ));
+    }
+    let bytes = payload.to_bytes();
+    let bad = |e: farsight_proto::ros2::msg::CdrError| {
+        ApiError::new(ErrorCode::Undecodable, e.to_string())
+    };
+    Ok(match input {
+        Input::LeftColor | Input::LeftMono => Incoming::Left(from_cdr(&bytes).map_err(bad)?),
+        Input::Right => Incoming::Right(Right::Image(from_cdr(&bytes).map_err(bad)?)),
+        Input::Disparity => Incoming::Right(Right::Disparity(from_cdr(&bytes).map_err(bad)?)),
+        Input::LeftInfo => Incoming::LeftInfo(from_cdr(&bytes).map_err(bad)?),
+        Input::RightInfo => Incoming::RightInfo(from_cdr(&bytes).map_err(bad)?),
+    })
+}
+
+fn refuse(state: &ServiceState, key: &str, e: &ApiError) {
+    state.metrics.error(Transport::Ros2, e.code);
+    tracing::warn!(key, code = e.code.as_str(), "ROS 2 message refused: {}", e.message);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use farsight_proto::ros2::msg::Time;
+
+    fn image(stamp_ms: u64, bytes: usize) -> Image {
+        Image {
+            header: Header {
+                stamp: Time::from_nanos(stamp_ms * 1_000_000),
+                frame_id: "cam".into(),
+            },
+            data: vec![0; bytes],
+            ..Image::default()
+        }
+    }
+
+    fn stamp_ms(image: &Image) -> u64 {
+        stamp_ns(&image.header) / 1_000_000
+    }
+
+    #[test]
+    fn equal_stamps_pair_and_older_halves_are_dropped() {
+        let mut pairing = Pairing::new(Duration::ZERO);
+        assert!(pairing.add("v", Incoming::Left(image(10, 1))).is_none());
+        assert!(pairing.add("v", Incoming::Left(image(20, 1))).is_none());
+        assert!(pairing.add("v", Incoming::Right(Right::Image(image(15, 1)))).is_none());
+        let pair = pairing
+            .add("v", Incoming::Right(Right::Image(image(20, 1))))
+            .expect("stamps 20 and 20 pair");
+        assert_eq!(stamp_ms(&pair.left), 20);
+        // The left image of 10 and the right image of 15 can no longer win.
+        let pending = &pairing.vehicles["v"];
+        assert!(pending.left.is_empty() && pending.right.is_empty());
+        assert_eq!(pairing.bytes, 0);
+        // Another vehicle's images never pair with these.
+        assert!(pairing.add("w", Incoming::Left(image(30, 1))).is_none());
+        assert!(pairing.add("v", Incoming::Right(Right::Image(image(30, 1)))).is_none());
+    }
+
+    #[test]
+    fn a_tolerance_pairs_near_stamps_and_calibration_rides_along() {
+        let mut pairing = Pairing::new(Duration::from_millis(5));
+        pairing.add("v", Incoming::LeftInfo(CameraInfo::default()));
+        assert!(pairing.add("v", Incoming::Right(Right::Image(image(100, 2)))).is_none());
+        assert!(pairing.add("v", Incoming::Left(image(90, 2))).is_none(), "10 ms apart");
+        let pair = pairing.add("v", Incoming::Left(image(104, 2))).expect("4 ms apart");
+        assert_eq!(stamp_ms(&pair.left), 104);
+        assert!(pair.left_info.is_some() && pair.right_info.is_none());
+        assert!(pairing.vehicles["v"].left.is_empty(), "the left image of 90 went with it");
+    }
+
+    #[test]
+    fn unmatched_images_are_bounded_per_side_and_in_bytes() {
+        let mut pairing = Pairing::new(Duration::ZERO);
+        for t in 0..10 {
+            pairing.add("v", Incoming::Left(image(t, 100)));
+        }
+        assert_eq!(pairing.vehicles["v"].left.len(), PENDING_PER_SIDE);
+        assert_eq!(pairing.bytes, PENDING_PER_SIDE * 100);
+        let big = PENDING_BYTES / 3;
+        for (i, v) in ["a", "b", "c", "d"].into_iter().enumerate() {
+            pairing.add(v, Incoming::Left(image(i as u64, big)));
+        }
+        assert!(pairing.bytes <= PENDING_BYTES, "{} bytes pending", pairing.bytes);
+    }
+}
