@@ -38,10 +38,10 @@ pub mod fleet;
 pub mod http;
 pub mod metrics;
 pub mod openapi;
+pub mod ros2;
 pub mod state;
 pub mod viewer;
 pub mod workers;
-pub mod ros2;
 pub mod zenoh;
 
 use std::net::SocketAddr;

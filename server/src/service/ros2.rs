@@ -45,9 +45,7 @@ use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::Subscriber;
 use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
-use zenoh_ext::{
-    AdvancedPublisher, AdvancedPublisherBuilderExt, CacheConfig, MissDetectionConfig,
-};
+use zenoh_ext::{AdvancedPublisher, AdvancedPublisherBuilderExt, CacheConfig, MissDetectionConfig};
 
 use super::config::Ros2Config;
 use super::error::{ApiError, ErrorCode};
@@ -154,7 +152,11 @@ impl Pairing {
             }
             Incoming::Left(left) => {
                 let at = stamp_ns(&left.header);
-                match pending.right.iter().position(|r| near(stamp_ns(r.header()), at)) {
+                match pending
+                    .right
+                    .iter()
+                    .position(|r| near(stamp_ns(r.header()), at))
+                {
                     Some(i) => {
                         // Everything up to the match is older: it can no longer win.
                         let mut freed: usize = pending.right.drain(..i).map(|r| r.bytes()).sum();
@@ -177,14 +179,25 @@ impl Pairing {
             }
             Incoming::Right(right) => {
                 let at = stamp_ns(right.header());
-                match pending.left.iter().position(|l| near(stamp_ns(&l.header), at)) {
+                match pending
+                    .left
+                    .iter()
+                    .position(|l| near(stamp_ns(&l.header), at))
+                {
                     Some(i) => {
                         let mut freed: usize = pending.left.drain(..i).map(|l| l.data.len()).sum();
                         let left = pending.left.pop_front().expect("position is in range");
                         freed += left.data.len();
-                        let older = pending.right.iter().take_while(|r| stamp_ns(r.header()) < at);
+                        let older = pending
+                            .right
+                            .iter()
+                            .take_while(|r| stamp_ns(r.header()) < at);
                         let count = older.count();
-                        freed += pending.right.drain(..count).map(|r| r.bytes()).sum::<usize>();
+                        freed += pending
+                            .right
+                            .drain(..count)
+                            .map(|r| r.bytes())
+                            .sum::<usize>();
                         (Some((left, right)), 0, freed)
                     }
                     None => {
@@ -236,7 +249,10 @@ impl Pairing {
 
 /// Removes the images older than `at` from the front of `queue`; their bytes.
 fn drain_older(queue: &mut VecDeque<Image>, at: u64) -> usize {
-    let count = queue.iter().take_while(|l| stamp_ns(&l.header) < at).count();
+    let count = queue
+        .iter()
+        .take_while(|l| stamp_ns(&l.header) < at)
+        .count();
     queue.drain(..count).map(|l| l.data.len()).sum()
 }
 
@@ -333,9 +349,13 @@ impl Outputs {
         max_pixels: u64,
     ) {
         if let Some(costmap) = &result.costmap {
-            self.costmap.publish(&convert::occupancy_grid(costmap, header)).await;
+            self.costmap
+                .publish(&convert::occupancy_grid(costmap, header))
+                .await;
         }
-        self.mask.publish(&convert::mask_image(result, header)).await;
+        self.mask
+            .publish(&convert::mask_image(result, header))
+            .await;
         if let Some(image) = left {
             let mask = result.mask.clone();
             let drawn = tokio::task::spawn_blocking(move || {
@@ -408,7 +428,9 @@ impl Node {
             builder = builder
                 .publisher_detection()
                 .cache(CacheConfig::default().max_samples(qos.depth as usize))
-                .sample_miss_detection(MissDetectionConfig::default().sporadic_heartbeat(HEARTBEAT));
+                .sample_miss_detection(
+                    MissDetectionConfig::default().sporadic_heartbeat(HEARTBEAT),
+                );
         }
         let inner = builder.await?;
         let gid = names::gid_of(&token);
@@ -554,7 +576,11 @@ async fn run(
         };
         if !served.contains_key(&vehicle) {
             if let Err(e) = farsight_proto::validate_vehicle(&vehicle) {
-                refuse(&state, key, &ApiError::new(ErrorCode::Unprocessable, e.to_string()));
+                refuse(
+                    &state,
+                    key,
+                    &ApiError::new(ErrorCode::Unprocessable, e.to_string()),
+                );
                 continue;
             }
             if served.len() >= MAX_VEHICLES {
@@ -568,7 +594,10 @@ async fn run(
                     served.insert(vehicle.clone(), Served { seq: 0, outputs });
                 }
                 Err(e) => {
-                    tracing::error!(vehicle, "declaring the vehicle's ROS 2 endpoints failed: {e}");
+                    tracing::error!(
+                        vehicle,
+                        "declaring the vehicle's ROS 2 endpoints failed: {e}"
+                    );
                     continue;
                 }
             }
@@ -613,7 +642,13 @@ async fn run(
                         .frame_done(Transport::Ros2, result, processed.queue_seconds);
                     let config = &state.config;
                     outputs
-                        .publish(&header, result, left, config.viewer_jpeg_quality, config.max_pixels)
+                        .publish(
+                            &header,
+                            result,
+                            left,
+                            config.viewer_jpeg_quality,
+                            config.max_pixels,
+                        )
                         .await;
                     let seconds = arrived.elapsed().as_secs_f64();
                     state.metrics.request_seconds(Transport::Ros2, seconds);
@@ -621,7 +656,12 @@ async fn run(
                 Err(e) => {
                     let e = processing_error(e);
                     state.metrics.error(Transport::Ros2, e.code);
-                    tracing::warn!(vehicle, code = e.code.as_str(), "frame failed: {}", e.message);
+                    tracing::warn!(
+                        vehicle,
+                        code = e.code.as_str(),
+                        "frame failed: {}",
+                        e.message
+                    );
                 }
             }
         });
@@ -636,7 +676,10 @@ fn decode(input: Input, sample: &Sample, max_bytes: usize) -> Result<Incoming, A
     if payload.len() > max_bytes {
         return Err(ApiError::new(
             ErrorCode::PayloadTooLarge,
-            format!("payload of {} bytes over the limit of {max_bytes} bytes", payload.len()),
+            format!(
+                "payload of {} bytes over the limit of {max_bytes} bytes",
+                payload.len()
+            ),
         ));
     }
     let bytes = payload.to_bytes();
@@ -654,7 +697,12 @@ fn decode(input: Input, sample: &Sample, max_bytes: usize) -> Result<Incoming, A
 
 fn refuse(state: &ServiceState, key: &str, e: &ApiError) {
     state.metrics.error(Transport::Ros2, e.code);
-    tracing::warn!(key, code = e.code.as_str(), "ROS 2 message refused: {}", e.message);
+    tracing::warn!(
+        key,
+        code = e.code.as_str(),
+        "ROS 2 message refused: {}",
+        e.message
+    );
 }
 
 #[cfg(test)]
@@ -682,7 +730,11 @@ mod tests {
         let mut pairing = Pairing::new(Duration::ZERO);
         assert!(pairing.add("v", Incoming::Left(image(10, 1))).is_none());
         assert!(pairing.add("v", Incoming::Left(image(20, 1))).is_none());
-        assert!(pairing.add("v", Incoming::Right(Right::Image(image(15, 1)))).is_none());
+        assert!(
+            pairing
+                .add("v", Incoming::Right(Right::Image(image(15, 1))))
+                .is_none()
+        );
         let pair = pairing
             .add("v", Incoming::Right(Right::Image(image(20, 1))))
             .expect("stamps 20 and 20 pair");
@@ -693,19 +745,35 @@ mod tests {
         assert_eq!(pairing.bytes, 0);
         // Another vehicle's images never pair with these.
         assert!(pairing.add("w", Incoming::Left(image(30, 1))).is_none());
-        assert!(pairing.add("v", Incoming::Right(Right::Image(image(30, 1)))).is_none());
+        assert!(
+            pairing
+                .add("v", Incoming::Right(Right::Image(image(30, 1))))
+                .is_none()
+        );
     }
 
     #[test]
     fn a_tolerance_pairs_near_stamps_and_calibration_rides_along() {
         let mut pairing = Pairing::new(Duration::from_millis(5));
         pairing.add("v", Incoming::LeftInfo(CameraInfo::default()));
-        assert!(pairing.add("v", Incoming::Right(Right::Image(image(100, 2)))).is_none());
-        assert!(pairing.add("v", Incoming::Left(image(90, 2))).is_none(), "10 ms apart");
-        let pair = pairing.add("v", Incoming::Left(image(104, 2))).expect("4 ms apart");
+        assert!(
+            pairing
+                .add("v", Incoming::Right(Right::Image(image(100, 2))))
+                .is_none()
+        );
+        assert!(
+            pairing.add("v", Incoming::Left(image(90, 2))).is_none(),
+            "10 ms apart"
+        );
+        let pair = pairing
+            .add("v", Incoming::Left(image(104, 2)))
+            .expect("4 ms apart");
         assert_eq!(stamp_ms(&pair.left), 104);
         assert!(pair.left_info.is_some() && pair.right_info.is_none());
-        assert!(pairing.vehicles["v"].left.is_empty(), "the left image of 90 went with it");
+        assert!(
+            pairing.vehicles["v"].left.is_empty(),
+            "the left image of 90 went with it"
+        );
     }
 
     #[test]
@@ -720,6 +788,10 @@ mod tests {
         for (i, v) in ["a", "b", "c", "d"].into_iter().enumerate() {
             pairing.add(v, Incoming::Left(image(i as u64, big)));
         }
-        assert!(pairing.bytes <= PENDING_BYTES, "{} bytes pending", pairing.bytes);
+        assert!(
+            pairing.bytes <= PENDING_BYTES,
+            "{} bytes pending",
+            pairing.bytes
+        );
     }
 }

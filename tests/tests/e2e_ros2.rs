@@ -1,0 +1,457 @@
+//! The real server as a ROS 2 node, driven the way a robot running rmw_zenoh drives it:
+//! CDR messages on rmw_zenoh's exact key expressions, with the liveliness tokens a ROS 2
+//! publisher declares, over loopback Zenoh (scouting off). No ROS installation: the key
+//! expressions and tokens are spelled out here literally, the calibration messages are
+//! the ones the Python `rosbags` package wrote (`../shared/fixtures/ros2/`), and the
+//! answers are compared with the in-process pipeline's.
+
+use std::time::Duration;
+
+use farsight_proto::ros2::convert;
+use farsight_proto::ros2::msg::{
+    CameraInfo, CompressedImage, DisparityImage, Header, Image, Message, OccupancyGrid,
+    RegionOfInterest, StringMsg, Time, from_cdr, to_cdr,
+};
+use farsight_proto::{Camera, Frame, FrameImages, ImageData, pixels};
+use farsight_server::service::config::Ros2Config;
+use farsight_server::service::workers::pipeline_factory;
+use farsight_tests::*;
+use zenoh::Session;
+use zenoh_ext::{AdvancedSubscriberBuilderExt, HistoryConfig};
+
+const KITTI: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/fixtures");
+
+/// rmw_zenoh's data key of `topic` (no leading slash) in domain 0.
+fn key(topic: &str, dds_type: &str, hash: &str) -> String {
+    format!("0/{topic}/{dds_type}/{hash}")
+}
+
+const IMAGE: &str = "sensor_msgs::msg::dds_::Image_";
+const INFO: &str = "sensor_msgs::msg::dds_::CameraInfo_";
+
+fn shared_cdr(name: &str) -> Vec<u8> {
+    let path = format!("{KITTI}/ros2/{name}");
+    std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"))
+}
+
+fn header(stamp_ns: u64) -> Header {
+    Header {
+        stamp: Time::from_nanos(stamp_ns),
+        frame_id: "ugv1/left_camera".into(),
+    }
+}
+
+fn rgb_message(stamp_ns: u64, width: usize, height: usize, rgb: &[u8]) -> Image {
+    Image {
+        header: header(stamp_ns),
+        height: height as u32,
+        width: width as u32,
+        encoding: "rgb8".into(),
+        is_bigendian: 0,
+        step: (width * 3) as u32,
+        data: rgb.to_vec(),
+    }
+}
+
+fn kitti_rgb(dir: &str) -> (usize, usize, Vec<u8>) {
+    let path = format!("{KITTI}/stereo/kitti2015/{dir}/000000_10.png");
+    let data = std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    let rgb = pixels::decode_rgb(&ImageData::Png { data }, u64::MAX).unwrap();
+    (rgb.width, rgb.height, rgb.data)
+}
+
+/// A server with Zenoh on loopback and its ROS 2 node in domain 0 at the root.
+async fn ros2_server(tolerance: Duration) -> TestServer {
+    let (mut config, endpoint) = with_zenoh_listener(test_config(1));
+    config.ros2 = Some(Ros2Config {
+        names: farsight_proto::ros2::names::Ros2Names::new(0, "").unwrap(),
+        stamp_tolerance: tolerance,
+    });
+    start_with(config, pipeline_factory(), Some(endpoint)).await
+}
+
+/// The "robot": a client-mode session with a ROS 2 node `camera` and publishers'
+/// liveliness tokens on the camera topics, as rmw_zenoh declares them.
+async fn robot(endpoint: &str) -> (Session, Vec<zenoh::liveliness::LivelinessToken>) {
+    let client = zenoh_client(endpoint, Duration::from_secs(30)).await;
+    let session = client.session().clone();
+    let zid = session.zid();
+    let mut tokens = vec![
+        session
+            .liveliness()
+            .declare_token(format!("@ros2_lv/0/{zid}/0/0/NN/%/%/camera"))
+            .await
+            .unwrap(),
+    ];
+    let best_effort = "2::,1:,:,:,,";
+    for (id, (topic, dds, hash)) in [
+        ("%ugv1%left%image_rect_color", IMAGE, Image::TYPE_HASH),
+        ("%ugv1%right%image_rect", IMAGE, Image::TYPE_HASH),
+        ("%ugv1%left%camera_info", INFO, CameraInfo::TYPE_HASH),
+        ("%ugv1%right%camera_info", INFO, CameraInfo::TYPE_HASH),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let token = format!(
+            "@ros2_lv/0/{zid}/0/{}/MP/%/%/camera/{topic}/{dds}/{hash}/{best_effort}",
+            id + 1
+        );
+        tokens.push(session.liveliness().declare_token(token).await.unwrap());
+    }
+    (session, tokens)
+}
+
+async fn put(session: &Session, key: &str, bytes: Vec<u8>, sequence: i64) {
+    let attachment = farsight_proto::ros2::names::attachment(sequence, 0, [7; 16]);
+    session
+        .put(key, bytes)
+        .attachment(attachment)
+        .await
+        .expect("put");
+}
+
+/// Publishes the KITTI pair (with `rosbags`' calibration) at `stamp_ns`.
+async fn send_kitti(session: &Session, stamp_ns: u64, left: &Image, right: &Image) {
+    let stamped = |image: &Image| Image {
+        header: header(stamp_ns),
+        ..image.clone()
+    };
+    put(
+        session,
+        &key("ugv1/left/camera_info", INFO, CameraInfo::TYPE_HASH),
+        shared_cdr("camera_info_left_kitti.cdr"),
+        1,
+    )
+    .await;
+    put(
+        session,
+        &key("ugv1/right/camera_info", INFO, CameraInfo::TYPE_HASH),
+        shared_cdr("camera_info_right_kitti.cdr"),
+        1,
+    )
+    .await;
+    put(
+        session,
+        &key("ugv1/left/image_rect_color", IMAGE, Image::TYPE_HASH),
+        to_cdr(&stamped(left)),
+        1,
+    )
+    .await;
+    put(
+        session,
+        &key("ugv1/right/image_rect", IMAGE, Image::TYPE_HASH),
+        to_cdr(&stamped(right)),
+        1,
+    )
+    .await;
+}
+
+async fn next<M: Message>(
+    subscriber: &zenoh::pubsub::Subscriber<
+        zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>,
+    >,
+) -> M {
+    let sample = subscriber.recv_async().await.expect("a sample");
+    assert!(
+        sample.attachment().is_some_and(|a| a.len() == 33),
+        "rmw_zenoh's attachment"
+    );
+    from_cdr(&sample.payload().to_bytes()).expect("farsight's output decodes")
+}
+
+/// `got == expected`, naming the fields that differ (results are too large to print).
+fn assert_same(got: &farsight_proto::FrameResult, expected: &farsight_proto::FrameResult) {
+    let (a, b) = (
+        serde_json::to_value(got).unwrap(),
+        serde_json::to_value(expected).unwrap(),
+    );
+    let differ: Vec<&String> = b
+        .as_object()
+        .unwrap()
+        .iter()
+        .filter(|(k, v)| a.get(*k) != Some(*v))
+        .map(|(k, _)| k)
+        .collect();
+    assert!(
+        differ.is_empty(),
+        "stats + mask differ from the in-process result in {differ:?}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_stereo_robot_gets_the_in_process_grid_mask_and_stats() {
+    let server = ros2_server(Duration::ZERO).await;
+    let endpoint = server.zenoh_endpoint.clone().unwrap();
+    let (session, _tokens) = robot(&endpoint).await;
+    let stats_key = key(
+        "ugv1/farsight/stats",
+        "std_msgs::msg::dds_::String_",
+        StringMsg::TYPE_HASH,
+    );
+    let mask_key = key("ugv1/farsight/mask", IMAGE, Image::TYPE_HASH);
+    let overlay_key = key(
+        "ugv1/farsight/overlay",
+        "sensor_msgs::msg::dds_::CompressedImage_",
+        CompressedImage::TYPE_HASH,
+    );
+    let grid_key = key(
+        "ugv1/farsight/costmap",
+        "nav_msgs::msg::dds_::OccupancyGrid_",
+        OccupancyGrid::TYPE_HASH,
+    );
+    let stats = session.declare_subscriber(&stats_key).await.unwrap();
+    let masks = session.declare_subscriber(&mask_key).await.unwrap();
+    let overlays = session.declare_subscriber(&overlay_key).await.unwrap();
+
+    let (width, height, left_rgb) = kitti_rgb("image_2");
+    let (_, _, right_rgb) = kitti_rgb("image_3");
+    let left = rgb_message(0, width, height, &left_rgb);
+    let right = rgb_message(0, width, height, &right_rgb);
+    // Until the routes are up, publications may go nowhere: send pairs (a new stamp each)
+    // until stats come back.
+    let (stamp, summary) = within("the first ROS 2 result", async {
+        for attempt in 1u64.. {
+            let stamp = 1_700_000_000_000_000_000 + attempt * 100_000_000;
+            send_kitti(&session, stamp, &left, &right).await;
+            if let Ok(Ok(sample)) =
+                tokio::time::timeout(Duration::from_secs(20), stats.recv_async()).await
+            {
+                return (
+                    stamp,
+                    from_cdr::<StringMsg>(&sample.payload().to_bytes()).unwrap(),
+                );
+            }
+        }
+        unreachable!()
+    })
+    .await;
+    let mask: Image = within("the mask", next(&masks)).await;
+    let overlay: CompressedImage = within("the overlay", next(&overlays)).await;
+
+    // The frame the node made of the pair, through the in-process pipeline.
+    let info = |name| from_cdr::<CameraInfo>(&shared_cdr(name)).unwrap();
+    let camera: Camera = convert::stereo_camera(
+        &info("camera_info_left_kitti.cdr"),
+        &info("camera_info_right_kitti.cdr"),
+    )
+    .unwrap();
+    let frame = Frame {
+        vehicle: "ugv1".into(),
+        seq: 1,
+        timestamp_ns: stamp,
+        camera,
+        images: FrameImages::Stereo {
+            left: ImageData::Rgb8 {
+                width: width as u32,
+                height: height as u32,
+                data: left_rgb.clone(),
+            },
+            right: ImageData::Rgb8 {
+                width: width as u32,
+                height: height as u32,
+                data: right_rgb.clone(),
+            },
+        },
+        overrides: Default::default(),
+    };
+    let expected = in_process(&frame);
+    assert!(
+        expected.support_vectors > 0,
+        "the KITTI frame trains a model"
+    );
+
+    assert_eq!(
+        mask.header.stamp,
+        Time::from_nanos(stamp),
+        "the input's stamp"
+    );
+    assert_eq!(
+        mask.header.frame_id, "ugv1/left_camera",
+        "the input's frame"
+    );
+    assert_eq!(
+        (mask.width, mask.height, mask.encoding.as_str()),
+        (width as u32, height as u32, "mono8")
+    );
+    assert_eq!(mask.data, expected.mask, "the in-process mask");
+    assert_eq!(overlay.format, "jpeg");
+    assert_eq!(&overlay.data[..2], &[0xff, 0xd8], "a JPEG");
+
+    let grid: OccupancyGrid = within("the grid", async {
+        // Transient local: a planner that subscribes only now still gets the latest grid.
+        let late = session
+            .declare_subscriber(&grid_key)
+            .history(
+                HistoryConfig::default()
+                    .detect_late_publishers()
+                    .max_samples(1),
+            )
+            .await
+            .unwrap();
+        let sample = late.recv_async().await.unwrap();
+        from_cdr::<OccupancyGrid>(&sample.payload().to_bytes()).unwrap()
+    })
+    .await;
+    let expected_grid = expected.costmap.clone().expect("the frame has a grid");
+    assert_eq!(grid.header.frame_id, "ugv1/ground");
+    assert_eq!(grid.header.stamp, Time::from_nanos(stamp));
+    assert_eq!(grid.data, expected_grid.data);
+    assert_eq!(
+        (grid.info.width, grid.info.height),
+        (expected_grid.width, expected_grid.height)
+    );
+    assert_eq!(grid.info.resolution, expected_grid.resolution_m as f32);
+
+    let mut got = untimed(convert::result(&summary, &mask, Some(&grid)).unwrap());
+    assert!(got.seq >= 1);
+    got.seq = 1;
+    got.skipped_frames = 0;
+    got.costmap = expected.costmap.clone();
+    got.decision_values = expected.decision_values.clone();
+    assert_same(&got, &expected);
+
+    // The graph a `ros2 topic list` reads: the node and its endpoints.
+    let tokens: Vec<String> = within("the liveliness tokens", async {
+        let replies = session.liveliness().get("@ros2_lv/0/**").await.unwrap();
+        let mut keys = Vec::new();
+        while let Ok(reply) = replies.recv_async().await {
+            if let Ok(sample) = reply.result() {
+                keys.push(sample.key_expr().as_str().to_owned());
+            }
+        }
+        keys
+    })
+    .await;
+    let has = |suffix: &str| tokens.iter().any(|t| t.ends_with(suffix));
+    assert!(has("/0/0/NN/%/%/farsight"), "the node: {tokens:#?}");
+    assert!(
+        has(&format!(
+            "/MS/%/%/farsight/%ugv1%left%image_rect_color/{IMAGE}/{}/2::,1:,:,:,,",
+            Image::TYPE_HASH
+        )),
+        "the left subscription: {tokens:#?}"
+    );
+    assert!(
+        has(&format!(
+            "/MP/%/%/farsight/%ugv1%farsight%costmap/nav_msgs::msg::dds_::OccupancyGrid_/{}/:1:,1:,:,:,,",
+            OccupancyGrid::TYPE_HASH
+        )),
+        "the grid publisher, reliable and transient local: {tokens:#?}"
+    );
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_disparity_robot_is_served_and_bad_encodings_are_counted() {
+    let server = ros2_server(Duration::from_millis(5)).await;
+    let endpoint = server.zenoh_endpoint.clone().unwrap();
+    let (session, _tokens) = robot(&endpoint).await;
+    let stats = session
+        .declare_subscriber(key(
+            "ugv1/farsight/stats",
+            "std_msgs::msg::dds_::String_",
+            StringMsg::TYPE_HASH,
+        ))
+        .await
+        .unwrap();
+    let (w, h) = (320, 240);
+    let (rgb, disparity) = scene(w, h);
+    // A bgr8 left image and a disparity 3 ms later: within the 5 ms tolerance.
+    let bgr: Vec<u8> = rgb
+        .chunks_exact(3)
+        .flat_map(|p| [p[2], p[1], p[0]])
+        .collect();
+    let left = Image {
+        encoding: "bgr8".into(),
+        ..rgb_message(0, w, h, &bgr)
+    };
+    let disparity_message = |stamp_ns| DisparityImage {
+        header: header(stamp_ns),
+        image: Image {
+            header: header(stamp_ns),
+            height: h as u32,
+            width: w as u32,
+            encoding: "32FC1".into(),
+            is_bigendian: 0,
+            step: (w * 4) as u32,
+            data: disparity.iter().flat_map(|d| d.to_le_bytes()).collect(),
+        },
+        f: CAMERA.focal_px as f32,
+        t: CAMERA.baseline_m as f32,
+        valid_window: RegionOfInterest::default(),
+        min_disparity: 0.0,
+        max_disparity: 64.0,
+        delta_d: 1.0 / 256.0,
+    };
+    let left_key = key("ugv1/left/image_rect_color", IMAGE, Image::TYPE_HASH);
+    let disparity_key = key(
+        "ugv1/disparity",
+        "stereo_msgs::msg::dds_::DisparityImage_",
+        DisparityImage::TYPE_HASH,
+    );
+    let summary = within("the first ROS 2 result", async {
+        for attempt in 1u64.. {
+            let stamp = 1_700_000_000_000_000_000 + attempt * 100_000_000;
+            let stamped = Image {
+                header: header(stamp),
+                ..left.clone()
+            };
+            put(&session, &left_key, to_cdr(&stamped), attempt as i64).await;
+            put(
+                &session,
+                &disparity_key,
+                to_cdr(&disparity_message(stamp + 3_000_000)),
+                attempt as i64,
+            )
+            .await;
+            if let Ok(Ok(sample)) =
+                tokio::time::timeout(Duration::from_secs(10), stats.recv_async()).await
+            {
+                return from_cdr::<StringMsg>(&sample.payload().to_bytes()).unwrap();
+            }
+        }
+        unreachable!()
+    })
+    .await;
+    let result: farsight_proto::FrameResult = serde_json::from_str(&summary.data).unwrap();
+    let expected = in_process(&raw_frame("ugv1", 1, w, h));
+    assert_eq!(result.support_vectors, expected.support_vectors);
+    assert_eq!(result.feature_weights, expected.feature_weights);
+    assert!(
+        result.mask.is_empty() && result.costmap.is_none(),
+        "arrays have their own topics"
+    );
+
+    // An encoding farsight does not read: refused, logged and counted, nothing published.
+    let yuv = Image {
+        encoding: "yuv422".into(),
+        step: (w * 2) as u32,
+        data: vec![0; w * h * 2],
+        ..left.clone()
+    };
+    put(&session, &left_key, to_cdr(&yuv), 99).await;
+    put(&session, &disparity_key, to_cdr(&disparity_message(0)), 99).await;
+    let counted = within("the refusal counted", async {
+        loop {
+            let text = reqwest::get(format!("{}/metrics", server.url()))
+                .await
+                .unwrap()
+                .text()
+                .await
+                .unwrap();
+            if let Some(line) = text.lines().find(|l| {
+                l.starts_with("farsight_errors_total")
+                    && l.contains("transport=\"ros2\"")
+                    && l.contains("unprocessable")
+            }) && !line.ends_with(" 0")
+            {
+                return line.to_owned();
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    })
+    .await;
+    assert!(counted.ends_with(" 1"), "{counted}");
+    server.shutdown().await;
+}
