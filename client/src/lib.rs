@@ -10,6 +10,7 @@
 //!   all labelled pixels and over the far field.
 //! - [`replay`]: runs datasets through a [`replay::FrameProcessor`] (the pipeline
 //!   in-process with the `embedded` feature) and scores every frame.
+//! - [`ros2`]: frames to the server's ROS 2 node as a robot on rmw_zenoh sends them.
 //! - [`report`]: per-frame CSV, JSON summary, overlay figures, HTML and the text tables
 //!   laid out like the paper's Tables I and II.
 //!
@@ -27,4 +28,5 @@ pub mod http;
 pub mod metrics;
 pub mod replay;
 pub mod report;
+pub mod ros2;
 pub mod zenoh;

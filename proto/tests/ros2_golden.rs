@@ -215,7 +215,7 @@ fn disparity_images_match_rosbags() {
             data: expected.image.data.clone()
         }
     );
-    let camera: Camera = convert::disparity_camera(&decoded, None).unwrap();
+    let camera: Camera = convert::disparity_camera(&decoded, None, None).unwrap();
     assert_eq!(camera.focal_px, f64::from(721.5377f32));
 }
 

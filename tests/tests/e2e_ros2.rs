@@ -303,7 +303,13 @@ async fn a_stereo_robot_gets_the_in_process_grid_mask_and_stats() {
     );
     assert_eq!(grid.info.resolution, expected_grid.resolution_m as f32);
 
-    let mut got = untimed(convert::result(&summary, &mask, Some(&grid)).unwrap());
+    let stats = convert::read_stats(&summary).unwrap();
+    assert_eq!(
+        stats.stamp,
+        Time::from_nanos(stamp),
+        "the stats name their frame's stamp"
+    );
+    let mut got = untimed(convert::result(stats, &mask, Some(&grid)));
     assert!(got.seq >= 1);
     got.seq = 1;
     got.skipped_frames = 0;
@@ -414,7 +420,7 @@ async fn a_disparity_robot_is_served_and_bad_encodings_are_counted() {
         unreachable!()
     })
     .await;
-    let result: farsight_proto::FrameResult = serde_json::from_str(&summary.data).unwrap();
+    let result = convert::read_stats(&summary).unwrap().result;
     let expected = in_process(&raw_frame("ugv1", 1, w, h));
     assert_eq!(result.support_vectors, expected.support_vectors);
     assert_eq!(result.feature_weights, expected.feature_weights);
@@ -453,5 +459,70 @@ async fn a_disparity_robot_is_served_and_bad_encodings_are_counted() {
     })
     .await;
     assert!(counted.ends_with(" 1"), "{counted}");
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_replay_over_ros2_topics_scores_as_embedded() {
+    use clap::Parser;
+    use farsight_client::replay::args::ReplayCli;
+    use farsight_client::replay::cli::run_replay;
+    use farsight_client::replay::{EmbeddedProcessor, FrameProcessor, RemoteProcessor};
+    use farsight_proto::zenoh_config::{ZenohArgs, ZenohMode};
+
+    const LAGR: &str = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../shared/fixtures/lagr/labeled_lagr_data_640x480_DS1A"
+    );
+    fn scores(processor: &mut dyn FrameProcessor) -> (Option<f64>, Option<f64>, Option<f64>) {
+        let cli = ReplayCli::parse_from(["farsight-replay", LAGR, "--no-progress", "--json"]);
+        let summary = run_replay(&cli.replay, processor).expect("replay runs");
+        let row = &summary.datasets[0].rows[0];
+        assert_eq!((row.ok, row.errors), (2, 0), "{row:?}");
+        (row.g_mean_all, row.g_mean_far, row.mean_support_vectors)
+    }
+    // The command line a user types parses to the same transport.
+    let cli = ReplayCli::parse_from([
+        "farsight-replay",
+        LAGR,
+        "--zenoh",
+        "tcp/127.0.0.1:7447",
+        "--ros2",
+        "--ros2-namespace",
+        "/fleet",
+    ]);
+    assert!(cli.replay.ros2);
+    assert_eq!(cli.replay.ros2_namespace, "/fleet");
+    assert!(
+        ReplayCli::try_parse_from([
+            "farsight-replay",
+            LAGR,
+            "--zenoh",
+            "x",
+            "--ros2",
+            "--ablation"
+        ])
+        .is_err(),
+        "ROS 2 topics carry no overrides: no ablation"
+    );
+
+    let server = ros2_server(Duration::ZERO).await;
+    let endpoint = server.zenoh_endpoint.clone().unwrap();
+    let outcome = tokio::task::spawn_blocking(move || {
+        let embedded = scores(&mut EmbeddedProcessor::new());
+        let zenoh = ZenohArgs {
+            mode: Some(ZenohMode::Client),
+            connect: vec![endpoint],
+            ..ZenohArgs::default()
+        };
+        let names = farsight_proto::ros2::names::Ros2Names::new(0, "").unwrap();
+        let mut remote = RemoteProcessor::ros2(&zenoh, names).unwrap();
+        assert_eq!(scores(&mut remote), embedded, "ROS 2 topics");
+        assert!(remote.describe().starts_with("ROS 2"));
+    });
+    tokio::time::timeout(Duration::from_secs(120), outcome)
+        .await
+        .expect("the replay finishes in time")
+        .expect("the replay passes");
     server.shutdown().await;
 }

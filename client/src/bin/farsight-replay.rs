@@ -1,5 +1,6 @@
 //! `farsight-replay`: replays datasets through the farsight pipeline — in-process, or
-//! on a running service with `--server URL` or `--zenoh ENDPOINT` — and scores the
+//! on a running service with `--server URL` or `--zenoh ENDPOINT` (`--ros2`: as ROS 2
+//! topics) — and scores the
 //! results against hand labels; `farsight-replay synth ds1 --out DIR` writes a synthetic
 //! dataset. See `farsight_client::replay`. Exits 1 when a frame failed, unless
 //! `--allow-failures`.
@@ -31,7 +32,15 @@ fn remote(args: &ReplayArgs) -> anyhow::Result<Option<RemoteProcessor>> {
             connect: vec![endpoint.clone()],
             ..ZenohArgs::default()
         };
-        RemoteProcessor::zenoh(&zenoh, args.mode == "pubsub")?
+        if args.ros2 {
+            let names = farsight_proto::ros2::names::Ros2Names::new(
+                args.ros2_domain_id,
+                &args.ros2_namespace,
+            )?;
+            RemoteProcessor::ros2(&zenoh, names)?
+        } else {
+            RemoteProcessor::zenoh(&zenoh, args.mode == "pubsub")?
+        }
     } else {
         return Ok(None);
     };

@@ -112,6 +112,18 @@ pub struct ReplayArgs {
     /// published result).
     #[arg(long, value_name = "MODE", default_value = "query", value_parser = ["query", "pubsub"])]
     pub mode: String,
+    /// With `--zenoh`: send frames as ROS 2 topics to the server's ROS 2 node (its
+    /// `ros2_enabled`), the way a robot on rmw_zenoh does, in place of `--mode`. ROS 2
+    /// topics carry no parameter overrides: the server's parameters apply (so not with
+    /// `--ablation` or parameter flags).
+    #[arg(long, requires = "zenoh", conflicts_with = "ablation")]
+    pub ros2: bool,
+    /// With `--ros2`: the node's ROS 2 domain.
+    #[arg(long, value_name = "ID", default_value_t = 0, requires = "ros2")]
+    pub ros2_domain_id: u32,
+    /// With `--ros2`: the node's namespace (`ros2_namespace` of the server).
+    #[arg(long, value_name = "NS", default_value = "", requires = "ros2")]
+    pub ros2_namespace: String,
     /// Send at most HZ frames per second to the service.
     #[arg(long, value_name = "HZ")]
     pub rate: Option<f64>,

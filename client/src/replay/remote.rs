@@ -23,6 +23,7 @@ use farsight_proto::{Frame, FrameResult, ParamValue, Params};
 
 use super::processor::{FrameProcessor, ProcessError};
 use crate::http::HttpClient;
+use crate::ros2::Ros2Client;
 use crate::zenoh::{ResultSubscriber, ZenohClient, ZenohError};
 
 /// How long a pub/sub send waits for its result before publishing the frame again.
@@ -44,6 +45,9 @@ enum Transport {
         client: ZenohClient,
         subscribers: HashMap<String, ResultSubscriber>,
     },
+    /// ROS 2 camera topics to the server's ROS 2 node, its outputs read back; lane
+    /// `k >= 1` sends as vehicle `<vehicle>_lane<k>` (ROS names take no `-`).
+    Ros2(Arc<Ros2Client>),
 }
 
 impl Transport {
@@ -55,6 +59,7 @@ impl Transport {
                 client: client.clone(),
                 subscribers: HashMap::new(),
             },
+            Transport::Ros2(client) => Transport::Ros2(Arc::clone(client)),
         }
     }
 }
@@ -152,6 +157,28 @@ impl RemoteProcessor {
             )
         };
         Ok(RemoteProcessor::with(runtime, transport, description))
+    }
+
+    /// A processor that sends frames as ROS 2 topics to the server's ROS 2 node (`names`:
+    /// its domain and namespace) over a Zenoh session opened from `args`.
+    pub fn ros2(
+        args: &farsight_proto::zenoh_config::ZenohArgs,
+        names: farsight_proto::ros2::names::Ros2Names,
+    ) -> anyhow::Result<Self> {
+        let runtime = runtime()?;
+        let client = runtime.block_on(ZenohClient::open(args))?;
+        let description = format!(
+            "ROS 2 (domain {}, namespace {}) via {}",
+            names.domain_id(),
+            names.node_namespace(),
+            args.connect.join(",")
+        );
+        let ros2 = Ros2Client::new(client.session().clone(), names, Duration::from_secs(30));
+        Ok(RemoteProcessor::with(
+            runtime,
+            Transport::Ros2(Arc::new(ros2)),
+            description,
+        ))
     }
 
     fn with(runtime: tokio::runtime::Runtime, transport: Transport, description: String) -> Self {
@@ -267,6 +294,15 @@ impl RemoteProcessor {
                 }
                 Err(ZenohError::Timeout(PUBSUB_WAIT * PUBSUB_ATTEMPTS).into())
             }),
+            Transport::Ros2(client) => {
+                let mut sent = frame.clone();
+                if *lane > 0 {
+                    sent.vehicle = format!("{}_lane{lane}", frame.vehicle);
+                }
+                let mut result = runtime.block_on(client.process(&sent))?;
+                result.vehicle.clone_from(&frame.vehicle);
+                Ok(result)
+            }
         }
     }
 }

@@ -2,11 +2,12 @@
 //! the cost grid, the mask and the stats out (and back again, for clients that read
 //! farsight's topics).
 
+use crate::pixels::{self, PixelError};
 use crate::ros2::msg::{
     CameraInfo, DisparityImage, Header, Image, MapMetaData, OccupancyGrid, Point, Pose, Quaternion,
-    StringMsg,
+    RegionOfInterest, StringMsg, Time,
 };
-use crate::{Camera, Costmap, FrameResult, ImageData};
+use crate::{Camera, Costmap, Frame, FrameImages, FrameResult, ImageData};
 
 /// Why a ROS 2 input cannot become part of a frame.
 #[derive(Debug, thiserror::Error)]
@@ -182,12 +183,18 @@ pub fn stereo_camera(left: &CameraInfo, right: &CameraInfo) -> Result<Camera, In
     })
 }
 
-/// The camera of a disparity image: its own `f` and `t`, and the principal point of the
+/// The camera of a disparity image: the stereo camera of the left and right
+/// `camera_info` when both are known (their `P` are f64, the disparity image's `f` and
+/// `t` only f32), else the disparity image's `f` and `t` with the principal point of the
 /// left `camera_info` when there is one (else the image centre).
 pub fn disparity_camera(
     disparity: &DisparityImage,
     left: Option<&CameraInfo>,
+    right: Option<&CameraInfo>,
 ) -> Result<Camera, InputError> {
+    if let (Some(left), Some(right)) = (left, right) {
+        return stereo_camera(left, right);
+    }
     let focal = positive(f64::from(disparity.f), "the disparity image's f")?;
     let baseline = positive(f64::from(disparity.t), "the disparity image's t")?;
     let (cx, cy) = match left {
@@ -198,6 +205,115 @@ pub fn disparity_camera(
         cx_px: cx,
         cy_px: cy,
         ..Camera::new(focal, baseline)
+    })
+}
+
+/// The messages a stereo camera driver and `stereo_image_proc` publish for `frame`, at
+/// `stamp`: the left image (`rgb8`), the right image (`rgb8`) or the disparity
+/// (`32FC1`), and both cameras' rectified `camera_info` (`P` from the frame's focal
+/// length, principal point and baseline).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameMessages {
+    /// `left/image_rect_color`.
+    pub left: Image,
+    /// `right/image_rect`, for a stereo frame.
+    pub right: Option<Image>,
+    /// `disparity`, for an image + disparity frame.
+    pub disparity: Option<DisparityImage>,
+    /// `left/camera_info`.
+    pub left_info: CameraInfo,
+    /// `right/camera_info`.
+    pub right_info: CameraInfo,
+}
+
+fn rgb_image(image: &ImageData, header: &Header, max_pixels: u64) -> Result<Image, PixelError> {
+    let rgb = pixels::decode_rgb(image, max_pixels)?;
+    Ok(Image {
+        header: header.clone(),
+        height: rgb.height as u32,
+        width: rgb.width as u32,
+        encoding: "rgb8".to_owned(),
+        is_bigendian: 0,
+        step: (rgb.width * 3) as u32,
+        data: rgb.data,
+    })
+}
+
+fn camera_info(camera: &Camera, image: &Image, tx: f64) -> CameraInfo {
+    let f = camera.focal_px;
+    let (cx, cy) = camera.principal_point(image.width as usize, image.height as usize);
+    CameraInfo {
+        header: image.header.clone(),
+        height: image.height,
+        width: image.width,
+        distortion_model: "plumb_bob".to_owned(),
+        d: vec![0.0; 5],
+        k: [f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0],
+        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        p: [f, 0.0, cx, tx, 0.0, f, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        ..CameraInfo::default()
+    }
+}
+
+/// The ROS 2 messages of `frame` (images decoded, at most `max_pixels`), stamped
+/// `stamp_ns`, in camera frame `frame_id`.
+pub fn frame_messages(
+    frame: &Frame,
+    stamp_ns: u64,
+    frame_id: &str,
+    max_pixels: u64,
+) -> Result<FrameMessages, PixelError> {
+    let header = Header {
+        stamp: Time::from_nanos(stamp_ns),
+        frame_id: frame_id.to_owned(),
+    };
+    let (left, right, disparity) = match &frame.images {
+        FrameImages::Stereo { left, right } => (
+            rgb_image(left, &header, max_pixels)?,
+            Some(rgb_image(right, &header, max_pixels)?),
+            None,
+        ),
+        FrameImages::Disparity { image, disparity } => {
+            let map = pixels::decode_disparity(disparity, max_pixels)?;
+            let camera = &frame.camera;
+            let image = rgb_image(image, &header, max_pixels)?;
+            let message = DisparityImage {
+                header: header.clone(),
+                image: Image {
+                    header: header.clone(),
+                    height: map.height as u32,
+                    width: map.width as u32,
+                    encoding: "32FC1".to_owned(),
+                    is_bigendian: 0,
+                    step: (map.width * 4) as u32,
+                    data: map.data.iter().flat_map(|d| d.to_le_bytes()).collect(),
+                },
+                f: camera.focal_px as f32,
+                t: camera.baseline_m as f32,
+                valid_window: RegionOfInterest {
+                    height: map.height as u32,
+                    width: map.width as u32,
+                    ..RegionOfInterest::default()
+                },
+                min_disparity: 0.0,
+                max_disparity: map
+                    .data
+                    .iter()
+                    .copied()
+                    .filter(|d| d.is_finite())
+                    .fold(0.0, f32::max),
+                delta_d: 1.0 / 256.0,
+            };
+            (image, None, Some(message))
+        }
+    };
+    let camera = &frame.camera;
+    Ok(FrameMessages {
+        left_info: camera_info(camera, &left, 0.0),
+        right_info: camera_info(camera, &left, -camera.focal_px * camera.baseline_m),
+        left,
+        right,
+        disparity,
     })
 }
 
@@ -253,30 +369,45 @@ pub fn mask_image(result: &FrameResult, header: &Header) -> Image {
     }
 }
 
-/// A result's JSON summary: every field but the per-pixel and per-patch arrays (the mask
-/// and decision values, left empty) and the grid (null), which have topics of their own.
-pub fn stats(result: &FrameResult) -> StringMsg {
-    let summary = FrameResult {
-        mask: Vec::new(),
-        decision_values: Vec::new(),
-        costmap: None,
-        ..result.clone()
+/// The JSON of the stats topic: the frame's stamp (a `std_msgs/String` has no header)
+/// and every field of the result but the per-pixel and per-patch arrays (the mask and
+/// decision values, left empty) and the grid (null), which have topics of their own.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Stats {
+    /// The left image's stamp.
+    pub stamp: Time,
+    /// The result's summary.
+    #[serde(flatten)]
+    pub result: FrameResult,
+}
+
+/// A result's stats message, for the frame of the left image's `header`.
+pub fn stats(result: &FrameResult, header: &Header) -> StringMsg {
+    let summary = Stats {
+        stamp: header.stamp,
+        result: FrameResult {
+            mask: Vec::new(),
+            decision_values: Vec::new(),
+            costmap: None,
+            ..result.clone()
+        },
     };
     StringMsg {
         data: serde_json::to_string(&summary).expect("results serialise to JSON"),
     }
 }
 
+/// The stats of a stats message.
+pub fn read_stats(message: &StringMsg) -> Result<Stats, serde_json::Error> {
+    serde_json::from_str(&message.data)
+}
+
 /// A result put back together from its stats, mask and (when it had one) grid.
-pub fn result(
-    stats: &StringMsg,
-    mask: &Image,
-    grid: Option<&OccupancyGrid>,
-) -> Result<FrameResult, serde_json::Error> {
-    let mut result: FrameResult = serde_json::from_str(&stats.data)?;
+pub fn result(stats: Stats, mask: &Image, grid: Option<&OccupancyGrid>) -> FrameResult {
+    let mut result = stats.result;
     result.mask = mask.data.clone();
     result.costmap = grid.map(costmap);
-    Ok(result)
+    result
 }
 
 #[cfg(test)]

@@ -273,8 +273,12 @@ fn frame_of(vehicle: &str, seq: u64, pair: &Pair, max_pixels: u64) -> Result<Fra
             (camera, FrameImages::Stereo { left, right })
         }
         Right::Disparity(disparity) => {
-            let camera =
-                convert::disparity_camera(disparity, pair.left_info.as_ref()).map_err(bad)?;
+            let camera = convert::disparity_camera(
+                disparity,
+                pair.left_info.as_ref(),
+                pair.right_info.as_ref(),
+            )
+            .map_err(bad)?;
             let disparity = convert::disparity_data(disparity, max_pixels).map_err(bad)?;
             (
                 camera,
@@ -376,7 +380,7 @@ impl Outputs {
             }
         }
         // Last, so that a client that sees the stats has had the frame's other outputs.
-        self.stats.publish(&convert::stats(result)).await;
+        self.stats.publish(&convert::stats(result, header)).await;
     }
 }
 

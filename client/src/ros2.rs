@@ -1,0 +1,269 @@
+//! [`Ros2Client`]: frames to farsight's ROS 2 node the way a robot running rmw_zenoh
+//! sends them: CDR `sensor_msgs/Image`, `CameraInfo` and `stereo_msgs/DisparityImage` on
+//! rmw_zenoh's keys under `/<vehicle>/`, with a ROS 2 node's liveliness tokens, and the
+//! answer read back from `/<vehicle>/farsight/{stats,mask,costmap}`.
+//!
+//! ROS 2 topics carry no parameter overrides: the node runs every frame with the
+//! server's parameters. A frame's answer is the stats message with the frame's stamp;
+//! the mask and grid with the same stamp join it (the server publishes them first).
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicI64, AtomicU64, AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+use farsight_proto::ros2::convert::{self, FrameMessages};
+use farsight_proto::ros2::msg::{Image, Message, OccupancyGrid, StringMsg, from_cdr, to_cdr};
+use farsight_proto::ros2::names::{self, Input, Output, Ros2Names, TopicType};
+use farsight_proto::{Frame, FrameResult};
+use tokio::sync::Mutex;
+use zenoh::Session;
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::liveliness::LivelinessToken;
+use zenoh::pubsub::Subscriber;
+use zenoh::sample::Sample;
+
+use crate::zenoh::ZenohError;
+
+/// The node's name (`ros2 node list` shows it).
+pub const NODE_NAME: &str = "farsight_replay";
+/// The camera frame of the images sent.
+const CAMERA_FRAME: &str = "camera";
+/// How long one publication of a frame waits for its answer before it is sent again
+/// (routes to a fresh subscription take a moment).
+const ATTEMPT_WAIT: Duration = Duration::from_secs(3);
+
+type Fifo = Subscriber<FifoChannelHandler<Sample>>;
+
+/// One vehicle's answer subscriptions and declared tokens.
+struct Vehicle {
+    stats: Fifo,
+    masks: Fifo,
+    grids: Fifo,
+    _tokens: Vec<LivelinessToken>,
+}
+
+/// A robot's view of farsight's ROS 2 node, on a Zenoh session.
+pub struct Ros2Client {
+    session: Session,
+    names: Ros2Names,
+    timeout: Duration,
+    vehicles: Mutex<HashMap<String, std::sync::Arc<Vehicle>>>,
+    entities: AtomicUsize,
+    sequence: AtomicI64,
+    /// The last stamp sent, ns; every frame gets a later one.
+    last_stamp: AtomicU64,
+}
+
+impl Ros2Client {
+    /// A client on `session` for the node's `names`, waiting up to `timeout` for each
+    /// answer.
+    pub fn new(session: Session, names: Ros2Names, timeout: Duration) -> Self {
+        Ros2Client {
+            session,
+            names,
+            timeout,
+            vehicles: Mutex::new(HashMap::new()),
+            entities: AtomicUsize::new(1),
+            sequence: AtomicI64::new(0),
+            last_stamp: AtomicU64::new(0),
+        }
+    }
+
+    fn token(
+        &self,
+        publisher: bool,
+        vehicle: &str,
+        suffix: &str,
+        topic_type: TopicType,
+        qos: names::Qos,
+    ) -> String {
+        let topic = self.names.topic(vehicle, suffix);
+        let entity = self.entities.fetch_add(1, Ordering::Relaxed);
+        self.names
+            .endpoint_token(
+                self.session.zid(),
+                0,
+                entity,
+                publisher,
+                &topic,
+                topic_type,
+                qos,
+            )
+            .replace("/farsight/", &format!("/{NODE_NAME}/"))
+    }
+
+    async fn vehicle(&self, vehicle: &str) -> Result<std::sync::Arc<Vehicle>, ZenohError> {
+        let mut vehicles = self.vehicles.lock().await;
+        if let Some(v) = vehicles.get(vehicle) {
+            return Ok(std::sync::Arc::clone(v));
+        }
+        let z = |e: zenoh::Error| ZenohError::Session(e.to_string());
+        let liveliness = self.session.liveliness();
+        let mut tokens = Vec::new();
+        if vehicles.is_empty() {
+            let node = self
+                .names
+                .node_token(self.session.zid(), 0)
+                .replace("/farsight", &format!("/{NODE_NAME}"));
+            tokens.push(liveliness.declare_token(node).await.map_err(z)?);
+        }
+        for input in Input::ALL {
+            let token = self.token(
+                true,
+                vehicle,
+                input.suffix(),
+                input.topic_type(),
+                input.qos(),
+            );
+            tokens.push(liveliness.declare_token(token).await.map_err(z)?);
+        }
+        let subscribe = |output: Output| {
+            let key = self.names.key(
+                &self.names.topic(vehicle, output.suffix()),
+                output.topic_type(),
+            );
+            self.session.declare_subscriber(key)
+        };
+        let stats = subscribe(Output::Stats).await.map_err(z)?;
+        let masks = subscribe(Output::Mask).await.map_err(z)?;
+        let grids = subscribe(Output::Costmap).await.map_err(z)?;
+        for output in [Output::Stats, Output::Mask, Output::Costmap] {
+            let token = self.token(
+                false,
+                vehicle,
+                output.suffix(),
+                output.topic_type(),
+                output.qos(),
+            );
+            tokens.push(liveliness.declare_token(token).await.map_err(z)?);
+        }
+        let declared = std::sync::Arc::new(Vehicle {
+            stats,
+            masks,
+            grids,
+            _tokens: tokens,
+        });
+        vehicles.insert(vehicle.to_owned(), std::sync::Arc::clone(&declared));
+        Ok(declared)
+    }
+
+    async fn put<M: Message>(
+        &self,
+        vehicle: &str,
+        input: Input,
+        message: &M,
+    ) -> Result<(), ZenohError> {
+        let key = self.names.key(
+            &self.names.topic(vehicle, input.suffix()),
+            input.topic_type(),
+        );
+        let sequence = self.sequence.fetch_add(1, Ordering::Relaxed) + 1;
+        let gid = names::gid_of(&key);
+        self.session
+            .put(key, to_cdr(message))
+            .attachment(names::attachment(sequence, 0, gid))
+            .await
+            .map_err(|e| ZenohError::Session(e.to_string()))
+    }
+
+    async fn send(&self, vehicle: &str, messages: &FrameMessages) -> Result<(), ZenohError> {
+        self.put(vehicle, Input::LeftInfo, &messages.left_info)
+            .await?;
+        self.put(vehicle, Input::RightInfo, &messages.right_info)
+            .await?;
+        self.put(vehicle, Input::LeftColor, &messages.left).await?;
+        if let Some(right) = &messages.right {
+            self.put(vehicle, Input::Right, right).await?;
+        }
+        if let Some(disparity) = &messages.disparity {
+            self.put(vehicle, Input::Disparity, disparity).await?;
+        }
+        Ok(())
+    }
+
+    /// A stamp later than every one sent before (the node keeps only the latest pair).
+    fn next_stamp(&self) -> u64 {
+        let now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as u64);
+        let previous = self
+            .last_stamp
+            .fetch_update(Ordering::Relaxed, Ordering::Relaxed, |last| {
+                Some(now.max(last + 1))
+            })
+            .expect("the update always succeeds");
+        now.max(previous + 1)
+    }
+
+    /// Publishes `frame` as ROS 2 topics and returns the node's answer (its `seq` and
+    /// `vehicle` the frame's).
+    pub async fn process(&self, frame: &Frame) -> Result<FrameResult, ZenohError> {
+        farsight_proto::validate_vehicle(&frame.vehicle)?;
+        if !frame.overrides.is_empty() {
+            return Err(ZenohError::Api {
+                code: "unprocessable".into(),
+                message: "ROS 2 topics carry no parameter overrides; set them on the server".into(),
+            });
+        }
+        let vehicle = self.vehicle(&frame.vehicle).await?;
+        let stamp = self.next_stamp();
+        let messages = convert::frame_messages(frame, stamp, CAMERA_FRAME, u64::MAX)
+            .map_err(|e| ZenohError::Decode(e.to_string()))?;
+        let deadline = Instant::now() + self.timeout;
+        let stats = loop {
+            self.send(&frame.vehicle, &messages).await?;
+            let wait = ATTEMPT_WAIT.min(deadline.saturating_duration_since(Instant::now()));
+            let answer = async {
+                loop {
+                    let sample = vehicle
+                        .stats
+                        .recv_async()
+                        .await
+                        .map_err(|e| ZenohError::Session(e.to_string()))?;
+                    let message = from_cdr::<StringMsg>(&sample.payload().to_bytes())
+                        .map_err(|e| ZenohError::Decode(e.to_string()))?;
+                    let stats = convert::read_stats(&message)
+                        .map_err(|e| ZenohError::Decode(e.to_string()))?;
+                    if stats.stamp.as_nanos() == stamp {
+                        return Ok::<_, ZenohError>(stats);
+                    }
+                }
+            };
+            if let Ok(stats) = tokio::time::timeout(wait, answer).await {
+                break stats?;
+            }
+            if Instant::now() >= deadline {
+                return Err(ZenohError::Timeout(self.timeout));
+            }
+        };
+        let mask = tokio::time::timeout(self.timeout, async {
+            loop {
+                let sample = vehicle
+                    .masks
+                    .recv_async()
+                    .await
+                    .map_err(|e| ZenohError::Session(e.to_string()))?;
+                if let Ok(mask) = from_cdr::<Image>(&sample.payload().to_bytes())
+                    && mask.header.stamp.as_nanos() == stamp
+                {
+                    return Ok::<_, ZenohError>(mask);
+                }
+            }
+        })
+        .await
+        .map_err(|_| ZenohError::Timeout(self.timeout))??;
+        // The grid went out before the mask and the stats: it is here if it exists.
+        let mut grid = None;
+        while let Ok(Some(sample)) = vehicle.grids.try_recv() {
+            if let Ok(g) = from_cdr::<OccupancyGrid>(&sample.payload().to_bytes())
+                && g.header.stamp.as_nanos() == stamp
+            {
+                grid = Some(g);
+            }
+        }
+        let mut result = convert::result(stats, &mask, grid.as_ref());
+        result.seq = frame.seq;
+        result.vehicle.clone_from(&frame.vehicle);
+        Ok(result)
+    }
+}
