@@ -463,10 +463,12 @@ mod tests {
 
     #[test]
     fn the_baseline_comes_from_the_right_projection() {
-        let mut left = CameraInfo::default();
-        left.p = [
-            700.0, 0.0, 600.0, 0.0, 0.0, 700.0, 170.0, 0.0, 0.0, 0.0, 1.0, 0.0,
-        ];
+        let left = CameraInfo {
+            p: [
+                700.0, 0.0, 600.0, 0.0, 0.0, 700.0, 170.0, 0.0, 0.0, 0.0, 1.0, 0.0,
+            ],
+            ..CameraInfo::default()
+        };
         let mut right = left.clone();
         right.p[3] = -700.0 * 0.5;
         let camera = stereo_camera(&left, &right).unwrap();
