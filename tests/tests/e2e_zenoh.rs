@@ -358,3 +358,43 @@ async fn a_wildcard_vehicle_does_not_reach_other_vehicles_subscribers() {
     within("client close", client.close()).await.unwrap();
     server.shutdown().await;
 }
+
+/// Waits until the server sees `routers` Zenoh routers.
+async fn routers_become(server: &TestServer, routers: u64, what: &str) {
+    within(what, async {
+        while server.service.state().metrics.zenoh_routers_seen() != routers {
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    })
+    .await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn losing_and_regaining_the_router_shows_in_the_metrics() {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let router = || {
+        let args = ZenohArgs {
+            listen: vec![endpoint.clone()],
+            ..ZenohArgs::default()
+        };
+        let config =
+            farsight_proto::zenoh_config::build_config(&args, ZenohMode::Router, &[]).unwrap();
+        zenoh::open(config)
+    };
+    let first = within("router open", router()).await.unwrap();
+    let mut config = test_config(1);
+    config.zenoh = Some(ZenohArgs {
+        connect: vec![endpoint.clone()],
+        ..ZenohArgs::default()
+    });
+    let server = start_with(config, pipeline_factory(), None).await;
+    routers_become(&server, 1, "the router seen").await;
+    within("router close", first.close()).await.unwrap();
+    routers_become(&server, 0, "the router's loss seen").await;
+    let text = server.service.state().metrics.render(0, 0, 1);
+    assert!(text.contains("farsight_zenoh_routers 0"), "{text}");
+    let second = within("router reopen", router()).await.unwrap();
+    routers_become(&server, 1, "the router's return seen").await;
+    server.shutdown().await;
+    within("router close", second.close()).await.unwrap();
+}

@@ -109,6 +109,7 @@ pub struct Metrics {
     ownership_gained: AtomicU64,
     ownership_lost: AtomicU64,
     fleet_servers: AtomicU64,
+    zenoh_routers: AtomicU64,
     panics: AtomicU64,
     queue_wait: Histogram,
     stages: [Histogram; STAGES],
@@ -153,6 +154,16 @@ impl Metrics {
     /// Sets the number of live servers in the fleet, this one included.
     pub fn fleet_servers(&self, servers: usize) {
         self.fleet_servers.store(servers as u64, Ordering::Relaxed);
+    }
+
+    /// Sets the number of Zenoh routers the session is connected to.
+    pub fn zenoh_routers(&self, routers: usize) {
+        self.zenoh_routers.store(routers as u64, Ordering::Relaxed);
+    }
+
+    /// The number of Zenoh routers the session was last seen connected to.
+    pub fn zenoh_routers_seen(&self) -> u64 {
+        self.zenoh_routers.load(Ordering::Relaxed)
     }
 
     /// Counts one panic caught while processing a frame.
@@ -278,6 +289,17 @@ impl Metrics {
             out,
             "farsight_fleet_servers {}",
             self.fleet_servers.load(Ordering::Relaxed)
+        );
+        header(
+            &mut out,
+            "farsight_zenoh_routers",
+            "gauge",
+            "Zenoh routers the session is connected to (checked every second).",
+        );
+        let _ = writeln!(
+            out,
+            "farsight_zenoh_routers {}",
+            self.zenoh_routers.load(Ordering::Relaxed)
         );
         header(
             &mut out,

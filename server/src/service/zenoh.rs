@@ -117,6 +117,11 @@ impl ZenohFrontEnd {
                 tracing::error!("the fleet watcher failed: {e}");
             }
         });
+        loops.spawn(watch_routers(
+            session.clone(),
+            Arc::clone(&state.metrics),
+            stop.clone(),
+        ));
         {
             let fleet = Arc::clone(&fleet);
             let state = Arc::clone(&state);
@@ -182,6 +187,34 @@ impl ZenohFrontEnd {
     pub async fn close(mut self) -> zenoh::Result<()> {
         while self.loops.join_next().await.is_some() {}
         self.session.close().await
+    }
+}
+
+/// How often the router watcher looks.
+const ROUTER_CHECK: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// Counts the routers the session is connected to into the metrics
+/// (`farsight_zenoh_routers`) every [`ROUTER_CHECK`], and logs when the last one is lost
+/// (an error: frames through it stop) and when one is back.
+async fn watch_routers(
+    session: Session,
+    metrics: Arc<super::metrics::Metrics>,
+    mut stop: watch::Receiver<bool>,
+) {
+    let mut had = 0;
+    loop {
+        let routers = session.info().routers_zid().await.count();
+        metrics.zenoh_routers(routers);
+        if had > 0 && routers == 0 {
+            tracing::error!("lost the connection to every Zenoh router; reconnecting");
+        } else if had == 0 && routers > 0 {
+            tracing::info!(routers, "connected to the Zenoh router");
+        }
+        had = routers;
+        tokio::select! {
+            _ = stop.wait_for(|s| *s) => return,
+            () = tokio::time::sleep(ROUTER_CHECK) => {}
+        }
     }
 }
 
