@@ -200,23 +200,41 @@ pub(super) fn dot(a: &[f32], b: &[f32]) -> f32 {
 /// reference it is tested against.
 #[inline(always)]
 pub(super) fn fast_exp_neg(x: f32) -> f32 {
-    const LOG2E: f32 = std::f32::consts::LOG2_E;
-    const LN2_HI: f32 = 0.693_359_4;
-    const LN2_LO: f32 = -2.121_944_4e-4;
-    const ROUND: f32 = 12_582_912.0; // 1.5 * 2^23: adding it rounds to an integer
-    let x = x.clamp(-87.0, 0.0);
+    use exp_neg::*;
+    let x = x.clamp(MIN_ARG, 0.0);
     let t = x * LOG2E + ROUND;
     let k = t - ROUND;
     let r = x - k * LN2_HI - k * LN2_LO;
-    let mut p = 1.987_569_1e-4f32;
-    p = p * r + 1.398_199_9e-3;
-    p = p * r + 8.333_452e-3;
-    p = p * r + 4.166_579_6e-2;
-    p = p * r + 1.666_666_5e-1;
-    p = p * r + 0.5;
+    let mut p = POLY[0];
+    for c in &POLY[1..] {
+        p = p * r + c;
+    }
     let e = p * r * r + r + 1.0;
     let ki = (t.to_bits() as i32).wrapping_sub(ROUND.to_bits() as i32);
     e * f32::from_bits((ki.wrapping_add(127) << 23) as u32)
+}
+
+/// The constants of [`fast_exp_neg`], shared with its SIMD copies.
+pub(super) mod exp_neg {
+    /// Arguments are clamped to `[MIN_ARG, 0]`.
+    pub const MIN_ARG: f32 = -87.0;
+    /// `log2(e)`.
+    pub const LOG2E: f32 = std::f32::consts::LOG2_E;
+    /// `ln 2` split in two for an exact `x - k ln 2`: the high part.
+    pub const LN2_HI: f32 = 0.693_359_4;
+    /// The low part of `ln 2`.
+    pub const LN2_LO: f32 = -2.121_944_4e-4;
+    /// 1.5 * 2^23: adding it rounds to an integer (left in the low mantissa bits).
+    pub const ROUND: f32 = 12_582_912.0;
+    /// Cephes `expf` polynomial coefficients, highest degree first.
+    pub const POLY: [f32; 6] = [
+        1.987_569_1e-4,
+        1.398_199_9e-3,
+        8.333_452e-3,
+        4.166_579_6e-2,
+        1.666_666_5e-1,
+        0.5,
+    ];
 }
 
 #[cfg(test)]
