@@ -101,7 +101,8 @@ impl Scaling {
     /// which is refilled.
     pub fn apply(&self, rows: &[f32], weights: &[f32], out: &mut Vec<f32>) {
         assert_eq!(weights.len(), self.dim(), "one weight per column");
-        out.clear();
+        // Every value is written below: no need to clear first (the zero fill was a
+        // third of this pass's time).
         out.resize(rows.len() - rows.len() % self.dim(), 0.0);
         for (row, scaled) in rows
             .chunks_exact(self.dim())

@@ -177,6 +177,7 @@ pub(super) fn transpose(x: &[f32], n: usize, dim: usize) -> Vec<f32> {
 }
 
 /// Dot product with 8 independent partial sums (vectorisable).
+#[inline]
 pub(super) fn dot(a: &[f32], b: &[f32]) -> f32 {
     let mut acc = [0.0f32; 8];
     let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
