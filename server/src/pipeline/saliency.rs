@@ -36,6 +36,9 @@ pub fn scale_positive(features: &mut [f32], dim: usize) -> Scaling {
     scaling
 }
 
+/// Rows [`Scaling::apply`] maps in one loop.
+const TILE_ROWS: usize = 8;
+
 /// A per-column affine map to `[1, 2]`, fitted on one frame's rows: how a model trained
 /// on that frame saw its features, so that rows of another frame can be seen the same
 /// way. Values outside the fitted range are clamped into it.
@@ -104,16 +107,37 @@ impl Scaling {
         // Every value is written below: no need to clear first (the zero fill was a
         // third of this pass's time).
         out.resize(rows.len() - rows.len() % self.dim(), 0.0);
-        for (row, scaled) in rows
-            .chunks_exact(self.dim())
-            .zip(out.chunks_exact_mut(self.dim()))
-        {
-            for ((((s, &v), &lo), &inv), &w) in scaled
-                .iter_mut()
-                .zip(row)
-                .zip(&self.lo)
-                .zip(&self.inv_range)
-                .zip(weights)
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // Safety: `apply_avx2` only requires AVX2, detected just above.
+            unsafe { self.apply_avx2(rows, weights, out) };
+            return;
+        }
+        self.apply_rows(rows, weights, out);
+    }
+
+    /// [`Self::apply_rows`] compiled for AVX2: twice the lanes of the baseline build on
+    /// this pass, which model memory runs once per past model on every patch.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn apply_avx2(&self, rows: &[f32], weights: &[f32], out: &mut [f32]) {
+        self.apply_rows(rows, weights, out);
+    }
+
+    /// The body of [`Self::apply`] on whole rows (element-wise, so the same values for
+    /// any target features). It runs over [`TILE_ROWS`] rows at a time against the
+    /// column parameters repeated as often: one long loop that vectorises whole, where a
+    /// loop over one row's 38 columns left a scalar tail (6 of 38) that took as long as
+    /// its vector part.
+    #[inline(always)]
+    fn apply_rows(&self, rows: &[f32], weights: &[f32], out: &mut [f32]) {
+        let tiled = |column: &[f32]| column.repeat(TILE_ROWS);
+        let (lo, inv, w) = (tiled(&self.lo), tiled(&self.inv_range), tiled(weights));
+        let block = TILE_ROWS * self.dim();
+        // The last block is shorter (whole rows): the zip stops with it.
+        for (row, scaled) in rows.chunks(block).zip(out.chunks_mut(block)) {
+            for ((((s, &v), &lo), &inv), &w) in
+                scaled.iter_mut().zip(row).zip(&lo).zip(&inv).zip(&w)
             {
                 *s = map(v, lo, inv) * w;
             }
@@ -128,6 +152,7 @@ impl Scaling {
 
 /// `1 + clamp((v - lo) inv, 0, 1)`, and 1 for a non-finite `v`: branch-free, so the loops
 /// above vectorise.
+#[inline(always)]
 fn map(v: f32, lo: f32, inv: f32) -> f32 {
     let t = ((v - lo) * inv).clamp(0.0, 1.0);
     if v.is_finite() { 1.0 + t } else { 1.0 }
