@@ -322,4 +322,26 @@ mod tests {
         scaling.apply(&other, &[2.0, 1.0, 3.0], &mut out);
         assert_eq!(out, [2.0, 1.5, 3.0, 4.0, 2.0, 3.0]);
     }
+
+    /// Over more rows than one tile (and a partial last one), on the dispatched build,
+    /// every value is the per-row map times its column's weight; a reused, longer output
+    /// is refilled to the rows' length.
+    #[test]
+    fn applying_many_rows_maps_each_as_one() {
+        let dim = 5;
+        let fit: Vec<f32> = (0..20 * dim).map(|i| (i * 7 % 13) as f32).collect();
+        let scaling = Scaling::fit(&fit, dim);
+        let weights = [0.5, 1.0, 2.0, 1.5, 0.25];
+        let rows: Vec<f32> = (0..(TILE_ROWS + 3) * dim)
+            .map(|i| (i * 5 % 17) as f32 - 2.0)
+            .collect();
+        let mut out = vec![9.0; rows.len() + 2 * dim];
+        scaling.apply(&rows, &weights, &mut out);
+        assert_eq!(out.len(), rows.len());
+        for (i, (&got, &v)) in out.iter().zip(&rows).enumerate() {
+            let k = i % dim;
+            let want = map(v, scaling.lo[k], scaling.inv_range[k]) * weights[k];
+            assert_eq!(got, want, "value {i}");
+        }
+    }
 }
