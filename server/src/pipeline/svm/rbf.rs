@@ -210,8 +210,9 @@ impl RbfEvaluator {
 
     /// [`Self::eval_avx2`] for AVX-512 on [`WIDE`] panels: the same kernel on registers
     /// twice as wide, so half the instructions for the distances and `exp`
-    /// ([`exp_neg_avx512`]). Each row's arithmetic is the portable body's (on wide
-    /// panels), with fused multiply-adds.
+    /// ([`exp_neg_avx512`]), and two panels a pass over the rows' features
+    /// ([`panel_dots_avx512`]), so that each broadcast feeds two multiply-adds. Each
+    /// row's arithmetic is the portable body's (on wide panels), with fused multiply-adds.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx2,fma")]
     fn eval_avx512(&self, bias: f32, rows: &[f32], out: &mut [f32]) {
@@ -219,8 +220,8 @@ impl RbfEvaluator {
         const R: usize = SIMD_ROWS;
         const LANES: usize = WIDE;
         let dim = self.dim;
-        let neg_gamma = _mm512_set1_ps(-self.gamma);
-        let (two, zero) = (_mm512_set1_ps(2.0), _mm512_setzero_ps());
+        let panel = |p: usize| &self.panels[p * dim * LANES..][..dim * LANES];
+        let count = self.norms.len() / LANES;
         // The last block's rows, padded with zero rows.
         let mut tail = vec![0.0f32; R * dim];
         for (chunk, outs) in rows.chunks(R * dim).zip(out.chunks_mut(R)) {
@@ -235,34 +236,17 @@ impl RbfEvaluator {
             };
             let x: [&[f32]; R] = std::array::from_fn(|r| &block[r * dim..][..dim]);
             let xn: [f32; R] = std::array::from_fn(|r| dot(x[r], x[r]));
-            let mut sums = [zero; R];
-            let panels = self.panels.chunks_exact(dim * LANES);
-            for ((panel, sn), cf) in panels
-                .zip(self.norms.chunks_exact(LANES))
-                .zip(self.coef.chunks_exact(LANES))
-            {
-                let mut acc = [zero; R];
-                for k in 0..dim {
-                    let s = &panel[k * LANES..][..LANES];
-                    // Safety: `s` holds LANES = 16 floats.
-                    let s = unsafe { _mm512_loadu_ps(s.as_ptr()) };
-                    for r in 0..R {
-                        // Safety: every `x[r]` is `dim` long and `k < dim` (unchecked:
-                        // the eight checks a feature cost a third of the loop).
-                        let v = unsafe { *x[r].get_unchecked(k) };
-                        acc[r] = _mm512_fmadd_ps(_mm512_set1_ps(v), s, acc[r]);
-                    }
-                }
-                // Safety: `sn` and `cf` hold LANES = 16 floats.
-                let (sn, cf) =
-                    unsafe { (_mm512_loadu_ps(sn.as_ptr()), _mm512_loadu_ps(cf.as_ptr())) };
-                for r in 0..R {
-                    // max(|x|^2 + |s|^2 - 2 x.s, 0); max returns 0 for NaN, as f32::max.
-                    let near = _mm512_add_ps(_mm512_set1_ps(xn[r]), sn);
-                    let d2 = _mm512_max_ps(_mm512_fnmadd_ps(two, acc[r], near), zero);
-                    let k = exp_neg_avx512(_mm512_mul_ps(neg_gamma, d2));
-                    sums[r] = _mm512_fmadd_ps(cf, k, sums[r]);
-                }
+            let mut sums = [_mm512_setzero_ps(); R];
+            let mut p = 0;
+            while p + 1 < count {
+                let [a, b] = panel_dots_avx512(&x, [panel(p), panel(p + 1)]);
+                self.add_kernels_avx512(p, &a, &xn, &mut sums);
+                self.add_kernels_avx512(p + 1, &b, &xn, &mut sums);
+                p += 2;
+            }
+            if p < count {
+                let [a] = panel_dots_avx512(&x, [panel(p)]);
+                self.add_kernels_avx512(p, &a, &xn, &mut sums);
             }
             // A non-finite row would be clamped to distance 0 above: report it as NaN.
             for ((o, s), n) in outs.iter_mut().zip(&sums).zip(xn) {
@@ -275,6 +259,37 @@ impl RbfEvaluator {
                     f32::NAN
                 };
             }
+        }
+    }
+
+    /// `sums[r] += c_j exp(-gamma max(|x_r|^2 + |s_j|^2 - 2 x_r.s_j, 0))` over the
+    /// support vectors `j` of wide panel `p`, from their dot products `dots` with the
+    /// block's rows and the rows' squared norms `xn`.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    #[inline]
+    fn add_kernels_avx512(
+        &self,
+        p: usize,
+        dots: &[std::arch::x86_64::__m512; SIMD_ROWS],
+        xn: &[f32; SIMD_ROWS],
+        sums: &mut [std::arch::x86_64::__m512; SIMD_ROWS],
+    ) {
+        use std::arch::x86_64::*;
+        let (sn, cf) = (
+            &self.norms[p * WIDE..][..WIDE],
+            &self.coef[p * WIDE..][..WIDE],
+        );
+        // Safety: `sn` and `cf` hold WIDE = 16 floats.
+        let (sn, cf) = unsafe { (_mm512_loadu_ps(sn.as_ptr()), _mm512_loadu_ps(cf.as_ptr())) };
+        let neg_gamma = _mm512_set1_ps(-self.gamma);
+        let (two, zero) = (_mm512_set1_ps(2.0), _mm512_setzero_ps());
+        for r in 0..SIMD_ROWS {
+            // max(|x|^2 + |s|^2 - 2 x.s, 0); max returns 0 for NaN, as f32::max.
+            let near = _mm512_add_ps(_mm512_set1_ps(xn[r]), sn);
+            let d2 = _mm512_max_ps(_mm512_fnmadd_ps(two, dots[r], near), zero);
+            let k = exp_neg_avx512(_mm512_mul_ps(neg_gamma, d2));
+            sums[r] = _mm512_fmadd_ps(cf, k, sums[r]);
         }
     }
 
@@ -326,6 +341,37 @@ impl RbfEvaluator {
             }
         }
     }
+}
+
+/// Dot products of the block's rows `x` (each `dim` long) with the support vectors of
+/// `P` wide panels (each `dim * WIDE` long, feature-major): `[panel][row]`, one lane a
+/// support vector. All `P * SIMD_ROWS` accumulators are independent.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+#[inline]
+fn panel_dots_avx512<const P: usize>(
+    x: &[&[f32]; SIMD_ROWS],
+    panels: [&[f32]; P],
+) -> [[std::arch::x86_64::__m512; SIMD_ROWS]; P] {
+    use std::arch::x86_64::*;
+    let dim = x[0].len();
+    let mut acc = [[_mm512_setzero_ps(); SIMD_ROWS]; P];
+    for k in 0..dim {
+        let s: [__m512; P] = std::array::from_fn(|i| {
+            let s = &panels[i][k * WIDE..][..WIDE];
+            // Safety: `s` holds WIDE = 16 floats.
+            unsafe { _mm512_loadu_ps(s.as_ptr()) }
+        });
+        for r in 0..SIMD_ROWS {
+            // Safety: every `x[r]` is `dim` long and `k < dim` (unchecked: the eight
+            // checks a feature cost a third of the loop).
+            let v = _mm512_set1_ps(unsafe { *x[r].get_unchecked(k) });
+            for i in 0..P {
+                acc[i][r] = _mm512_fmadd_ps(v, s[i], acc[i][r]);
+            }
+        }
+    }
+    acc
 }
 
 /// Whether this CPU has AVX2 and FMA (the standard library caches the detection).
