@@ -213,6 +213,8 @@ impl RbfEvaluator {
     /// ([`exp_neg_avx512`]), and two panels a pass over the rows' features
     /// ([`panel_dots_avx512`]), so that each broadcast feeds two multiply-adds. Each
     /// row's arithmetic is the portable body's (on wide panels), with fused multiply-adds.
+    /// Hand-written too: the portable body compiled for AVX-512 came out six times
+    /// slower than the AVX2 build (it vectorised across rows, with gathers).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx2,fma")]
     fn eval_avx512(&self, bias: f32, rows: &[f32], out: &mut [f32]) {
