@@ -136,7 +136,7 @@ impl RbfEvaluator {
     /// rows a block.
     ///
     /// Hand-written because the compiler's build of the portable body for these features
-    /// ran at about a third of the core's rate (profiled: ~0.45 ms for 3072 rows and 41
+    /// ran at about a third of the core's rate (profiled: ~0.36 ms for 3072 rows and 41
     /// support vectors): it may not fuse `a * b + c` (that changes rounding), so every
     /// multiply-add was a multiply and a dependent add, and its four accumulators each
     /// waited on their previous add. Here eight independent accumulators take one fused
