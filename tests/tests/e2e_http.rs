@@ -702,3 +702,43 @@ async fn the_compose_health_probe_passes_against_a_ready_server() {
     );
     server.shutdown().await;
 }
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_shutdown_past_its_deadline_gives_up_on_the_frame_in_flight() {
+    let server = start_with(test_config(1), fake_processor(Duration::from_secs(5)), None).await;
+    let url = format!("{}/v1/frames", server.url());
+    let body = cbor(&raw_frame("ugv1", 1, 64, 48));
+    let in_flight = tokio::spawn(async move {
+        reqwest::Client::new()
+            .post(url)
+            .header("content-type", "application/cbor")
+            .body(body)
+            .send()
+            .await
+    });
+    // Until the worker has the frame.
+    within("the frame in flight", async {
+        while server.service.state().pool.in_flight() == 0 {
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+    })
+    .await;
+    let started = std::time::Instant::now();
+    let outcome = server
+        .service
+        .shutdown_within(Duration::from_millis(300))
+        .await;
+    assert!(
+        matches!(
+            outcome,
+            Err(farsight_server::service::ServiceError::ShutdownTimeout(_))
+        ),
+        "{outcome:?}"
+    );
+    assert!(
+        started.elapsed() < Duration::from_secs(2),
+        "the deadline held: {:?}",
+        started.elapsed()
+    );
+    in_flight.abort();
+}

@@ -83,6 +83,14 @@ pub struct ServeArgs {
     /// file, finished on SIGINT/SIGTERM.
     #[arg(long, env = "FARSIGHT_RECORD", value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
+    /// After SIGTERM/SIGINT, how long `/readyz` answers 503 while serving goes on, so
+    /// that load balancers see it, at most 60000 [default: 1000].
+    #[arg(long, env = "FARSIGHT_SHUTDOWN_DRAIN_MS", value_name = "MS")]
+    pub shutdown_drain_ms: Option<u64>,
+    /// The longest a shutdown may take; then the process exits with status 1, frames
+    /// unfinished, in 1..=600000 [default: 30000].
+    #[arg(long, env = "FARSIGHT_SHUTDOWN_TIMEOUT_MS", value_name = "MS")]
+    pub shutdown_timeout_ms: Option<u64>,
     /// Run farsight as a ROS 2 node over rmw_zenoh on the Zenoh session (README "ROS 2")
     /// [default: false].
     #[arg(long, env = "FARSIGHT_ROS2_ENABLED", value_name = "BOOL")]
@@ -137,6 +145,8 @@ impl ServeArgs {
             viewer_max: self.viewer_max,
             viewer_jpeg_quality: self.viewer_jpeg_quality,
             record: self.record.clone(),
+            shutdown_drain_ms: self.shutdown_drain_ms,
+            shutdown_timeout_ms: self.shutdown_timeout_ms,
             ros2_enabled: self.ros2_enabled,
             ros2_domain_id: self.ros2_domain_id,
             ros2_namespace: self.ros2_namespace.clone(),
@@ -172,17 +182,26 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
         .enable_all()
         .build()
         .context("starting the async runtime")?;
-    runtime.block_on(async {
+    let (drain, deadline) = (config.shutdown_drain, config.shutdown_timeout);
+    let outcome = runtime.block_on(async {
         let service = RunningService::start(config, pipeline_factory()).await?;
         println!(
             "farsight-server listening on http://{}",
             service.http_addr()
         );
         shutdown_signal().await;
-        tracing::info!("shutdown requested");
-        service.shutdown().await?;
+        tracing::info!(
+            drain_ms = drain.as_millis() as u64,
+            "shutdown requested: /readyz answers 503, serving goes on for the drain"
+        );
+        service.begin_drain();
+        tokio::time::sleep(drain).await;
+        service.shutdown_within(deadline).await?;
         anyhow::Ok(())
-    })
+    });
+    // Past the deadline, workers may still be inside a frame: do not wait for them.
+    runtime.shutdown_timeout(std::time::Duration::from_millis(100));
+    outcome
 }
 
 #[cfg(test)]

@@ -26,6 +26,8 @@
 //! | `viewer_max` | `--viewer-max` | `FARSIGHT_VIEWER_MAX` | `8` live-page streams at once; at most `64` |
 //! | `viewer_jpeg_quality` | `--viewer-jpeg-quality` | `FARSIGHT_VIEWER_JPEG_QUALITY` | `75`, in `1..=100` (the page's and recordings' overlays) |
 //! | `record` | `--record` | `FARSIGHT_RECORD` | none; an MCAP file to write every frame to |
+//! | `shutdown_drain_ms` | `--shutdown-drain-ms` | `FARSIGHT_SHUTDOWN_DRAIN_MS` | `1000`: after SIGTERM, `/readyz` answers 503 while serving goes on; at most `60000` |
+//! | `shutdown_timeout_ms` | `--shutdown-timeout-ms` | `FARSIGHT_SHUTDOWN_TIMEOUT_MS` | `30000`: then the process exits (status 1) with frames unfinished; in `1..=600000` |
 //! | `ros2_enabled` | `--ros2-enabled` | `FARSIGHT_ROS2_ENABLED` | `false`; the ROS 2 node (needs Zenoh) |
 //! | `ros2_domain_id` | `--ros2-domain-id` | `FARSIGHT_ROS2_DOMAIN_ID` | `0`; at most `232` |
 //! | `ros2_namespace` | `--ros2-namespace` | `FARSIGHT_ROS2_NAMESPACE` | none: vehicles at the root, `/<vehicle>/...` |
@@ -90,6 +92,14 @@ pub const DEFAULT_VIEWER_MAX: usize = 8;
 /// overlay encoding per frame on the viewer's render thread.
 pub const VIEWER_MAX_CEILING: usize = 64;
 
+/// Default `shutdown_drain_ms`.
+pub const DEFAULT_SHUTDOWN_DRAIN_MS: u64 = 1000;
+/// Ceiling of `shutdown_drain_ms` (a minute).
+pub const SHUTDOWN_DRAIN_MS_CEILING: u64 = 60_000;
+/// Default `shutdown_timeout_ms`.
+pub const DEFAULT_SHUTDOWN_TIMEOUT_MS: u64 = 30_000;
+/// Ceiling of `shutdown_timeout_ms` (ten minutes).
+pub const SHUTDOWN_TIMEOUT_MS_CEILING: u64 = 600_000;
 /// Ceiling of `ros2_domain_id` (ROS 2's largest domain id).
 pub const ROS2_DOMAIN_ID_CEILING: u32 = 232;
 /// Ceiling of `ros2_stamp_tolerance_ms`: pairs further apart are not one exposure.
@@ -175,6 +185,12 @@ pub struct ConfigLayer {
     /// MCAP file every processed frame is recorded to.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub record: Option<PathBuf>,
+    /// After SIGTERM: how long `/readyz` answers 503 while serving goes on, ms.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub shutdown_drain_ms: Option<u64>,
+    /// The longest a shutdown may take, ms.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub shutdown_timeout_ms: Option<u64>,
     /// Whether the ROS 2 node runs.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ros2_enabled: Option<bool>,
@@ -218,8 +234,8 @@ impl ConfigLayer {
             max_pixels, request_timeout_ms, api_token_file, allow_unauthenticated,
             zenoh_enabled, zenoh_mode, zenoh_connect, zenoh_listen, zenoh_config,
             zenoh_scouting, zenoh_set, client_overrides, zenoh_vehicles, memory_vehicle_bytes,
-            memory_total_bytes, memory_ttl_s, viewer_max, viewer_jpeg_quality, record, ros2_enabled,
-            ros2_domain_id, ros2_namespace, ros2_stamp_tolerance_ms, params)
+            memory_total_bytes, memory_ttl_s, viewer_max, viewer_jpeg_quality, record, shutdown_drain_ms,
+            shutdown_timeout_ms, ros2_enabled, ros2_domain_id, ros2_namespace, ros2_stamp_tolerance_ms, params)
     }
 
     /// Fills the defaults, reads the token file and checks the security rule.
@@ -354,6 +370,21 @@ impl ConfigLayer {
         } else {
             None
         };
+        let shutdown_drain_ms = self.shutdown_drain_ms.unwrap_or(DEFAULT_SHUTDOWN_DRAIN_MS);
+        if shutdown_drain_ms > SHUTDOWN_DRAIN_MS_CEILING {
+            return Err(ConfigError::Invalid(format!(
+                "shutdown_drain_ms {shutdown_drain_ms} is over the ceiling of \
+                 {SHUTDOWN_DRAIN_MS_CEILING}"
+            )));
+        }
+        let shutdown_timeout_ms = self
+            .shutdown_timeout_ms
+            .unwrap_or(DEFAULT_SHUTDOWN_TIMEOUT_MS);
+        ceiling(
+            "shutdown_timeout_ms",
+            shutdown_timeout_ms,
+            SHUTDOWN_TIMEOUT_MS_CEILING,
+        )?;
         let ros2 = if self.ros2_enabled.unwrap_or(false) {
             if zenoh.is_none() {
                 return Err(ConfigError::Invalid(
@@ -402,6 +433,8 @@ impl ConfigLayer {
             viewer_max,
             viewer_jpeg_quality,
             record: self.record,
+            shutdown_drain: Duration::from_millis(shutdown_drain_ms),
+            shutdown_timeout: Duration::from_millis(shutdown_timeout_ms),
             ros2,
             params,
         })
@@ -473,6 +506,10 @@ pub struct ServiceConfig {
     pub viewer_jpeg_quality: u8,
     /// The MCAP file every processed frame is recorded to, if any.
     pub record: Option<PathBuf>,
+    /// After SIGTERM, how long `/readyz` answers 503 while serving goes on.
+    pub shutdown_drain: Duration,
+    /// The longest a shutdown may take before the process exits anyway.
+    pub shutdown_timeout: Duration,
     /// The ROS 2 node, when it is on.
     pub ros2: Option<Ros2Config>,
     /// Base parameters of every frame (a frame's overrides go on top).
@@ -535,6 +572,8 @@ impl ServiceConfig {
             viewer_max: Some(self.viewer_max),
             viewer_jpeg_quality: Some(self.viewer_jpeg_quality),
             record: self.record.clone(),
+            shutdown_drain_ms: Some(self.shutdown_drain.as_millis() as u64),
+            shutdown_timeout_ms: Some(self.shutdown_timeout.as_millis() as u64),
             ros2_enabled: Some(self.ros2.is_some()),
             ros2_domain_id: self.ros2.as_ref().map(|r| r.names.domain_id()),
             ros2_namespace: self

@@ -65,6 +65,9 @@ pub enum ServiceError {
     /// The configuration is unusable.
     #[error(transparent)]
     Config(#[from] ConfigError),
+    /// The shutdown took longer than its deadline (`shutdown_timeout_ms`).
+    #[error("shutdown did not finish within {0:?}")]
+    ShutdownTimeout(std::time::Duration),
     /// The HTTP address could not be bound.
     #[error("cannot listen on {addr}: {source}")]
     Bind {
@@ -175,6 +178,28 @@ impl RunningService {
     /// This server's view of the fleet, when Zenoh is on.
     pub fn fleet(&self) -> Option<&Arc<fleet::Fleet>> {
         self.zenoh.as_ref().map(ZenohFrontEnd::fleet)
+    }
+
+    /// Marks the service as draining: `GET /readyz` answers 503 from now on, while
+    /// everything else goes on serving (a load balancer's cue before [`Self::shutdown`]).
+    pub fn begin_drain(&self) {
+        self.state.begin_drain();
+    }
+
+    /// [`Self::shutdown`], given at most `deadline`: past it the error
+    /// [`ServiceError::ShutdownTimeout`] comes back and frames still in the workers are
+    /// abandoned (the process is to exit).
+    pub async fn shutdown_within(self, deadline: std::time::Duration) -> Result<(), ServiceError> {
+        match tokio::time::timeout(deadline, self.shutdown()).await {
+            Ok(outcome) => outcome,
+            Err(_) => {
+                tracing::error!(
+                    deadline_ms = deadline.as_millis() as u64,
+                    "shutdown did not finish within its deadline; exiting with frames unfinished"
+                );
+                Err(ServiceError::ShutdownTimeout(deadline))
+            }
+        }
     }
 
     /// Graceful shutdown: stop accepting (HTTP and Zenoh), end the live page's streams,
