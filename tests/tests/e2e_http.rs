@@ -742,3 +742,45 @@ async fn a_shutdown_past_its_deadline_gives_up_on_the_frame_in_flight() {
     );
     in_flight.abort();
 }
+
+/// One worker thread for the whole runtime: a decode on it would stall every connection.
+#[tokio::test(flavor = "multi_thread", worker_threads = 1)]
+async fn a_slow_decode_on_one_connection_does_not_delay_healthz_on_another() {
+    let server = start_with(test_config(1), fake_processor(Duration::ZERO), None).await;
+    // A CBOR frame whose decoding takes a while: two million (unknown) overrides.
+    let mut frame = raw_frame("ugv1", 1, 8, 8);
+    frame.overrides = (0..2_000_000)
+        .map(|i| (format!("k{i}"), farsight_proto::ParamValue::Float(1.0)))
+        .collect();
+    let body = cbor(&frame);
+    assert!(body.len() < 32 << 20, "within max_body_bytes");
+    let url = format!("{}/v1/frames", server.url());
+    let post = tokio::spawn(async move {
+        reqwest::Client::new()
+            .post(url)
+            .header("content-type", "application/cbor")
+            .body(body)
+            .send()
+            .await
+            .map(|r| r.status().as_u16())
+    });
+    let healthz = format!("{}/healthz", server.url());
+    let client = reqwest::Client::new();
+    let (mut probes, mut worst) = (0, Duration::ZERO);
+    while !post.is_finished() {
+        let started = std::time::Instant::now();
+        let status = client.get(&healthz).send().await.unwrap().status();
+        assert_eq!(status, 200);
+        worst = worst.max(started.elapsed());
+        probes += 1;
+    }
+    assert_eq!(post.await.unwrap().unwrap(), 422, "decoded, then refused");
+    assert!(
+        probes >= 3,
+        "the decode was long enough to probe ({probes} probes)"
+    );
+    assert!(
+        worst < Duration::from_millis(200),
+        "/healthz waited {worst:?} behind the decode ({probes} probes)"
+    );
+}

@@ -198,7 +198,8 @@ async fn frame_response(
         Ok(Ok(bytes)) => bytes,
     };
     let frame = if content_type == CBOR {
-        frame_from_cbor(&bytes[..])?
+        // Decoding up to `max_body_bytes` of CBOR is CPU work: off the async threads.
+        off_runtime(move || frame_from_cbor(&bytes[..])).await??
     } else {
         frame_from_multipart(parts, bytes).await?
     };
@@ -207,15 +208,31 @@ async fn frame_response(
         // Already counted by `process`.
         Err(e) => return Ok(e.into_response()),
     };
-    Ok(if cbor_answer {
-        (
-            StatusCode::OK,
-            [(header::CONTENT_TYPE, HeaderValue::from_static(CBOR))],
-            result_to_cbor(&result),
-        )
-            .into_response()
-    } else {
-        Json(result_to_json(&result)).into_response()
+    // So is encoding the answer (the mask's PNG, base64, JSON).
+    let (content_type, body) = off_runtime(move || {
+        if cbor_answer {
+            (CBOR, result_to_cbor(&result))
+        } else {
+            let json = serde_json::to_vec(&result_to_json(&result));
+            ("application/json", json.expect("results serialise to JSON"))
+        }
+    })
+    .await?;
+    Ok((
+        StatusCode::OK,
+        [(header::CONTENT_TYPE, HeaderValue::from_static(content_type))],
+        body,
+    )
+        .into_response())
+}
+
+/// Runs `work` on tokio's blocking threads, so that it holds up no other connection.
+async fn off_runtime<T: Send + 'static>(
+    work: impl FnOnce() -> T + Send + 'static,
+) -> Result<T, ApiError> {
+    tokio::task::spawn_blocking(work).await.map_err(|e| {
+        tracing::error!("a decoding or encoding task failed: {e}");
+        ApiError::new(ErrorCode::Internal, "decoding or encoding failed")
     })
 }
 
