@@ -784,3 +784,155 @@ async fn a_slow_decode_on_one_connection_does_not_delay_healthz_on_another() {
         "/healthz waited {worst:?} behind the decode ({probes} probes)"
     );
 }
+
+mod slow_clients {
+    use std::time::{Duration, Instant};
+
+    use farsight_server::service::listener::ConnectionLimits;
+    use farsight_tests::*;
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    use tokio::net::TcpStream;
+
+    async fn server(max_connections: usize, header_timeout: Duration) -> TestServer {
+        let mut config = test_config(1);
+        config.connections = ConnectionLimits {
+            max_connections,
+            header_timeout,
+        };
+        start_with(config, fake_processor(Duration::from_millis(300)), None).await
+    }
+
+    fn addr(server: &TestServer) -> String {
+        server.service.http_addr().to_string()
+    }
+
+    /// Reads until the server closes the connection; what it sent.
+    async fn until_closed(stream: &mut TcpStream) -> String {
+        let mut seen = Vec::new();
+        let _ = stream.read_to_end(&mut seen).await;
+        String::from_utf8_lossy(&seen).into_owned()
+    }
+
+    async fn healthz_answers(addr: &str) -> bool {
+        let mut stream = TcpStream::connect(addr).await.unwrap();
+        stream
+            .write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+            .await
+            .unwrap();
+        until_closed(&mut stream).await.starts_with("HTTP/1.1 200")
+    }
+
+    #[tokio::test(flavor = "multi_thread")]
+    async fn dripped_headers_and_idle_connections_are_cut_off() {
+        let server = server(64, Duration::from_millis(500)).await;
+        let addr = addr(&server);
+        // A head dripped a byte every 100 ms never completes: closed at the timeout.
+        let mut drip = TcpStream::connect(&addr).await.unwrap();
+        let started = Instant::now();
+        drip.write_all(b"GET /healthz HTTP/1.1\r\n").await.unwrap();
+        let dripping = async {
+            for _ in 0..100 {
+                tokio::time::sleep(Duration::from_millis(100)).await;
+                if drip.write_all(b"X").await.is_err() {
+                    break;
+                }
+            }
+        };
+        within("the dripping client cut off", dripping).await;
+        let cut = started.elapsed();
+        assert!(cut < Duration::from_secs(3), "dripped for {cut:?}");
+        assert!(healthz_answers(&addr).await, "others are served meanwhile");
+        // A kept-alive connection that goes quiet after its request: closed as well.
+        let mut idle = TcpStream::connect(&addr).await.unwrap();
+        idle.write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
+            .await
+            .unwrap();
+        let started = Instant::now();
+        let seen = within("the idle connection closed", until_closed(&mut idle)).await;
+        assert!(seen.starts_with("HTTP/1.1 200"), "{seen}");
+        let idle_for = started.elapsed();
+        assert!(
+            idle_for < Duration::from_secs(3),
+            "idle connection kept {idle_for:?}"
+        );
+        server.shutdown().await;
+    }
+
+    #[tokio::test(flavor = "multi_thread")]
+    async fn past_the_connection_limit_clients_wait_for_a_free_one() {
+        let server = server(4, Duration::from_secs(30)).await;
+        let addr = addr(&server);
+        let mut silent = Vec::new();
+        for _ in 0..4 {
+            silent.push(TcpStream::connect(&addr).await.unwrap());
+        }
+        // Give the server a moment to take all four.
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        let fifth = tokio::spawn({
+            let addr = addr.clone();
+            async move { healthz_answers(&addr).await }
+        });
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        assert!(
+            !fifth.is_finished(),
+            "a fifth connection was served past the limit"
+        );
+        silent.pop();
+        assert!(
+            within("the fifth served once one closed", fifth)
+                .await
+                .unwrap(),
+            "the fifth connection is answered"
+        );
+        drop(silent);
+        server.shutdown().await;
+    }
+
+    #[tokio::test(flavor = "multi_thread")]
+    async fn a_full_queue_answers_503_before_the_body() {
+        let mut config = test_config(1);
+        config.queue_capacity = 1;
+        let server = start_with(config, fake_processor(Duration::from_secs(2)), None).await;
+        let addr = addr(&server);
+        let url = server.url();
+        let body = cbor(&raw_frame("ugv1", 1, 16, 16));
+        // One frame in the worker, then one in the queue.
+        let mut busy = Vec::new();
+        for (vehicle, in_flight, queued) in [("a", 1, 0), ("b", 1, 1)] {
+            let body = cbor(&raw_frame(vehicle, 1, 16, 16));
+            let url = format!("{url}/v1/frames");
+            busy.push(tokio::spawn(async move {
+                reqwest::Client::new()
+                    .post(url)
+                    .header("content-type", "application/cbor")
+                    .body(body)
+                    .send()
+                    .await
+            }));
+            let pool = &server.service.state().pool;
+            within("the frame taken", async {
+                while pool.in_flight() < in_flight || pool.queue_depth() < queued {
+                    tokio::time::sleep(Duration::from_millis(10)).await;
+                }
+            })
+            .await;
+        }
+        // Headers announce a body that is never sent: the answer comes anyway.
+        let mut stream = TcpStream::connect(&addr).await.unwrap();
+        let head = format!(
+            "POST /v1/frames HTTP/1.1\r\nHost: x\r\nContent-Type: application/cbor\r\n\
+             Content-Length: {}\r\n\r\n",
+            body.len() * 1000
+        );
+        stream.write_all(head.as_bytes()).await.unwrap();
+        let mut answer = vec![0; 12];
+        within("the early 503", stream.read_exact(&mut answer))
+            .await
+            .unwrap();
+        assert_eq!(&answer[..], b"HTTP/1.1 503");
+        for b in busy {
+            b.abort();
+        }
+        server.shutdown().await;
+    }
+}

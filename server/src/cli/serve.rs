@@ -83,6 +83,13 @@ pub struct ServeArgs {
     /// file, finished on SIGINT/SIGTERM.
     #[arg(long, env = "FARSIGHT_RECORD", value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
+    /// Most HTTP connections open at once, at most 65536 [default: 512].
+    #[arg(long, env = "FARSIGHT_MAX_CONNECTIONS", value_name = "N")]
+    pub max_connections: Option<usize>,
+    /// Longest wait for a request's head, and for an idle keep-alive connection's next
+    /// request, in 100..=300000 [default: 10000].
+    #[arg(long, env = "FARSIGHT_HEADER_TIMEOUT_MS", value_name = "MS")]
+    pub header_timeout_ms: Option<u64>,
     /// After SIGTERM/SIGINT, how long `/readyz` answers 503 while serving goes on, so
     /// that load balancers see it, at most 60000 [default: 1000].
     #[arg(long, env = "FARSIGHT_SHUTDOWN_DRAIN_MS", value_name = "MS")]
@@ -145,6 +152,8 @@ impl ServeArgs {
             viewer_max: self.viewer_max,
             viewer_jpeg_quality: self.viewer_jpeg_quality,
             record: self.record.clone(),
+            max_connections: self.max_connections,
+            header_timeout_ms: self.header_timeout_ms,
             shutdown_drain_ms: self.shutdown_drain_ms,
             shutdown_timeout_ms: self.shutdown_timeout_ms,
             ros2_enabled: self.ros2_enabled,

@@ -26,6 +26,8 @@
 //! | `viewer_max` | `--viewer-max` | `FARSIGHT_VIEWER_MAX` | `8` live-page streams at once; at most `64` |
 //! | `viewer_jpeg_quality` | `--viewer-jpeg-quality` | `FARSIGHT_VIEWER_JPEG_QUALITY` | `75`, in `1..=100` (the page's and recordings' overlays) |
 //! | `record` | `--record` | `FARSIGHT_RECORD` | none; an MCAP file to write every frame to |
+//! | `max_connections` | `--max-connections` | `FARSIGHT_MAX_CONNECTIONS` | `512` HTTP connections open at once; at most `65536` |
+//! | `header_timeout_ms` | `--header-timeout-ms` | `FARSIGHT_HEADER_TIMEOUT_MS` | `10000`: a request's head, and an idle keep-alive connection's next one, must come within it; in `100..=300000` |
 //! | `shutdown_drain_ms` | `--shutdown-drain-ms` | `FARSIGHT_SHUTDOWN_DRAIN_MS` | `1000`: after SIGTERM, `/readyz` answers 503 while serving goes on; at most `60000` |
 //! | `shutdown_timeout_ms` | `--shutdown-timeout-ms` | `FARSIGHT_SHUTDOWN_TIMEOUT_MS` | `30000`: then the process exits (status 1) with frames unfinished; in `1..=600000` |
 //! | `ros2_enabled` | `--ros2-enabled` | `FARSIGHT_ROS2_ENABLED` | `false`; the ROS 2 node (needs Zenoh) |
@@ -75,6 +77,8 @@ use serde::{Deserialize, Serialize};
 use crate::memory::MemoryLimits;
 use farsight_proto::ros2::names::Ros2Names;
 
+use super::listener::ConnectionLimits;
+
 /// The server's default HTTP address.
 pub const DEFAULT_HTTP_ADDR: &str = "127.0.0.1:8080";
 /// The server's default Zenoh listen endpoint (when it connects nowhere).
@@ -92,6 +96,14 @@ pub const DEFAULT_VIEWER_MAX: usize = 8;
 /// overlay encoding per frame on the viewer's render thread.
 pub const VIEWER_MAX_CEILING: usize = 64;
 
+/// Default `max_connections`.
+pub const DEFAULT_MAX_CONNECTIONS: usize = 512;
+/// Ceiling of `max_connections` (each costs a task, buffers and a file descriptor).
+pub const MAX_CONNECTIONS_CEILING: usize = 65_536;
+/// Default `header_timeout_ms`.
+pub const DEFAULT_HEADER_TIMEOUT_MS: u64 = 10_000;
+/// Ceiling of `header_timeout_ms` (five minutes).
+pub const HEADER_TIMEOUT_MS_CEILING: u64 = 300_000;
 /// Default `shutdown_drain_ms`.
 pub const DEFAULT_SHUTDOWN_DRAIN_MS: u64 = 1000;
 /// Ceiling of `shutdown_drain_ms` (a minute).
@@ -185,6 +197,12 @@ pub struct ConfigLayer {
     /// MCAP file every processed frame is recorded to.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub record: Option<PathBuf>,
+    /// Most HTTP connections open at once.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_connections: Option<usize>,
+    /// Longest wait for a request's head (and an idle connection's next), ms.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub header_timeout_ms: Option<u64>,
     /// After SIGTERM: how long `/readyz` answers 503 while serving goes on, ms.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub shutdown_drain_ms: Option<u64>,
@@ -234,7 +252,8 @@ impl ConfigLayer {
             max_pixels, request_timeout_ms, api_token_file, allow_unauthenticated,
             zenoh_enabled, zenoh_mode, zenoh_connect, zenoh_listen, zenoh_config,
             zenoh_scouting, zenoh_set, client_overrides, zenoh_vehicles, memory_vehicle_bytes,
-            memory_total_bytes, memory_ttl_s, viewer_max, viewer_jpeg_quality, record, shutdown_drain_ms,
+            memory_total_bytes, memory_ttl_s, viewer_max, viewer_jpeg_quality, record, max_connections,
+            header_timeout_ms, shutdown_drain_ms,
             shutdown_timeout_ms, ros2_enabled, ros2_domain_id, ros2_namespace, ros2_stamp_tolerance_ms, params)
     }
 
@@ -370,6 +389,18 @@ impl ConfigLayer {
         } else {
             None
         };
+        let max_connections = self.max_connections.unwrap_or(DEFAULT_MAX_CONNECTIONS);
+        ceiling(
+            "max_connections",
+            max_connections as u64,
+            MAX_CONNECTIONS_CEILING as u64,
+        )?;
+        let header_timeout_ms = self.header_timeout_ms.unwrap_or(DEFAULT_HEADER_TIMEOUT_MS);
+        if !(100..=HEADER_TIMEOUT_MS_CEILING).contains(&header_timeout_ms) {
+            return Err(ConfigError::Invalid(format!(
+                "header_timeout_ms {header_timeout_ms} is not in 100..={HEADER_TIMEOUT_MS_CEILING}"
+            )));
+        }
         let shutdown_drain_ms = self.shutdown_drain_ms.unwrap_or(DEFAULT_SHUTDOWN_DRAIN_MS);
         if shutdown_drain_ms > SHUTDOWN_DRAIN_MS_CEILING {
             return Err(ConfigError::Invalid(format!(
@@ -433,6 +464,10 @@ impl ConfigLayer {
             viewer_max,
             viewer_jpeg_quality,
             record: self.record,
+            connections: ConnectionLimits {
+                max_connections,
+                header_timeout: Duration::from_millis(header_timeout_ms),
+            },
             shutdown_drain: Duration::from_millis(shutdown_drain_ms),
             shutdown_timeout: Duration::from_millis(shutdown_timeout_ms),
             ros2,
@@ -506,6 +541,8 @@ pub struct ServiceConfig {
     pub viewer_jpeg_quality: u8,
     /// The MCAP file every processed frame is recorded to, if any.
     pub record: Option<PathBuf>,
+    /// The HTTP connections' limit and header timeout.
+    pub connections: ConnectionLimits,
     /// After SIGTERM, how long `/readyz` answers 503 while serving goes on.
     pub shutdown_drain: Duration,
     /// The longest a shutdown may take before the process exits anyway.
@@ -572,6 +609,8 @@ impl ServiceConfig {
             viewer_max: Some(self.viewer_max),
             viewer_jpeg_quality: Some(self.viewer_jpeg_quality),
             record: self.record.clone(),
+            max_connections: Some(self.connections.max_connections),
+            header_timeout_ms: Some(self.connections.header_timeout.as_millis() as u64),
             shutdown_drain_ms: Some(self.shutdown_drain.as_millis() as u64),
             shutdown_timeout_ms: Some(self.shutdown_timeout.as_millis() as u64),
             ros2_enabled: Some(self.ros2.is_some()),

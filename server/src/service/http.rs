@@ -33,7 +33,9 @@ use super::error::{ApiError, ErrorCode};
 use super::metrics::{Metrics, Transport};
 use super::openapi;
 use super::state::ServiceState;
+use super::state::refused;
 use super::viewer;
+use super::workers::Refused;
 
 /// The CBOR media type.
 pub const CBOR: &str = "application/cbor";
@@ -174,6 +176,11 @@ async fn frame_response(
             discard(Body::new(body), state.config.request_timeout).await;
         }
         return Err(too_large());
+    }
+    // A full queue refuses before the body is read: no reason to receive megabytes
+    // that cannot be queued.
+    if state.pool.queue_depth() >= state.pool.capacity() {
+        return Err(refused(Refused::QueueFull));
     }
     let read = tokio::time::timeout(
         state.config.request_timeout,

@@ -2,7 +2,8 @@
 //!
 //! One module per idea:
 //! - [`config`]: flags, `FARSIGHT_*` environment and TOML file, one set of names.
-//! - [`http`]: the axum router; [`codec`]: multipart/CBOR bodies in, JSON/CBOR results out.
+//! - [`http`]: the axum router, served by [`listener`] (connection limit, header and idle
+//!   timeouts); [`codec`]: multipart/CBOR bodies in, JSON/CBOR results out.
 //! - [`zenoh`]: subscriber, publisher and queryable; [`fleet`]: which server of many
 //!   owns a vehicle (liveliness tokens, rendezvous hashing); [`ros2`]: the ROS 2 node
 //!   over rmw_zenoh on the same session (camera topics in, cost grid and mask out).
@@ -36,6 +37,7 @@ pub mod config;
 pub mod error;
 pub mod fleet;
 pub mod http;
+pub mod listener;
 pub mod metrics;
 pub mod openapi;
 pub mod ros2;
@@ -145,15 +147,8 @@ impl RunningService {
             None => (None, None),
         };
         let app = http::app(Arc::clone(&state));
-        let mut http_stop = stopped;
-        let http = tokio::spawn(async move {
-            axum::serve(listener, app)
-                .with_graceful_shutdown(async move {
-                    // An error means the sender is gone: stop as well.
-                    let _ = http_stop.wait_for(|s| *s).await;
-                })
-                .await
-        });
+        let limits = state.config.connections;
+        let http = tokio::spawn(listener::serve(listener, app, limits, stopped));
         tracing::info!(%http_addr, zenoh = zenoh.is_some(), "farsight service started");
         Ok(RunningService {
             http_addr,
