@@ -55,12 +55,12 @@ pub struct Ros2Client {
 }
 
 impl Ros2Client {
-    /// A client on `session` for the node's `names`, waiting up to `timeout` for each
-    /// answer.
+    /// A client on `session` for the node's `names` (its own tokens name the node
+    /// [`NODE_NAME`]), waiting up to `timeout` for each answer.
     pub fn new(session: Session, names: Ros2Names, timeout: Duration) -> Self {
         Ros2Client {
             session,
-            names,
+            names: names.with_node(NODE_NAME),
             timeout,
             vehicles: Mutex::new(HashMap::new()),
             entities: AtomicUsize::new(1),
@@ -79,17 +79,15 @@ impl Ros2Client {
     ) -> String {
         let topic = self.names.topic(vehicle, suffix);
         let entity = self.entities.fetch_add(1, Ordering::Relaxed);
-        self.names
-            .endpoint_token(
-                self.session.zid(),
-                0,
-                entity,
-                publisher,
-                &topic,
-                topic_type,
-                qos,
-            )
-            .replace("/farsight/", &format!("/{NODE_NAME}/"))
+        self.names.endpoint_token(
+            self.session.zid(),
+            0,
+            entity,
+            publisher,
+            &topic,
+            topic_type,
+            qos,
+        )
     }
 
     async fn vehicle(&self, vehicle: &str) -> Result<std::sync::Arc<Vehicle>, ZenohError> {
@@ -101,10 +99,7 @@ impl Ros2Client {
         let liveliness = self.session.liveliness();
         let mut tokens = Vec::new();
         if vehicles.is_empty() {
-            let node = self
-                .names
-                .node_token(self.session.zid(), 0)
-                .replace("/farsight", &format!("/{NODE_NAME}"));
+            let node = self.names.node_token(self.session.zid(), 0);
             tokens.push(liveliness.declare_token(node).await.map_err(z)?);
         }
         for input in Input::ALL {

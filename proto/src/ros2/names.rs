@@ -17,7 +17,7 @@ use super::msg::{
     CameraInfo, CompressedImage, DisparityImage, Image, Message, OccupancyGrid, StringMsg,
 };
 
-/// The node's name (`ros2 node list` shows `<namespace>/farsight`).
+/// The server's node name (`ros2 node list` shows `<namespace>/farsight`).
 pub const NODE_NAME: &str = "farsight";
 
 /// A topic's type: name and hash.
@@ -257,6 +257,8 @@ pub struct Ros2Names {
     domain_id: u32,
     /// Empty, or `/a/b` (no trailing slash).
     namespace: String,
+    /// The node whose tokens these names make ([`NODE_NAME`] unless [`Self::with_node`]).
+    node: &'static str,
 }
 
 impl Ros2Names {
@@ -275,7 +277,13 @@ impl Ros2Names {
         Ok(Ros2Names {
             domain_id,
             namespace,
+            node: NODE_NAME,
         })
+    }
+
+    /// The same names for a node called `node` (a ROS name token), e.g. a client's.
+    pub fn with_node(self, node: &'static str) -> Self {
+        Ros2Names { node, ..self }
     }
 
     /// The ROS domain.
@@ -328,12 +336,13 @@ impl Ros2Names {
     }
 
     /// The node's part of every liveliness token: `@ros2_lv/<domain>/<zid>/<node id>/
-    /// <entity id>/<kind>/%/<namespace>/farsight`.
+    /// <entity id>/<kind>/%/<namespace>/<node>`.
     fn token_head(&self, zid: ZenohId, node_id: usize, entity_id: usize, kind: &str) -> String {
         format!(
-            "@ros2_lv/{}/{zid}/{node_id}/{entity_id}/{kind}/%/{}/{NODE_NAME}",
+            "@ros2_lv/{}/{zid}/{node_id}/{entity_id}/{kind}/%/{}/{}",
             self.domain_id,
-            mangle(&self.namespace)
+            mangle(&self.namespace),
+            self.node
         )
     }
 

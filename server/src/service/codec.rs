@@ -131,6 +131,18 @@ pub async fn frame_from_multipart(
     })
 }
 
+/// Refuses a Zenoh payload of `len` bytes over `max_bytes` (413, as over HTTP), before it
+/// is decoded.
+pub fn check_payload(len: usize, max_bytes: usize) -> Result<(), ApiError> {
+    if len > max_bytes {
+        return Err(ApiError::new(
+            ErrorCode::PayloadTooLarge,
+            format!("payload of {len} bytes over the limit of {max_bytes} bytes"),
+        ));
+    }
+    Ok(())
+}
+
 /// Parses a CBOR `Frame` from a byte slice or any reader (a Zenoh payload is read in
 /// place: a large one arrives in fragments, which a slice would first copy together).
 /// The frame must be the whole body: trailing bytes are refused.

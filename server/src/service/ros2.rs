@@ -47,11 +47,12 @@ use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
 use zenoh_ext::{AdvancedPublisher, AdvancedPublisherBuilderExt, CacheConfig, MissDetectionConfig};
 
+use super::codec::check_payload;
 use super::config::Ros2Config;
 use super::error::{ApiError, ErrorCode};
 use super::fleet::Fleet;
 use super::metrics::{DropReason, Transport};
-use super::state::{ServiceState, processing_error, refused};
+use super::state::{ServiceState, log_unanswered, processing_error, refused};
 
 /// Most vehicles the node serves at once (their publishers and tokens stay declared).
 pub const MAX_VEHICLES: usize = 256;
@@ -659,13 +660,7 @@ async fn run(
                 }
                 Err(e) => {
                     let e = processing_error(e);
-                    state.metrics.error(Transport::Ros2, e.code);
-                    tracing::warn!(
-                        vehicle,
-                        code = e.code.as_str(),
-                        "frame failed: {}",
-                        e.message
-                    );
+                    log_unanswered(&state, Transport::Ros2, &vehicle, "frame failed", &e);
                 }
             }
         });
@@ -677,15 +672,7 @@ async fn run(
 /// Decodes a sample of `input`, refusing payloads over `max_bytes` unread.
 fn decode(input: Input, sample: &Sample, max_bytes: usize) -> Result<Incoming, ApiError> {
     let payload = sample.payload();
-    if payload.len() > max_bytes {
-        return Err(ApiError::new(
-            ErrorCode::PayloadTooLarge,
-            format!(
-                "payload of {} bytes over the limit of {max_bytes} bytes",
-                payload.len()
-            ),
-        ));
-    }
+    check_payload(payload.len(), max_bytes)?;
     let bytes = payload.to_bytes();
     let bad = |e: farsight_proto::ros2::msg::CdrError| {
         ApiError::new(ErrorCode::Undecodable, e.to_string())
@@ -700,13 +687,7 @@ fn decode(input: Input, sample: &Sample, max_bytes: usize) -> Result<Incoming, A
 }
 
 fn refuse(state: &ServiceState, key: &str, e: &ApiError) {
-    state.metrics.error(Transport::Ros2, e.code);
-    tracing::warn!(
-        key,
-        code = e.code.as_str(),
-        "ROS 2 message refused: {}",
-        e.message
-    );
+    log_unanswered(state, Transport::Ros2, key, "ROS 2 message refused", e);
 }
 
 #[cfg(test)]

@@ -190,6 +190,19 @@ impl ServiceState {
     }
 }
 
+/// Counts `error` of `transport` in the metrics and logs it with `what` happened and
+/// `key` (a key expression or vehicle): for pub/sub frames, which have nobody to answer.
+pub fn log_unanswered(
+    state: &ServiceState,
+    transport: Transport,
+    key: &str,
+    what: &str,
+    error: &ApiError,
+) {
+    state.metrics.error(transport, error.code);
+    tracing::warn!(key, code = error.code.as_str(), "{what}: {}", error.message);
+}
+
 /// A queue refusal as an API error.
 pub fn refused(refused: Refused) -> ApiError {
     match refused {

@@ -30,11 +30,11 @@ use zenoh::bytes::{Encoding, ZBytes};
 use zenoh::query::Query;
 use zenoh::sample::Sample;
 
-use super::codec::{costmap_to_cbor, frame_from_cbor, result_to_cbor};
+use super::codec::{check_payload, costmap_to_cbor, frame_from_cbor, result_to_cbor};
 use super::error::{ApiError, ErrorCode};
 use super::fleet::{self, Fleet, Member};
 use super::metrics::Transport;
-use super::state::{ServiceState, processing_error, refused};
+use super::state::{ServiceState, log_unanswered, processing_error, refused};
 
 /// The results key of `vehicle`.
 pub fn results_key(vehicle: &str) -> String {
@@ -55,15 +55,7 @@ pub(super) fn vehicle_of(key: &str) -> Option<&str> {
 /// against its key expression (the vehicle name, overrides and pixel limit are checked
 /// where the frame is queued, by `ServiceState::admit`).
 fn decode(key: &str, payload: &ZBytes, max_bytes: usize) -> Result<Frame, ApiError> {
-    if payload.len() > max_bytes {
-        return Err(ApiError::new(
-            ErrorCode::PayloadTooLarge,
-            format!(
-                "payload of {} bytes over the limit of {max_bytes} bytes",
-                payload.len()
-            ),
-        ));
-    }
+    check_payload(payload.len(), max_bytes)?;
     let frame = frame_from_cbor(payload.reader())?;
     let vehicle = vehicle_of(key).unwrap_or_default();
     if frame.vehicle != vehicle {
@@ -231,8 +223,7 @@ fn on_frame(
     let frame = match decoded {
         Ok(frame) => frame,
         Err(e) => {
-            state.metrics.error(Transport::ZenohPubSub, e.code);
-            tracing::warn!(key, code = e.code.as_str(), "frame refused: {}", e.message);
+            log_unanswered(state, Transport::ZenohPubSub, &key, "frame refused", &e);
             return;
         }
     };
@@ -241,8 +232,7 @@ fn on_frame(
         Ok(receiver) => receiver,
         Err(e) => {
             let e = refused(e);
-            state.metrics.error(Transport::ZenohPubSub, e.code);
-            tracing::warn!(key, code = e.code.as_str(), "frame dropped: {}", e.message);
+            log_unanswered(state, Transport::ZenohPubSub, &key, "frame dropped", &e);
             return;
         }
     };
@@ -280,13 +270,7 @@ fn on_frame(
             }
             Err(e) => {
                 let e = processing_error(e);
-                state.metrics.error(Transport::ZenohPubSub, e.code);
-                tracing::warn!(
-                    vehicle,
-                    code = e.code.as_str(),
-                    "frame failed: {}",
-                    e.message
-                );
+                log_unanswered(&state, Transport::ZenohPubSub, &vehicle, "frame failed", &e);
             }
         }
     });
