@@ -171,6 +171,26 @@ fn decode_file(
     image::DynamicImage::from_decoder(decoder).map_err(undecodable)
 }
 
+/// The `(width, height)` an image declares, read from a PNG or JPEG file's header alone
+/// (nothing is decoded), or from a raw buffer's fields.
+pub fn dimensions(image: &ImageData) -> Result<(u32, u32), PixelError> {
+    let file = |data: &[u8], format, name| {
+        ImageReader::with_format(Cursor::new(data), format)
+            .into_dimensions()
+            .map_err(|e| PixelError::Undecodable {
+                format: name,
+                reason: e.to_string(),
+            })
+    };
+    match image {
+        ImageData::Png { data } => file(data, ImageFormat::Png, "png"),
+        ImageData::Jpeg { data } => file(data, ImageFormat::Jpeg, "jpeg"),
+        ImageData::Rgb8 { width, height, .. }
+        | ImageData::Gray8 { width, height, .. }
+        | ImageData::DisparityF32Le { width, height, .. } => Ok((*width, *height)),
+    }
+}
+
 /// Decodes a colour (or grey) image to 8-bit RGB.
 pub fn decode_rgb(image: &ImageData, max_pixels: u64) -> Result<Pixels, PixelError> {
     let (width, height, data) = match image {

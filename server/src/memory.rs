@@ -23,15 +23,17 @@ use crate::pipeline::memory::{Recalled, StoredModel};
 use crate::pipeline::{FrameError, Pipeline};
 
 /// Runs `pipeline` on `frame` with its vehicle's past models from `memory`, and keeps the
-/// frame's own model there when parameter `memory` is on.
+/// frame's own model there when parameter `memory` is on; `abandoned` is asked at every
+/// stage boundary ([`Pipeline::run_with_memory`]).
 pub fn run_remembering(
     pipeline: &mut Pipeline,
     memory: &ModelMemory,
     frame: &Frame,
     params: &Params,
+    abandoned: &dyn Fn() -> bool,
 ) -> Result<FrameResult, FrameError> {
     let bank = memory.recall(&frame.vehicle, Instant::now());
-    let (result, model) = pipeline.run_with_memory(frame, params, &bank)?;
+    let (result, model) = pipeline.run_with_memory(frame, params, &bank, abandoned)?;
     if let Some(model) = model {
         // The run applied the frame's overrides already; they are valid.
         let mut effective = params.clone();

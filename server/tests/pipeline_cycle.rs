@@ -7,7 +7,7 @@ use farsight_proto::{
     ModelSource, OBSTACLE, ParamValue, Params, Status, UNKNOWN, Weighting,
 };
 use farsight_server::memory::{ModelMemory, run_remembering};
-use farsight_server::pipeline::{FrameError, Pipeline};
+use farsight_server::pipeline::{FrameError, FrameLimits, Pipeline};
 
 const W: usize = 320;
 const H: usize = 240;
@@ -283,6 +283,77 @@ fn bad_inputs_are_typed_errors() {
 }
 
 #[test]
+fn every_stage_boundary_asks_whether_the_frame_is_still_wanted() {
+    let s = scene(&two_blocks());
+    let f = frame(s.rgb.clone(), &s.disparity);
+    let params = Params::default();
+    let mut p = Pipeline::new();
+    let asked = std::cell::Cell::new(0);
+    let count = || {
+        asked.set(asked.get() + 1);
+        false
+    };
+    let (full, _) = p.run_with_memory(&f, &params, &[], &count).unwrap();
+    assert_eq!(full.status, Status::Ok);
+    // A "no longer wanted" at the k-th question stops the run there.
+    let mut stopped_before = Vec::new();
+    for k in 0..asked.get() {
+        let n = std::cell::Cell::new(0);
+        let abandoned = || {
+            n.set(n.get() + 1);
+            n.get() > k
+        };
+        match p.run_with_memory(&f, &params, &[], &abandoned) {
+            Err(FrameError::Abandoned { stage }) => stopped_before.push(stage),
+            other => panic!("question {k}: {other:?}"),
+        }
+        assert_eq!(n.get(), k + 1, "no question after the stop");
+    }
+    assert_eq!(
+        stopped_before,
+        [
+            "ground", "labels", "features", "saliency", "svm", "classify", "costmap"
+        ]
+    );
+    // The pipeline is whole again afterwards.
+    assert_eq!(p.run(&f, &params).unwrap().mask, full.mask);
+}
+
+#[test]
+fn a_frame_over_the_memory_budget_is_refused_before_its_images_are_decoded() {
+    let (w, h) = (2000, 1500);
+    let mut png = pixels::encode_rgb_png(w, h, vec![90; w * h * 3]);
+    // Cut inside the image data: only the header is readable.
+    png.truncate(200);
+    let s = scene(&two_blocks());
+    let mut f = frame(s.rgb, &s.disparity);
+    f.images = FrameImages::Disparity {
+        image: ImageData::Png { data: png },
+        disparity: pixels::disparity_f32_le(1, 1, &[1.0]),
+    };
+    let mut p = Pipeline::with_limits(FrameLimits {
+        max_frame_bytes: 64 << 20,
+        ..FrameLimits::default()
+    });
+    match p.run(&f, &Params::default()) {
+        Err(e @ FrameError::OverBudget { needed, limit }) => {
+            assert_eq!(limit, 64 << 20);
+            assert!(needed > limit);
+            assert!(e.to_string().contains("MiB of working memory"), "{e}");
+        }
+        other => panic!("{other:?}"),
+    }
+    // Within the default budget the same file gets as far as its decoder.
+    assert!(matches!(
+        Pipeline::new().run(&f, &Params::default()),
+        Err(FrameError::Image {
+            part: "image",
+            source: PixelError::Undecodable { .. }
+        })
+    ));
+}
+
+#[test]
 fn overrides_apply_per_frame_and_runs_are_deterministic() {
     let s = scene(&two_blocks());
     let mut f = frame(s.rgb.clone(), &s.disparity);
@@ -407,7 +478,7 @@ fn remembering(
     };
     let mut f = frame(s.rgb.clone(), &s.disparity);
     f.seq = seq;
-    run_remembering(pipeline, memory, &f, &params).unwrap()
+    run_remembering(pipeline, memory, &f, &params, &|| false).unwrap()
 }
 
 /// Share of the truly-ground pixels below the horizon that the mask calls ground.

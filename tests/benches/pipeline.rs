@@ -115,7 +115,7 @@ fn memory_cost(dataset: &mut LagrDataset, frame: &farsight_proto::Frame, runs: u
             ransac_seed: k as u64 + 2,
             ..ensemble.clone()
         };
-        run_remembering(&mut pipeline, &memory, &past, &seeded).expect("frame runs");
+        run_remembering(&mut pipeline, &memory, &past, &seeded, &|| false).expect("frame runs");
     }
     let bank = memory.recall(&frame.vehicle, Instant::now());
     let usage = memory.usage();
@@ -128,7 +128,7 @@ fn memory_cost(dataset: &mut LagrDataset, frame: &farsight_proto::Frame, runs: u
         plain.push(t.elapsed().as_secs_f64() * 1e3);
         let t = Instant::now();
         let (r, _) = pipeline
-            .run_with_memory(frame, &ensemble, &bank)
+            .run_with_memory(frame, &ensemble, &bank, &|| false)
             .expect("frame runs");
         voted.push(t.elapsed().as_secs_f64() * 1e3);
         voters = r.memory_models.len();

@@ -19,6 +19,7 @@ use std::time::{Duration, Instant};
 use farsight_client::http::HttpClient;
 use farsight_proto::Frame;
 use farsight_proto::zenoh_config::{ZenohArgs, ZenohMode, build_config};
+use farsight_server::pipeline::FrameLimits;
 use farsight_server::service::workers::pipeline_factory;
 use farsight_tests::{free_port, png_frame, start, start_with, test_config, zenoh_client};
 
@@ -152,7 +153,7 @@ async fn bare_zenoh_round_trips(request: usize, reply: usize) -> Vec<f64> {
 async fn scaling_server(workers: usize) -> (farsight_tests::TestServer, HttpClient) {
     let mut config = test_config(workers);
     config.queue_capacity = CONCURRENCY;
-    let server = start_with(config, pipeline_factory(), None).await;
+    let server = start_with(config, pipeline_factory(FrameLimits::default()), None).await;
     let client = HttpClient::new(&server.url())
         .expect("url")
         .with_retries(100)

@@ -12,6 +12,7 @@ use std::time::Duration;
 use farsight_client::zenoh::{ZenohClient, ZenohError};
 use farsight_proto::zenoh_config::{ZenohArgs, ZenohMode, build_config};
 use farsight_proto::{Camera, Frame, FrameImages, FrameResult, ImageData, Timings, pixels};
+use farsight_server::pipeline::FrameLimits;
 use farsight_server::service::workers::{ProcessorFactory, pipeline_factory};
 use farsight_server::service::{RunningService, ServiceConfig};
 
@@ -185,7 +186,12 @@ pub async fn start_with(
 /// Starts the real pipeline with `workers` workers, HTTP and a Zenoh peer on loopback.
 pub async fn start(workers: usize) -> TestServer {
     let (config, endpoint) = with_zenoh_listener(test_config(workers));
-    start_with(config, pipeline_factory(), Some(endpoint)).await
+    start_with(
+        config,
+        pipeline_factory(FrameLimits::default()),
+        Some(endpoint),
+    )
+    .await
 }
 
 /// A Zenoh client (client mode) connected to `endpoint`, with a `timeout`.
@@ -232,7 +238,8 @@ pub fn fake_processor(delay: Duration) -> ProcessorFactory {
         Box::new(
             move |frame: &Frame,
                   _: &farsight_proto::Params,
-                  _: &farsight_server::memory::ModelMemory| {
+                  _: &farsight_server::memory::ModelMemory,
+                  _: &dyn Fn() -> bool| {
                 std::thread::sleep(delay);
                 if frame.seq == 666 {
                     panic!("injected panic on frame 666");

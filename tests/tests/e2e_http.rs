@@ -5,6 +5,7 @@ use std::time::Duration;
 use base64::Engine as _;
 use farsight_client::http::{HttpClient, HttpError};
 use farsight_proto::{FrameImages, FrameResult, ImageData, ParamValue, Params, pixels};
+use farsight_server::pipeline::FrameLimits;
 use farsight_server::service::workers::pipeline_factory;
 use farsight_tests::*;
 use reqwest::multipart::{Form, Part};
@@ -53,7 +54,12 @@ fn from_json(mut value: serde_json::Value) -> FrameResult {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn multipart_and_cbor_give_the_in_process_result() {
-    let server = start_with(test_config(2), pipeline_factory(), None).await;
+    let server = start_with(
+        test_config(2),
+        pipeline_factory(FrameLimits::default()),
+        None,
+    )
+    .await;
     let frame = png_frame("ugv1", 3, W, H);
     let expected = in_process(&frame);
     assert!(expected.width == W as u32 && expected.mask.len() == W * H);
@@ -123,7 +129,7 @@ async fn each_bad_input_gets_its_status_and_code() {
     config.max_body_bytes = 1 << 20;
     config.max_pixels = (W * H) as u64;
     config.client_overrides.retain(|name| name != "svm_gamma");
-    let server = start_with(config, pipeline_factory(), None).await;
+    let server = start_with(config, pipeline_factory(FrameLimits::default()), None).await;
 
     let mut mismatched = png_frame("ugv1", 1, W, H);
     if let FrameImages::Disparity { disparity, .. } = &mut mismatched.images {

@@ -13,6 +13,7 @@ use farsight_proto::ros2::msg::{
     RegionOfInterest, StringMsg, Time, from_cdr, to_cdr,
 };
 use farsight_proto::{Camera, Frame, FrameImages, ImageData, pixels};
+use farsight_server::pipeline::FrameLimits;
 use farsight_server::service::config::Ros2Config;
 use farsight_server::service::workers::pipeline_factory;
 use farsight_tests::*;
@@ -67,7 +68,12 @@ async fn ros2_server(tolerance: Duration) -> TestServer {
         names: farsight_proto::ros2::names::Ros2Names::new(0, "").unwrap(),
         stamp_tolerance: tolerance,
     });
-    start_with(config, pipeline_factory(), Some(endpoint)).await
+    start_with(
+        config,
+        pipeline_factory(FrameLimits::default()),
+        Some(endpoint),
+    )
+    .await
 }
 
 /// The "robot": a client-mode session with a ROS 2 node `camera` and publishers'

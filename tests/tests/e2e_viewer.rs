@@ -14,6 +14,7 @@ use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use farsight_client::http::HttpClient;
+use farsight_server::pipeline::FrameLimits;
 use farsight_server::service::workers::pipeline_factory;
 use farsight_tests::*;
 
@@ -286,7 +287,12 @@ async fn the_page_shows_the_vehicle_live_and_nothing_without_the_token() {
     let Some(binary) = chromium() else { return };
     let (mut config, endpoint) = with_zenoh_listener(test_config(1));
     config.api_tokens = vec![TOKEN.into()];
-    let server = start_with(config, pipeline_factory(), Some(endpoint.clone())).await;
+    let server = start_with(
+        config,
+        pipeline_factory(FrameLimits::default()),
+        Some(endpoint.clone()),
+    )
+    .await;
     let url = server.url();
     let http = HttpClient::new(&url).unwrap().with_token(TOKEN);
     let zenoh = zenoh_client(&endpoint, Duration::from_secs(30)).await;

@@ -5,6 +5,7 @@ use std::time::Duration;
 use farsight_client::zenoh::ZenohError;
 use farsight_proto::ErrorBody;
 use farsight_proto::zenoh_config::{ZenohArgs, ZenohMode};
+use farsight_server::pipeline::FrameLimits;
 use farsight_server::service::workers::pipeline_factory;
 use farsight_tests::*;
 
@@ -69,7 +70,12 @@ async fn query_errors_come_back_as_error_replies() {
     let (mut config, endpoint) = with_zenoh_listener(test_config(1));
     config.max_pixels = 100;
     config.max_body_bytes = 8192;
-    let server = start_with(config, pipeline_factory(), Some(endpoint.clone())).await;
+    let server = start_with(
+        config,
+        pipeline_factory(FrameLimits::default()),
+        Some(endpoint.clone()),
+    )
+    .await;
     let client = zenoh_client(&endpoint, Duration::from_secs(20)).await;
 
     let mut wrong_vehicle = raw_frame("ugv2", 1, 4, 4);
@@ -387,7 +393,7 @@ async fn losing_and_regaining_the_router_shows_in_the_metrics() {
         connect: vec![endpoint.clone()],
         ..ZenohArgs::default()
     });
-    let server = start_with(config, pipeline_factory(), None).await;
+    let server = start_with(config, pipeline_factory(FrameLimits::default()), None).await;
     routers_become(&server, 1, "the router seen").await;
     within("router close", first.close()).await.unwrap();
     routers_become(&server, 0, "the router's loss seen").await;
@@ -397,4 +403,53 @@ async fn losing_and_regaining_the_router_shows_in_the_metrics() {
     routers_become(&server, 1, "the router's return seen").await;
     server.shutdown().await;
     within("router close", second.close()).await.unwrap();
+}
+
+/// One runtime thread for the whole server: a pub/sub decode on it would stall HTTP.
+#[tokio::test(flavor = "multi_thread", worker_threads = 1)]
+async fn a_slow_pubsub_decode_does_not_delay_healthz() {
+    let (config, endpoint) = with_zenoh_listener(test_config(1));
+    let server = start_with(
+        config,
+        fake_processor(Duration::ZERO),
+        Some(endpoint.clone()),
+    )
+    .await;
+    let client = zenoh_client(&endpoint, Duration::from_secs(20)).await;
+    let results = client.subscribe("ugv1").await.unwrap();
+    first_result(&client, &results, &raw_frame("ugv1", 0, 4, 4)).await;
+    // A frame whose decoding takes a while: two million (unknown) overrides.
+    let mut frame = raw_frame("ugv1", 1, 8, 8);
+    frame.overrides = (0..2_000_000)
+        .map(|i| (format!("k{i}"), farsight_proto::ParamValue::Float(1.0)))
+        .collect();
+    let payload = cbor(&frame);
+    assert!(payload.len() < 32 << 20, "within max_body_bytes");
+    let state = std::sync::Arc::clone(server.service.state());
+    let refused = "farsight_errors_total{transport=\"zenoh_pubsub\",code=\"unprocessable\"} 1";
+    within("put", client.session().put("farsight/ugv1/frame", payload))
+        .await
+        .unwrap();
+    let healthz = format!("{}/healthz", server.url());
+    let http = reqwest::Client::new();
+    let (mut probes, mut worst) = (0, Duration::ZERO);
+    within("the frame's refusal", async {
+        while !state.metrics.render(0, 0, 1).contains(refused) {
+            let started = std::time::Instant::now();
+            assert_eq!(http.get(&healthz).send().await.unwrap().status(), 200);
+            worst = worst.max(started.elapsed());
+            probes += 1;
+        }
+    })
+    .await;
+    assert!(
+        probes >= 3,
+        "the decode was long enough to probe ({probes} probes)"
+    );
+    assert!(
+        worst < Duration::from_millis(200),
+        "/healthz waited {worst:?} behind the decode ({probes} probes)"
+    );
+    within("client close", client.close()).await.unwrap();
+    server.shutdown().await;
 }

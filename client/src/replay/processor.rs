@@ -63,11 +63,17 @@ impl FrameProcessor for EmbeddedProcessor {
     }
 
     fn process(&mut self, frame: &Frame, params: &Params) -> Result<FrameResult, ProcessError> {
-        farsight_server::memory::run_remembering(&mut self.pipeline, &self.memory, frame, params)
-            .map_err(|e| ProcessError {
-                processor: self.describe(),
-                source: Box::new(e),
-            })
+        farsight_server::memory::run_remembering(
+            &mut self.pipeline,
+            &self.memory,
+            frame,
+            params,
+            &|| false,
+        )
+        .map_err(|e| ProcessError {
+            processor: self.describe(),
+            source: Box::new(e),
+        })
     }
 
     /// A fresh pipeline sharing the model memory, as the service's workers do (with

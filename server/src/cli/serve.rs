@@ -35,6 +35,9 @@ pub struct ServeArgs {
     /// Largest image in pixels [default: 16777216].
     #[arg(long, env = "FARSIGHT_MAX_PIXELS", value_name = "PIXELS")]
     pub max_pixels: Option<u64>,
+    /// Most working memory one frame may need, in MiB [default: 2048].
+    #[arg(long, env = "FARSIGHT_FRAME_MEMORY_MIB", value_name = "MIB")]
+    pub frame_memory_mib: Option<u64>,
     /// Time limit of one request in milliseconds [default: 30000].
     #[arg(long, env = "FARSIGHT_REQUEST_TIMEOUT_MS", value_name = "MS")]
     pub request_timeout_ms: Option<u64>,
@@ -134,6 +137,7 @@ impl ServeArgs {
             queue_capacity: self.queue_capacity,
             max_body_bytes: self.max_body_bytes,
             max_pixels: self.max_pixels,
+            frame_memory_mib: self.frame_memory_mib,
             request_timeout_ms: self.request_timeout_ms,
             api_token_file: self.api_token_file.clone(),
             allow_unauthenticated: self.allow_unauthenticated.then_some(true),
@@ -192,8 +196,9 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
         .build()
         .context("starting the async runtime")?;
     let (drain, deadline) = (config.shutdown_drain, config.shutdown_timeout);
+    let factory = pipeline_factory(config.frame_limits());
     let outcome = runtime.block_on(async {
-        let service = RunningService::start(config, pipeline_factory()).await?;
+        let service = RunningService::start(config, factory).await?;
         println!(
             "farsight-server listening on http://{}",
             service.http_addr()

@@ -22,6 +22,7 @@
 //! to time them. A frame for which no model can be trained is not an error: it comes
 //! back with status `degenerate`, the reason, and an all-unknown mask.
 
+pub mod budget;
 pub mod buffers;
 pub mod classify;
 pub mod costmap;
@@ -42,6 +43,7 @@ use farsight_proto::{
     ParamError, Params, Status, Timings, UNKNOWN, Weighting,
 };
 
+pub use budget::FrameLimits;
 pub use buffers::{PatchGrid, Rgb8};
 
 use crate::stereo::{self, SgmMatcher, SgmParams, StereoError};
@@ -81,6 +83,26 @@ pub enum FrameError {
     /// The stereo matcher refused the pair or its parameters.
     #[error("stereo: {0}")]
     Stereo(#[from] StereoError),
+    /// The frame would need more working memory than the pipeline may use
+    /// ([`budget::frame_bytes`]); refused before its images are decoded.
+    #[error(
+        "the frame would need {} MiB of working memory, over the limit of {} MiB (a smaller image, max_disparity, sgm_directions or max_training_patches, or a larger patch_size, needs less)",
+        needed.div_ceil(1 << 20),
+        limit >> 20
+    )]
+    OverBudget {
+        /// The frame's bound, in bytes.
+        needed: u64,
+        /// The limit, in bytes.
+        limit: u64,
+    },
+    /// Nobody waits for the answer any more (its request timed out): the run stopped
+    /// at a stage boundary.
+    #[error("abandoned before the {stage} stage: nobody waits for the answer any more")]
+    Abandoned {
+        /// The stage that was not started.
+        stage: &'static str,
+    },
 }
 
 /// Everything the learning stages need, decoded.
@@ -98,7 +120,7 @@ pub struct DecodedFrame<'a> {
 /// allocates only for decoding and for the result it returns.
 #[derive(Debug)]
 pub struct Pipeline {
-    max_pixels: u64,
+    limits: FrameLimits,
     matcher: SgmMatcher,
     grey_left: Vec<u8>,
     grey_right: Vec<u8>,
@@ -125,7 +147,7 @@ pub struct Pipeline {
 
 impl Default for Pipeline {
     fn default() -> Self {
-        Pipeline::with_max_pixels(pixels::DEFAULT_MAX_PIXELS)
+        Pipeline::with_limits(FrameLimits::default())
     }
 }
 
@@ -176,15 +198,24 @@ fn ms_since(t: Instant) -> f64 {
 }
 
 impl Pipeline {
-    /// A pipeline with empty scratch buffers and the default pixel limit.
+    /// A pipeline with empty scratch buffers and the default limits.
     pub fn new() -> Self {
         Pipeline::default()
     }
 
-    /// A pipeline refusing images of more than `max_pixels` pixels.
+    /// A pipeline refusing images of more than `max_pixels` pixels (the default memory
+    /// budget).
     pub fn with_max_pixels(max_pixels: u64) -> Self {
-        Pipeline {
+        Pipeline::with_limits(FrameLimits {
             max_pixels,
+            ..FrameLimits::default()
+        })
+    }
+
+    /// A pipeline refusing frames over `limits`.
+    pub fn with_limits(limits: FrameLimits) -> Self {
+        Pipeline {
+            limits,
             matcher: single_threaded_matcher(),
             grey_left: Vec::new(),
             grey_right: Vec::new(),
@@ -210,20 +241,23 @@ impl Pipeline {
     /// Runs one full learning cycle on `frame` with `params` (the frame's own overrides
     /// applied on top), without model memory.
     pub fn run(&mut self, frame: &Frame, params: &Params) -> Result<FrameResult, FrameError> {
-        self.run_with_memory(frame, params, &[])
+        self.run_with_memory(frame, params, &[], &|| false)
             .map(|(result, _)| result)
     }
 
     /// [`Pipeline::run`] with the vehicle's past models, newest first (used as parameter
     /// `memory` says; [`memory`]). Returns the result and, when `memory` is on and the
     /// frame trained a model of its own, that model for the caller to keep.
+    ///
+    /// `abandoned` is asked at every stage boundary; once it says true the run stops
+    /// there with [`FrameError::Abandoned`] (a timed-out request frees its worker).
     pub fn run_with_memory(
         &mut self,
         frame: &Frame,
         params: &Params,
         bank: &[memory::Recalled],
+        abandoned: &dyn Fn() -> bool,
     ) -> Result<(FrameResult, Option<memory::StoredModel>), FrameError> {
-        let start = Instant::now();
         let mut params = params.clone();
         params.apply_overrides(&frame.overrides)?;
         let camera = frame.camera;
@@ -234,8 +268,58 @@ impl Pipeline {
                 camera.focal_px, camera.baseline_m
             )));
         }
+        for (name, value) in [("cx_px", camera.cx_px), ("cy_px", camera.cy_px)] {
+            if let Some(value) = value.filter(|v| !v.is_finite()) {
+                return Err(FrameError::Camera(format!("{name} {value} must be finite")));
+            }
+        }
+        let needed = frame_bytes_of(frame, &params)?;
+        if needed > self.limits.max_frame_bytes {
+            return Err(FrameError::OverBudget {
+                needed,
+                limit: self.limits.max_frame_bytes,
+            });
+        }
+        let outcome = self.run_within_budget(frame, &params, bank, abandoned);
+        if needed > budget::KEEP_SCRATCH_BYTES {
+            self.free_scratch();
+        }
+        outcome
+    }
+
+    /// Frees every scratch buffer (a fresh pipeline with the same limits), and returns
+    /// what the allocator can of it to the system.
+    fn free_scratch(&mut self) {
+        *self = Pipeline::with_limits(self.limits);
+        // glibc keeps freed memory below its mmap threshold (up to 32 MiB a block) in
+        // its arenas; `malloc_trim` hands it back. It only reads and edits the
+        // allocator's own state, under its locks: sound from any thread at any time.
+        #[cfg(all(target_os = "linux", target_env = "gnu"))]
+        unsafe {
+            libc::malloc_trim(0);
+        }
+    }
+
+    /// [`Pipeline::run_with_memory`] once the frame's parameters and camera are checked
+    /// and it is known to fit the budget; `params` has the frame's overrides applied.
+    fn run_within_budget(
+        &mut self,
+        frame: &Frame,
+        params: &Params,
+        bank: &[memory::Recalled],
+        abandoned: &dyn Fn() -> bool,
+    ) -> Result<(FrameResult, Option<memory::StoredModel>), FrameError> {
+        let start = Instant::now();
+        let checkpoint = |stage: &'static str| {
+            if abandoned() {
+                Err(FrameError::Abandoned { stage })
+            } else {
+                Ok(())
+            }
+        };
+        let camera = frame.camera;
         let mut timings = Timings::default();
-        let max_pixels = self.max_pixels;
+        let max_pixels = self.limits.max_pixels;
         let decode_rgb = |part, data| {
             pixels::decode_rgb(data, max_pixels)
                 .map_err(|source| FrameError::Image { part, source })
@@ -246,11 +330,12 @@ impl Pipeline {
                 let right = decode_rgb("right", right)?;
                 same_size("right", &left, right.width, right.height)?;
                 timings.decode = ms_since(start);
+                checkpoint("stereo")?;
                 let t = Instant::now();
                 stereo::rgb_to_grey(&left.data, &mut self.grey_left);
                 stereo::rgb_to_grey(&right.data, &mut self.grey_right);
                 self.matcher.compute(
-                    &SgmParams::from_params(&params),
+                    &SgmParams::from_params(params),
                     &self.grey_left,
                     &self.grey_right,
                     left.width,
@@ -285,10 +370,12 @@ impl Pipeline {
             disparity: &disparity,
             camera,
         };
-        let mut learned = self.learn(decoded, &params, &mut timings);
+        checkpoint("ground")?;
+        let mut learned = self.learn(decoded, params, &mut timings, &checkpoint)?;
         if params.memory != Memory::None && !bank.is_empty() {
+            checkpoint("memory")?;
             let t = Instant::now();
-            learned.recall = self.recall(decoded, &params, bank, learned.status.is_ok());
+            learned.recall = self.recall(decoded, params, bank, learned.status.is_ok());
             timings.classify += ms_since(t);
         }
         let grid = PatchGrid::new(image.width, image.height, params.patch_size as usize);
@@ -300,6 +387,7 @@ impl Pipeline {
             Err(why) => (0, Some(why)),
         };
         let (status, decision_values) = if classified {
+            checkpoint("classify")?;
             let t = Instant::now();
             classify::patch_codes(&self.decisions, grid, plane.as_ref(), &mut self.codes);
             classify::paint_mask(&self.codes, grid, &mut mask);
@@ -319,8 +407,9 @@ impl Pipeline {
         let frame_plane = learned.frame_plane.as_ref().map(plane_of);
         let costmap = match frame_plane {
             Some(frame_plane) if params.costmap_enabled => {
+                checkpoint("costmap")?;
                 let t = Instant::now();
-                let spec = costmap::GridSpec::from_params(&params);
+                let spec = costmap::GridSpec::from_params(params);
                 let input = costmap::CostmapInput {
                     grid,
                     codes: &self.codes,
@@ -368,13 +457,15 @@ impl Pipeline {
     }
 
     /// Stages 2-7 on a decoded frame: leaves the per-patch decisions in `self.decisions`
-    /// and returns the support-vector count, or why the frame is degenerate.
+    /// and returns the support-vector count, or why the frame is degenerate; stops with
+    /// the `checkpoint`'s error at a stage boundary.
     fn learn(
         &mut self,
         frame: DecodedFrame<'_>,
         params: &Params,
         timings: &mut Timings,
-    ) -> Learned {
+        checkpoint: &dyn Fn(&'static str) -> Result<(), FrameError>,
+    ) -> Result<Learned, FrameError> {
         let (width, height) = (frame.image.width, frame.image.height);
         let mut learned = Learned {
             status: Ok(0),
@@ -408,7 +499,7 @@ impl Pipeline {
                     ground::MIN_PLANE_POINTS
                 ),
             );
-            return learned;
+            return Ok(learned);
         }
         let (cx_px, cy_px) = frame.camera.principal_point(width, height);
         let config = ground::RansacConfig {
@@ -453,12 +544,13 @@ impl Pipeline {
                     self.ground.points.len()
                 ),
             );
-            return learned;
+            return Ok(learned);
         };
         learned.plane = Some(ground_plane_of(&fit));
         learned.frame_plane = learned.frame_plane.or(learned.plane);
 
         // Auto labels and training patches.
+        checkpoint("labels")?;
         let t = Instant::now();
         labels::basic_labels(
             frame.disparity,
@@ -495,7 +587,7 @@ impl Pipeline {
                     params.min_training_patches
                 ),
             );
-            return learned;
+            return Ok(learned);
         }
         if obstacle == 0 || learned.counts.training_ground == 0 {
             learned.status = degenerate(
@@ -505,10 +597,11 @@ impl Pipeline {
                     learned.counts.training_ground, obstacle
                 ),
             );
-            return learned;
+            return Ok(learned);
         }
 
         // Features of every patch, scaled positive and weighted.
+        checkpoint("features")?;
         let t = Instant::now();
         features::extract_features(
             frame.image,
@@ -517,6 +610,7 @@ impl Pipeline {
             &mut self.features,
         );
         timings.features = ms_since(t);
+        checkpoint("saliency")?;
         let t = Instant::now();
         if params.memory != Memory::None {
             self.raw_features.clone_from(&self.features);
@@ -537,6 +631,7 @@ impl Pipeline {
         timings.saliency = ms_since(t);
 
         // SVM on this frame alone, then every patch.
+        checkpoint("svm")?;
         let t = Instant::now();
         let kernel = match params.kernel {
             Kernel::Linear => svm::SvmKernel::Linear,
@@ -567,7 +662,7 @@ impl Pipeline {
                     DegenerateReason::OneClass,
                     format!("SVM training failed: {e}"),
                 );
-                return learned;
+                return Ok(learned);
             }
         };
         let t = Instant::now();
@@ -583,7 +678,7 @@ impl Pipeline {
                 learned.weights.clone(),
             ));
         }
-        learned
+        Ok(learned)
     }
 
     /// The past models' part in classifying the frame (module [`memory`]): leaves the
@@ -759,6 +854,17 @@ impl Pipeline {
             self.train_labels.push(p.label);
         }
     }
+}
+
+/// [`budget::frame_bytes`] of `frame`, its size read from the reference image's header.
+pub fn frame_bytes_of(frame: &Frame, params: &Params) -> Result<u64, FrameError> {
+    let (part, image, input) = match &frame.images {
+        FrameImages::Stereo { left, .. } => ("left", left, budget::Input::Stereo),
+        FrameImages::Disparity { image, .. } => ("image", image, budget::Input::Disparity),
+    };
+    let (width, height) =
+        pixels::dimensions(image).map_err(|source| FrameError::Image { part, source })?;
+    Ok(budget::frame_bytes(width, height, input, params))
 }
 
 /// The plane of a wire-form fit.

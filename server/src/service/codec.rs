@@ -17,7 +17,6 @@
 //! `farsight_proto::Costmap`).
 
 use std::collections::BTreeMap;
-use std::io::Cursor;
 
 use axum::body::Bytes;
 use axum::extract::{FromRequest, Multipart, Request};
@@ -172,19 +171,9 @@ fn cbor_error(e: ciborium::de::Error<std::io::Error>) -> String {
 }
 
 fn image_pixels(part: &str, image: &ImageData) -> Result<u64, ApiError> {
-    let file = |data: &[u8], format| {
-        image::ImageReader::with_format(Cursor::new(data), format)
-            .into_dimensions()
-            .map(|(w, h)| w as u64 * h as u64)
-            .map_err(|e| undecodable(format!("image part `{part}`: {e}")))
-    };
-    match image {
-        ImageData::Png { data } => file(data, image::ImageFormat::Png),
-        ImageData::Jpeg { data } => file(data, image::ImageFormat::Jpeg),
-        ImageData::Rgb8 { width, height, .. }
-        | ImageData::Gray8 { width, height, .. }
-        | ImageData::DisparityF32Le { width, height, .. } => Ok(*width as u64 * *height as u64),
-    }
+    let (width, height) =
+        pixels::dimensions(image).map_err(|e| undecodable(format!("image part `{part}`: {e}")))?;
+    Ok(width as u64 * height as u64)
 }
 
 /// Refuses (413) a frame whose images are over `max_pixels`, reading only the file headers,
@@ -204,6 +193,17 @@ pub fn check_pixels(frame: &Frame, max_pixels: u64) -> Result<(), ApiError> {
         }
     }
     Ok(())
+}
+
+/// Runs `work` (a decoding or encoding) on tokio's blocking threads, so that it holds up
+/// no other connection; a panic in it is an internal error.
+pub async fn off_runtime<T: Send + 'static>(
+    work: impl FnOnce() -> T + Send + 'static,
+) -> Result<T, ApiError> {
+    tokio::task::spawn_blocking(work).await.map_err(|e| {
+        tracing::error!("a decoding or encoding task failed: {e}");
+        ApiError::new(ErrorCode::Internal, "decoding or encoding failed")
+    })
 }
 
 /// The result as JSON: `mask` replaced by `mask_png_base64`.

@@ -8,6 +8,7 @@
 //! | `queue_capacity` | `--queue-capacity` | `FARSIGHT_QUEUE_CAPACITY` | `4 x workers` |
 //! | `max_body_bytes` | `--max-body-bytes` | `FARSIGHT_MAX_BODY_BYTES` | `33554432` (32 MiB) |
 //! | `max_pixels` | `--max-pixels` | `FARSIGHT_MAX_PIXELS` | `16777216` (4096 x 4096) per image; at most `67108864` |
+//! | `frame_memory_mib` | `--frame-memory-mib` | `FARSIGHT_FRAME_MEMORY_MIB` | `2048`: working memory one frame may need (413 above, before decoding); in `16..=65536` |
 //! | `request_timeout_ms` | `--request-timeout-ms` | `FARSIGHT_REQUEST_TIMEOUT_MS` | `30000` |
 //! | `api_token_file` | `--api-token-file` | `FARSIGHT_API_TOKEN_FILE` | none (no auth) |
 //! | `allow_unauthenticated` | `--allow-unauthenticated` | `FARSIGHT_ALLOW_UNAUTHENTICATED` | `false` |
@@ -90,6 +91,10 @@ pub const DEFAULT_REQUEST_TIMEOUT_MS: u64 = 30_000;
 /// Ceiling of `max_pixels` (8192 x 8192): per-pixel buffers of a frame this large already
 /// take gigabytes.
 pub const MAX_PIXELS_CEILING: u64 = 1 << 26;
+/// Default `frame_memory_mib` ([`crate::pipeline::budget::DEFAULT_MAX_FRAME_BYTES`]).
+pub const DEFAULT_FRAME_MEMORY_MIB: u64 = crate::pipeline::budget::DEFAULT_MAX_FRAME_BYTES >> 20;
+/// Ceiling of `frame_memory_mib` (64 GiB): each worker may need this much at once.
+pub const FRAME_MEMORY_MIB_CEILING: u64 = 65_536;
 /// Default `viewer_max`.
 pub const DEFAULT_VIEWER_MAX: usize = 8;
 /// Ceiling of `viewer_max`: each stream costs a connection and, per watched vehicle, one
@@ -143,6 +148,9 @@ pub struct ConfigLayer {
     /// Largest image, pixels.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_pixels: Option<u64>,
+    /// Most working memory of one frame, MiB.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub frame_memory_mib: Option<u64>,
     /// Request time limit, milliseconds.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub request_timeout_ms: Option<u64>,
@@ -249,7 +257,7 @@ impl ConfigLayer {
     pub fn over(self, lower: ConfigLayer) -> ConfigLayer {
         let high = self;
         merge_fields!(high, lower; http_addr, workers, queue_capacity, max_body_bytes,
-            max_pixels, request_timeout_ms, api_token_file, allow_unauthenticated,
+            max_pixels, frame_memory_mib, request_timeout_ms, api_token_file, allow_unauthenticated,
             zenoh_enabled, zenoh_mode, zenoh_connect, zenoh_listen, zenoh_config,
             zenoh_scouting, zenoh_set, client_overrides, zenoh_vehicles, memory_vehicle_bytes,
             memory_total_bytes, memory_ttl_s, viewer_max, viewer_jpeg_quality, record, max_connections,
@@ -303,6 +311,12 @@ impl ConfigLayer {
         if !(1..=MAX_PIXELS_CEILING).contains(&max_pixels) {
             return Err(ConfigError::Invalid(format!(
                 "max_pixels {max_pixels} is not in 1..={MAX_PIXELS_CEILING}"
+            )));
+        }
+        let frame_memory_mib = self.frame_memory_mib.unwrap_or(DEFAULT_FRAME_MEMORY_MIB);
+        if !(16..=FRAME_MEMORY_MIB_CEILING).contains(&frame_memory_mib) {
+            return Err(ConfigError::Invalid(format!(
+                "frame_memory_mib {frame_memory_mib} is not in 16..={FRAME_MEMORY_MIB_CEILING}"
             )));
         }
         let memory = MemoryLimits {
@@ -450,6 +464,7 @@ impl ConfigLayer {
             queue_capacity,
             max_body_bytes: self.max_body_bytes.unwrap_or(DEFAULT_MAX_BODY_BYTES),
             max_pixels,
+            max_frame_bytes: frame_memory_mib << 20,
             request_timeout: Duration::from_millis(
                 self.request_timeout_ms
                     .unwrap_or(DEFAULT_REQUEST_TIMEOUT_MS),
@@ -518,6 +533,8 @@ pub struct ServiceConfig {
     pub max_body_bytes: usize,
     /// Largest image, pixels (413 above).
     pub max_pixels: u64,
+    /// Most working memory of one frame, bytes (413 above; `frame_memory_mib`).
+    pub max_frame_bytes: u64,
     /// Time limit for one HTTP request or Zenoh query (504 above).
     pub request_timeout: Duration,
     /// Where the tokens came from.
@@ -581,6 +598,14 @@ impl ServiceConfig {
         .expect("the loopback configuration is valid")
     }
 
+    /// The pipeline's limits: `max_pixels` and `frame_memory_mib`.
+    pub fn frame_limits(&self) -> crate::pipeline::FrameLimits {
+        crate::pipeline::FrameLimits {
+            max_pixels: self.max_pixels,
+            max_frame_bytes: self.max_frame_bytes,
+        }
+    }
+
     /// The configuration as a complete TOML file (`--print-config`); tokens are not
     /// printed, only their file.
     pub fn to_toml(&self) -> String {
@@ -591,6 +616,7 @@ impl ServiceConfig {
             queue_capacity: Some(self.queue_capacity),
             max_body_bytes: Some(self.max_body_bytes),
             max_pixels: Some(self.max_pixels),
+            frame_memory_mib: Some(self.max_frame_bytes >> 20),
             request_timeout_ms: Some(self.request_timeout.as_millis() as u64),
             api_token_file: self.api_token_file.clone(),
             allow_unauthenticated: Some(self.allow_unauthenticated),
@@ -774,6 +800,19 @@ mod tests {
             Err(ConfigError::Invalid(_))
         ));
         assert!(matches!(layer(0).resolve(), Err(ConfigError::Invalid(_))));
+    }
+
+    #[test]
+    fn frame_memory_has_a_floor_and_a_ceiling() {
+        let layer = |n| ConfigLayer {
+            frame_memory_mib: Some(n),
+            ..ConfigLayer::default()
+        };
+        let config = layer(FRAME_MEMORY_MIB_CEILING).resolve().unwrap();
+        assert_eq!(config.frame_limits().max_frame_bytes, 1 << 36);
+        for bad in [15, FRAME_MEMORY_MIB_CEILING + 1] {
+            assert!(matches!(layer(bad).resolve(), Err(ConfigError::Invalid(_))));
+        }
     }
 
     #[test]

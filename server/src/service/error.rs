@@ -134,7 +134,9 @@ impl From<FrameError> for ApiError {
                 source: PixelError::TooLarge { .. },
                 ..
             } => ErrorCode::PayloadTooLarge,
+            FrameError::OverBudget { .. } => ErrorCode::PayloadTooLarge,
             FrameError::Image { .. } => ErrorCode::Undecodable,
+            FrameError::Abandoned { .. } => ErrorCode::Timeout,
             FrameError::SizeMismatch { .. }
             | FrameError::Params(_)
             | FrameError::Camera(_)
@@ -191,6 +193,14 @@ mod tests {
             ),
             (FrameError::Params(ParamError::Unknown("x".into())), 422),
             (FrameError::Camera("focal".into()), 422),
+            (
+                FrameError::OverBudget {
+                    needed: 3 << 30,
+                    limit: 2 << 30,
+                },
+                413,
+            ),
+            (FrameError::Abandoned { stage: "svm" }, 504),
         ];
         for (error, status) in cases {
             assert_eq!(

@@ -28,7 +28,9 @@ use axum::routing::{get, post};
 use axum::{Json, Router, middleware};
 
 use super::auth::{Tokens, require_token};
-use super::codec::{frame_from_cbor, frame_from_multipart, result_to_cbor, result_to_json};
+use super::codec::{
+    frame_from_cbor, frame_from_multipart, off_runtime, result_to_cbor, result_to_json,
+};
 use super::error::{ApiError, ErrorCode};
 use super::metrics::{Metrics, Transport};
 use super::openapi;
@@ -231,16 +233,6 @@ async fn frame_response(
         body,
     )
         .into_response())
-}
-
-/// Runs `work` on tokio's blocking threads, so that it holds up no other connection.
-async fn off_runtime<T: Send + 'static>(
-    work: impl FnOnce() -> T + Send + 'static,
-) -> Result<T, ApiError> {
-    tokio::task::spawn_blocking(work).await.map_err(|e| {
-        tracing::error!("a decoding or encoding task failed: {e}");
-        ApiError::new(ErrorCode::Internal, "decoding or encoding failed")
-    })
 }
 
 /// Reads `body` to its end, or for at most `timeout`, keeping nothing.

@@ -55,6 +55,8 @@ pub enum DropReason {
     QueueFull,
     /// Another server of the fleet owns the vehicle (pub/sub frames and queries).
     NotOwned,
+    /// Nobody waited for it any more (its request timed out): stopped at a stage boundary.
+    Abandoned,
 }
 
 /// Histogram bucket upper bounds, seconds.
@@ -106,6 +108,7 @@ pub struct Metrics {
     dropped_superseded: AtomicU64,
     dropped_queue_full: AtomicU64,
     dropped_not_owned: AtomicU64,
+    dropped_abandoned: AtomicU64,
     ownership_gained: AtomicU64,
     ownership_lost: AtomicU64,
     fleet_servers: AtomicU64,
@@ -141,6 +144,7 @@ impl Metrics {
             DropReason::Superseded => &self.dropped_superseded,
             DropReason::QueueFull => &self.dropped_queue_full,
             DropReason::NotOwned => &self.dropped_not_owned,
+            DropReason::Abandoned => &self.dropped_abandoned,
         }
         .fetch_add(1, Ordering::Relaxed);
     }
@@ -249,13 +253,15 @@ impl Metrics {
             &mut out,
             "farsight_dropped_frames_total",
             "counter",
-            "Frames dropped unprocessed, by reason (not_owned: pub/sub frames and queries \
-             left to the server of the fleet that owns the vehicle).",
+            "Frames dropped unanswered, by reason (not_owned: pub/sub frames and queries \
+             left to the server of the fleet that owns the vehicle; abandoned: stopped at \
+             a stage boundary after their request timed out).",
         );
         for (reason, n) in [
             ("superseded", &self.dropped_superseded),
             ("queue_full", &self.dropped_queue_full),
             ("not_owned", &self.dropped_not_owned),
+            ("abandoned", &self.dropped_abandoned),
         ] {
             let n = n.load(Ordering::Relaxed);
             let _ = writeln!(

@@ -15,6 +15,7 @@ use super::metrics::{Metrics, Transport};
 use super::viewer::{Viewer, ViewerConfig};
 use super::workers::{ProcessError, ProcessorFactory, Refused, Tap, WorkerPool};
 use crate::memory::ModelMemory;
+use crate::pipeline::FrameError;
 use crate::record::{RecordError, RecordOptions, RecordSummary, Recorder};
 
 /// How long a refused client should wait before retrying.
@@ -116,7 +117,8 @@ impl ServiceState {
 
     /// Checks what can be checked of `frame` before it takes a place in the queue: its
     /// vehicle name (422), its overrides against `client_overrides` and the parameter
-    /// ranges (422), and its image sizes against `max_pixels` (413, headers only).
+    /// ranges (422), its image sizes against `max_pixels` and its working memory against
+    /// `frame_memory_mib` (413, headers only).
     pub fn admit(&self, frame: &Frame) -> Result<(), ApiError> {
         let unprocessable = |message: String| ApiError::new(ErrorCode::Unprocessable, message);
         farsight_proto::validate_vehicle(&frame.vehicle)
@@ -132,12 +134,17 @@ impl ServiceState {
                 format!("unknown parameter `{key}`")
             }));
         }
-        self.config
-            .params
-            .clone()
+        let mut params = self.config.params.clone();
+        params
             .apply_overrides(&frame.overrides)
             .map_err(|e| unprocessable(format!("invalid parameters: {e}")))?;
-        check_pixels(frame, self.config.max_pixels)
+        check_pixels(frame, self.config.max_pixels)?;
+        let needed = crate::pipeline::frame_bytes_of(frame, &params)?;
+        let limit = self.config.max_frame_bytes;
+        if needed > limit {
+            return Err(FrameError::OverBudget { needed, limit }.into());
+        }
+        Ok(())
     }
 
     /// Runs one request/reply frame: [`Self::admit`], queue (or 503), worker, time limit

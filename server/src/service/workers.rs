@@ -12,8 +12,12 @@
 //! - Every frame processed without error is shown to the pool's [`Tap`]s (the live
 //!   viewer, a recording) on the worker thread, before it is answered; a tap that has
 //!   nothing to do must return at once (the viewer's "is anyone watching?" check).
+//! - A frame whose requester stopped waiting (its request timed out) is skipped if still
+//!   queued, and stopped at its next stage boundary if running: the processor is handed
+//!   an `abandoned` check ([`Pipeline::run_with_memory`]), so the worker is soon free.
 //! - [`WorkerPool::shutdown`] refuses new frames, lets the workers finish every queued and
-//!   in-flight frame, and joins them.
+//!   in-flight frame, and joins them. Dropping the pool only closes it: the workers finish
+//!   on their own, and nothing blocks the thread (an async runtime's) that drops it.
 //!
 //! The pool knows nothing of the algorithm: it runs whatever [`ProcessorFactory`] makes,
 //! the real [`Pipeline`](crate::pipeline::Pipeline) in service ([`pipeline_factory`]), slow
@@ -30,12 +34,15 @@ use tokio::sync::oneshot;
 
 use super::metrics::{DropReason, Metrics};
 use crate::memory::{ModelMemory, run_remembering};
-use crate::pipeline::{FrameError, Pipeline};
+use crate::pipeline::{FrameError, FrameLimits, Pipeline};
 
 /// One worker's frame processor (it may keep scratch state across frames): a frame, its
-/// base parameters and the service's model memory in, a result out.
-pub type Processor =
-    Box<dyn FnMut(&Frame, &Params, &ModelMemory) -> Result<FrameResult, FrameError> + Send>;
+/// base parameters, the service's model memory and a check of whether anyone still waits
+/// for the answer (to ask between stages) in, a result out.
+pub type Processor = Box<
+    dyn FnMut(&Frame, &Params, &ModelMemory, &dyn Fn() -> bool) -> Result<FrameResult, FrameError>
+        + Send,
+>;
 
 /// Makes a [`Processor`] per worker, and a fresh one after a panic.
 pub type ProcessorFactory = Arc<dyn Fn() -> Processor + Send + Sync>;
@@ -50,14 +57,17 @@ pub trait Tap: Send + Sync {
     fn processed(&self, frame: &Arc<Frame>, result: &FrameResult);
 }
 
-/// The factory of the real learning cycle: one [`Pipeline`] per worker, with the
-/// service's model memory.
-pub fn pipeline_factory() -> ProcessorFactory {
-    Arc::new(|| -> Processor {
-        let mut pipeline = Pipeline::new();
+/// The factory of the real learning cycle: one [`Pipeline`] per worker, refusing frames
+/// over `limits`, with the service's model memory.
+pub fn pipeline_factory(limits: FrameLimits) -> ProcessorFactory {
+    Arc::new(move || -> Processor {
+        let mut pipeline = Pipeline::with_limits(limits);
         Box::new(
-            move |frame: &Frame, params: &Params, memory: &ModelMemory| {
-                run_remembering(&mut pipeline, memory, frame, params)
+            move |frame: &Frame,
+                  params: &Params,
+                  memory: &ModelMemory,
+                  abandoned: &dyn Fn() -> bool| {
+                run_remembering(&mut pipeline, memory, frame, params, abandoned)
             },
         )
     })
@@ -328,8 +338,10 @@ impl WorkerPool {
 }
 
 impl Drop for WorkerPool {
+    /// Closes the pool without waiting: the workers answer what is queued and end.
     fn drop(&mut self) {
-        self.shutdown();
+        self.shared.lock().closed = true;
+        self.shared.work.notify_all();
     }
 }
 
@@ -370,8 +382,9 @@ fn work(shared: &Shared, factory: &ProcessorFactory) {
             (job, skipped)
         };
         let queue_seconds = job.enqueued.elapsed().as_secs_f64();
+        let abandoned = || job.reply.is_closed();
         let outcome = match catch_unwind(AssertUnwindSafe(|| {
-            processor(&job.frame, &shared.params, &shared.memory)
+            processor(&job.frame, &shared.params, &shared.memory, &abandoned)
         })) {
             Ok(Ok(mut result)) => {
                 result.skipped_frames = skipped;
@@ -385,6 +398,10 @@ fn work(shared: &Shared, factory: &ProcessorFactory) {
                     result,
                     queue_seconds,
                 })
+            }
+            Ok(Err(e @ FrameError::Abandoned { .. })) => {
+                shared.metrics.dropped(DropReason::Abandoned);
+                Err(ProcessError::Frame(e))
             }
             Ok(Err(e)) => Err(ProcessError::Frame(e)),
             Err(payload) => {
@@ -461,13 +478,15 @@ pub(crate) mod tests {
     /// A processor that sleeps `delay`, panics on `seq == 666`, and echoes the frame.
     pub(crate) fn fake(delay: Duration) -> ProcessorFactory {
         Arc::new(move || -> Processor {
-            Box::new(move |frame: &Frame, _: &Params, _: &ModelMemory| {
-                std::thread::sleep(delay);
-                if frame.seq == 666 {
-                    panic!("injected panic");
-                }
-                Ok(echo(frame))
-            })
+            Box::new(
+                move |frame: &Frame, _: &Params, _: &ModelMemory, _: &dyn Fn() -> bool| {
+                    std::thread::sleep(delay);
+                    if frame.seq == 666 {
+                        panic!("injected panic");
+                    }
+                    Ok(echo(frame))
+                },
+            )
         })
     }
 
@@ -581,12 +600,75 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn a_frame_nobody_waits_for_stops_and_frees_its_worker() {
+        // Works for up to 10 s in 5 ms steps, asking between steps as the pipeline does
+        // between stages.
+        let factory: ProcessorFactory = Arc::new(|| -> Processor {
+            Box::new(
+                |frame: &Frame, _: &Params, _: &ModelMemory, abandoned: &dyn Fn() -> bool| {
+                    for _ in 0..2000 {
+                        if frame.seq == 0 && abandoned() {
+                            return Err(FrameError::Abandoned { stage: "svm" });
+                        }
+                        if frame.seq != 0 {
+                            break;
+                        }
+                        std::thread::sleep(Duration::from_millis(5));
+                    }
+                    Ok(echo(frame))
+                },
+            )
+        });
+        let metrics = Arc::new(Metrics::default());
+        let pool = WorkerPool::new(
+            1,
+            4,
+            Params::default(),
+            Arc::default(),
+            factory,
+            Arc::clone(&metrics),
+        )
+        .unwrap();
+        let slow = pool.submit(tiny_frame("a", 0)).unwrap();
+        while pool.in_flight() == 0 {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        // The request times out: its receiver goes.
+        drop(slow);
+        let started = Instant::now();
+        let next = pool.submit(tiny_frame("a", 1)).unwrap();
+        assert_eq!(wait(next).unwrap().unwrap().result.seq, 1);
+        assert!(
+            started.elapsed() < Duration::from_secs(2),
+            "the worker was busy for {:?} more",
+            started.elapsed()
+        );
+        assert!(metrics.render(0, 0, 1).contains("reason=\"abandoned\"} 1"));
+    }
+
+    #[test]
+    fn dropping_the_pool_does_not_wait_for_its_workers() {
+        let pool = pool(1, 2, Duration::from_millis(500));
+        let running = pool.submit(tiny_frame("a", 1)).unwrap();
+        while pool.in_flight() == 0 {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let started = Instant::now();
+        drop(pool);
+        assert!(started.elapsed() < Duration::from_millis(100));
+        // The frame in flight is still answered.
+        assert_eq!(wait(running).unwrap().unwrap().result.seq, 1);
+    }
+
+    #[test]
     fn each_worker_gets_its_own_processor() {
         let made = Arc::new(AtomicUsize::new(0));
         let counter = Arc::clone(&made);
         let factory: ProcessorFactory = Arc::new(move || -> Processor {
             counter.fetch_add(1, Ordering::SeqCst);
-            Box::new(|frame: &Frame, _: &Params, _: &ModelMemory| Ok(echo(frame)))
+            Box::new(
+                |frame: &Frame, _: &Params, _: &ModelMemory, _: &dyn Fn() -> bool| Ok(echo(frame)),
+            )
         });
         let pool = WorkerPool::new(
             3,

@@ -14,11 +14,15 @@
 //!   publish on every vehicle's results key). Refused pub/sub frames are logged and
 //!   counted in the metrics' errors.
 //! - A payload over `max_body_bytes` is refused (`payload_too_large`) before decoding.
+//! - Decoding and encoding run on blocking threads, off the async runtime. Pub/sub frames
+//!   are decoded up to [`DECODE_AHEAD`] at a time but queued in the order they arrived,
+//!   so a vehicle's latest frame still wins.
 //! - In a fleet of servers ([`fleet`](super::fleet)) a frame or query of a vehicle this
 //!   server does not own is dropped unanswered before it is decoded: its owner answers.
 //!
 //! [`WorkerPool::submit_latest`]: super::workers::WorkerPool::submit_latest
 
+use std::collections::VecDeque;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -30,7 +34,7 @@ use zenoh::bytes::{Encoding, ZBytes};
 use zenoh::query::Query;
 use zenoh::sample::Sample;
 
-use super::codec::{check_payload, costmap_to_cbor, frame_from_cbor, result_to_cbor};
+use super::codec::{check_payload, costmap_to_cbor, frame_from_cbor, off_runtime, result_to_cbor};
 use super::error::{ApiError, ErrorCode};
 use super::fleet::{self, Fleet, Member};
 use super::metrics::Transport;
@@ -51,9 +55,13 @@ pub(super) fn vehicle_of(key: &str) -> Option<&str> {
     key.strip_prefix("farsight/")?.split('/').next()
 }
 
+/// Pub/sub frames decoded at once, ahead of the oldest one not yet queued.
+pub const DECODE_AHEAD: usize = 4;
+
 /// Decodes a CBOR frame of at most `max_bytes` (413 above, as over HTTP) and checks it
 /// against its key expression (the vehicle name, overrides and pixel limit are checked
-/// where the frame is queued, by `ServiceState::admit`).
+/// where the frame is queued, by `ServiceState::admit`). CPU work: call it off the
+/// runtime.
 fn decode(key: &str, payload: &ZBytes, max_bytes: usize) -> Result<Frame, ApiError> {
     check_payload(payload.len(), max_bytes)?;
     let frame = frame_from_cbor(payload.reader())?;
@@ -121,20 +129,38 @@ impl ZenohFrontEnd {
             let mut stop = stop.clone();
             loops.spawn(async move {
                 let mut publishing = JoinSet::new();
+                // Decodes in arrival order, the oldest first.
+                let mut decoding: VecDeque<tokio::task::JoinHandle<Decoded>> = VecDeque::new();
                 loop {
                     tokio::select! {
                         _ = stop.wait_for(|s| *s) => break,
-                        sample = subscriber.recv_async() => match sample {
-                            Ok(sample) if !fleet.admits(sample.key_expr().as_str()) => {}
-                            Ok(sample) => on_frame(&state, &session, sample, &mut publishing),
-                            Err(_) => break,
-                        },
+                        decoded = async {
+                            decoding.front_mut().expect("guarded: not empty").await
+                        }, if !decoding.is_empty() => {
+                            decoding.pop_front();
+                            on_decoded(&state, &session, decoded, &mut publishing);
+                        }
+                        sample = subscriber.recv_async(), if decoding.len() < DECODE_AHEAD => {
+                            match sample {
+                                Ok(sample) if !fleet.admits(sample.key_expr().as_str()) => {}
+                                Ok(sample) => {
+                                    let state = Arc::clone(&state);
+                                    decoding.push_back(tokio::task::spawn_blocking(move || {
+                                        decode_frame(&state, &sample)
+                                    }));
+                                }
+                                Err(_) => break,
+                            }
+                        }
                     }
                     // Reap finished publications so the set holds only pending ones (at
                     // most one per queued or in-flight frame).
                     while publishing.try_join_next().is_some() {}
                 }
-                // Frames already queued are still processed and published.
+                // Frames already received are still decoded, processed and published.
+                while let Some(decoded) = decoding.pop_front() {
+                    on_decoded(&state, &session, decoded.await, &mut publishing);
+                }
                 while publishing.join_next().await.is_some() {}
             });
         }
@@ -210,17 +236,45 @@ async fn watch_routers(
     }
 }
 
-fn on_frame(
-    state: &Arc<ServiceState>,
-    session: &Session,
-    sample: Sample,
-    publishing: &mut JoinSet<()>,
-) {
+/// A pub/sub frame decoded and admitted, or why not, with its key and arrival time.
+struct Decoded {
+    key: String,
+    arrived: Instant,
+    frame: Result<Frame, ApiError>,
+}
+
+/// Decodes and admits the frame of `sample` (blocking: CPU work).
+fn decode_frame(state: &ServiceState, sample: &Sample) -> Decoded {
     let arrived = Instant::now();
     let key = sample.key_expr().as_str().to_owned();
-    let decoded = decode(&key, sample.payload(), state.config.max_body_bytes)
+    let frame = decode(&key, sample.payload(), state.config.max_body_bytes)
         .and_then(|frame| state.admit(&frame).map(|()| frame));
-    let frame = match decoded {
+    Decoded {
+        key,
+        arrived,
+        frame,
+    }
+}
+
+/// Queues a decoded pub/sub frame latest-wins and publishes its result when it comes.
+fn on_decoded(
+    state: &Arc<ServiceState>,
+    session: &Session,
+    decoded: Result<Decoded, tokio::task::JoinError>,
+    publishing: &mut JoinSet<()>,
+) {
+    let Decoded {
+        key,
+        arrived,
+        frame,
+    } = match decoded {
+        Ok(decoded) => decoded,
+        Err(e) => {
+            tracing::error!("decoding a pub/sub frame failed: {e}");
+            return;
+        }
+    };
+    let frame = match frame {
         Ok(frame) => frame,
         Err(e) => {
             log_unanswered(state, Transport::ZenohPubSub, &key, "frame refused", &e);
@@ -248,8 +302,19 @@ fn on_frame(
                     &processed.result,
                     processed.queue_seconds,
                 );
+                let encoded = off_runtime(move || {
+                    let result = &processed.result;
+                    (
+                        result_to_cbor(result),
+                        result.costmap.as_ref().map(costmap_to_cbor),
+                    )
+                })
+                .await;
+                let Ok((result, costmap)) = encoded else {
+                    return;
+                };
                 let put = session
-                    .put(results_key(&vehicle), result_to_cbor(&processed.result))
+                    .put(results_key(&vehicle), result)
                     .encoding(Encoding::APPLICATION_CBOR)
                     .await;
                 match put {
@@ -258,9 +323,9 @@ fn on_frame(
                         .request_seconds(Transport::ZenohPubSub, arrived.elapsed().as_secs_f64()),
                     Err(e) => tracing::error!(vehicle, "publishing a result failed: {e}"),
                 }
-                if let Some(costmap) = &processed.result.costmap {
+                if let Some(costmap) = costmap {
                     let put = session
-                        .put(costmap_key(&vehicle), costmap_to_cbor(costmap))
+                        .put(costmap_key(&vehicle), costmap)
                         .encoding(Encoding::APPLICATION_CBOR)
                         .await;
                     if let Err(e) = put {
@@ -284,7 +349,13 @@ async fn on_query(state: Arc<ServiceState>, query: Query) {
             ErrorCode::Unprocessable,
             "query without a frame payload",
         )),
-        Some(payload) => decode(&key, payload, state.config.max_body_bytes),
+        Some(payload) => {
+            let (key, payload) = (key.clone(), payload.clone());
+            let max_bytes = state.config.max_body_bytes;
+            off_runtime(move || decode(&key, &payload, max_bytes))
+                .await
+                .and_then(|decoded| decoded)
+        }
     };
     let answer = match answer {
         Ok(frame) => state.process(frame, Transport::ZenohQuery, arrived).await,
@@ -294,12 +365,20 @@ async fn on_query(state: Arc<ServiceState>, query: Query) {
         }
     };
     let sent = match answer {
-        Ok(result) => {
-            query
-                .reply(query.key_expr().clone(), result_to_cbor(&result))
-                .encoding(Encoding::APPLICATION_CBOR)
-                .await
-        }
+        Ok(result) => match off_runtime(move || result_to_cbor(&result)).await {
+            Ok(encoded) => {
+                query
+                    .reply(query.key_expr().clone(), encoded)
+                    .encoding(Encoding::APPLICATION_CBOR)
+                    .await
+            }
+            Err(e) => {
+                query
+                    .reply_err(e.to_cbor())
+                    .encoding(Encoding::APPLICATION_CBOR)
+                    .await
+            }
+        },
         Err(e) => {
             tracing::warn!(key, code = e.code.as_str(), "query refused: {}", e.message);
             query

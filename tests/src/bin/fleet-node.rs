@@ -11,6 +11,7 @@ use std::io::Read as _;
 use std::time::Duration;
 
 use farsight_proto::zenoh_config::{ZenohArgs, ZenohMode};
+use farsight_server::pipeline::FrameLimits;
 use farsight_server::service::RunningService;
 use farsight_server::service::workers::pipeline_factory;
 use farsight_tests::{PATIENT_TX, fake_processor, test_config};
@@ -40,7 +41,7 @@ fn main() {
     let runtime = tokio::runtime::Runtime::new().expect("a tokio runtime");
     runtime.block_on(async {
         let factory = if args.iter().any(|a| a == "--pipeline") {
-            pipeline_factory()
+            pipeline_factory(FrameLimits::default())
         } else {
             fake_processor(delay)
         };

@@ -10,7 +10,7 @@ use super::SvmKernel;
 /// Memory budget of the kernel row cache. Up to `n = sqrt(budget / 4)` (about 5 800 samples)
 /// the whole `n x n` f32 matrix fits and every row is computed at most once; above that the
 /// cache holds `budget / (4 n)` rows (at least 2) and evicts the least recently used.
-pub(super) const CACHE_BYTES: usize = 128 << 20;
+pub(crate) const CACHE_BYTES: usize = 128 << 20;
 
 /// Training samples prepared for kernel rows.
 pub(super) struct Gram {

@@ -33,6 +33,8 @@ mod linear;
 mod rbf;
 mod smo;
 
+pub(crate) use kernel::CACHE_BYTES;
+
 /// Kernel and its parameter.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum SvmKernel {
