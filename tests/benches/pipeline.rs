@@ -7,6 +7,15 @@
 //! alternating runs, and the bank's bytes.
 //!
 //! Run: `cargo bench -p farsight-tests --bench pipeline`.
+//!
+//! `-- --compare DIR` runs only the cases `tests/compare/cycle_opencv_sklearn.py` puts
+//! beside OpenCV + scikit-learn, and writes each case's mask to `DIR/<case>.mask` (one
+//! label code a pixel, row-major): the two LAGR fixture frames (image + disparity, as
+//! above) and KITTI 2015 000000_10 as a stereo pair (matched first), cropped to
+//! 1240x360 (rows 15..375), so that its patches and pyramid levels divide exactly. Each
+//! runs with the cost grid off (the Python cycle has none) and on; one line per case and
+//! grid setting: `cycle <case> grid=<off|on> median_ms M min_ms m cpu_mean_ms C` (wall-clock
+//! median and minimum, the thread's mean CPU time a cycle), then the stage medians.
 
 use std::path::Path;
 
@@ -14,7 +23,7 @@ use farsight_client::datasets::Dataset;
 use farsight_client::datasets::lagr::LagrDataset;
 use std::time::Instant;
 
-use farsight_proto::{Camera, Kernel, Memory, Params};
+use farsight_proto::{Camera, Frame, FrameImages, ImageData, Kernel, Memory, Params, pixels};
 use farsight_server::memory::{ModelMemory, run_remembering};
 use farsight_server::pipeline::Pipeline;
 
@@ -35,6 +44,15 @@ fn main() {
         .unwrap_or(31);
     let camera = Camera::new(430.0, 0.12);
     let mut dataset = LagrDataset::open(Path::new(LAGR), camera).expect("LAGR fixture");
+    let args: Vec<String> = std::env::args().collect();
+    if let Some(dir) = args
+        .iter()
+        .position(|a| a == "--compare")
+        .and_then(|i| args.get(i + 1))
+    {
+        compare(Path::new(dir), &mut dataset, runs);
+        return;
+    }
     let frame = dataset.frame(0).expect("frame001.mat").frame;
     let mut pipeline = Pipeline::new();
     for kernel in [Kernel::Linear, Kernel::Rbf] {
@@ -144,4 +162,110 @@ fn memory_cost(dataset: &mut LagrDataset, frame: &farsight_proto::Frame, runs: u
         "  memory=none     median_ms {plain:8.3}\n  memory=ensemble median_ms {voted:8.3}   (+{:.3} ms)",
         voted - plain
     );
+}
+
+const KITTI: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../../shared/fixtures/stereo/kitti2015"
+);
+
+/// The KITTI crop of `--compare`: columns `0..1240`, rows `15..375` (both sizes multiples
+/// of 40, so that 10x10 patches and the pyramid's three halvings divide exactly).
+const KITTI_CROP: (usize, usize, usize, usize) = (0, 15, 1240, 360);
+
+/// One KITTI image, cropped to [`KITTI_CROP`], as a raw RGB buffer.
+fn kitti_crop(path: &str) -> ImageData {
+    let png = std::fs::read(format!("{KITTI}/{path}")).expect("KITTI fixture");
+    let full = pixels::decode_rgb(&ImageData::Png { data: png }, pixels::DEFAULT_MAX_PIXELS)
+        .expect("KITTI png");
+    let (x0, y0, w, h) = KITTI_CROP;
+    let mut data = Vec::with_capacity(w * h * 3);
+    for y in y0..y0 + h {
+        let row = (y * full.width + x0) * 3;
+        data.extend_from_slice(&full.data[row..row + w * 3]);
+    }
+    ImageData::Rgb8 {
+        width: w as u32,
+        height: h as u32,
+        data,
+    }
+}
+
+/// CPU time of the calling thread in nanoseconds, from Linux's `/proc/thread-self/schedstat`
+/// (as the `disparity` CLI reads it; 0 elsewhere).
+fn thread_cpu_ns() -> u64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|s| s.split_whitespace().next()?.parse().ok())
+        .unwrap_or(0)
+}
+
+/// `--compare DIR`: the whole cycle on the comparison frames (module doc), wall-clock
+/// median and minimum and mean thread CPU time of `runs` runs, grid off and on.
+fn compare(dir: &Path, dataset: &mut LagrDataset, runs: usize) {
+    let mut cases = vec![];
+    for (i, name) in ["lagr_frame001", "lagr_frame002"].into_iter().enumerate() {
+        cases.push((name, dataset.frame(i).expect("a LAGR fixture frame").frame));
+    }
+    cases.push((
+        "kitti_000000_stereo",
+        Frame {
+            vehicle: "kitti".into(),
+            seq: 0,
+            timestamp_ns: 0,
+            camera: Camera::new(721.5377, 0.5327),
+            images: FrameImages::Stereo {
+                left: kitti_crop("image_2/000000_10.png"),
+                right: kitti_crop("image_3/000000_10.png"),
+            },
+            overrides: Default::default(),
+        },
+    ));
+    let mut pipeline = Pipeline::new();
+    for (name, frame) in &cases {
+        for grid in [false, true] {
+            let params = Params {
+                costmap_enabled: grid,
+                ..Params::default()
+            };
+            let warm = pipeline.run(frame, &params).expect("frame runs");
+            let (mut wall, mut stages) = (Vec::new(), Vec::new());
+            let cpu = thread_cpu_ns();
+            for _ in 0..runs {
+                let t = Instant::now();
+                let r = pipeline.run(frame, &params).expect("frame runs");
+                wall.push(t.elapsed().as_secs_f64() * 1e3);
+                stages.push(r.timings_ms);
+            }
+            // The kernel updates a running thread's CPU time at scheduler ticks (4 ms
+            // here), too coarse for one cycle: the mean over all runs is exact enough.
+            let cpu_mean = (thread_cpu_ns() - cpu) as f64 / 1e6 / runs as f64;
+            let min = wall.iter().copied().fold(f64::INFINITY, f64::min);
+            println!(
+                "cycle {name} grid={} median_ms {:.3} min_ms {min:.3} cpu_mean_ms {cpu_mean:.3}",
+                if grid { "on" } else { "off" },
+                median(wall),
+            );
+            for (i, (stage, _)) in warm.timings_ms.stages().iter().enumerate() {
+                let ms = median(stages.iter().map(|t| t.stages()[i].1).collect());
+                println!("  stage {stage:<10} median_ms {ms:8.3}");
+            }
+            if !grid {
+                let path = dir.join(format!("{name}.mask"));
+                std::fs::write(&path, &warm.mask).expect("writing the mask");
+                let c = warm.label_counts;
+                println!(
+                    "  result status={:?} width={} height={} support_vectors={} training_patches={} (ground {} / obstacle {}) mask={}",
+                    warm.status,
+                    warm.width,
+                    warm.height,
+                    warm.support_vectors,
+                    c.training_ground + c.training_obstacle,
+                    c.training_ground,
+                    c.training_obstacle,
+                    path.display()
+                );
+            }
+        }
+    }
 }
