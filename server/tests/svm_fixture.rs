@@ -46,7 +46,10 @@ fn floats(v: &Value) -> Vec<f64> {
 
 struct Case {
     model: &'static str,
-    /// Allowed |f - f_libsvm| on the first 20 rows.
+    /// Allowed |obj - obj_libsvm| / |obj_libsvm| of the dual objective (README: 1e-7).
+    objective_tol: f64,
+    /// Allowed |f - f_libsvm| on the first 20 rows, the fixture's decision values (README:
+    /// 6.5e-4 RBF, 9e-3 linear).
     decision_tol: f64,
 }
 
@@ -64,51 +67,55 @@ fn check(case: &Case) {
     };
     let m = svm::train(&x, dim, &y, &params).expect("train");
 
-    let n_sv = r["n_SV"].as_u64().unwrap() as f64;
-    let got_sv = m.support_vector_count() as f64;
-    assert!(
-        (got_sv - n_sv).abs() <= 0.01 * n_sv,
-        "{}: {got_sv} SVs, libsvm {n_sv}",
-        case.model
-    );
-
-    let libsvm_support: Vec<usize> = r["support_indices"]
+    let mut ours: Vec<usize> = m.support_indices().to_vec();
+    let mut libsvm: Vec<usize> = r["support_indices"]
         .as_array()
         .expect("support_indices")
         .iter()
         .map(|v| v.as_u64().expect("index") as usize)
         .collect();
-    let common = m
-        .support_indices()
-        .iter()
-        .filter(|i| libsvm_support.contains(i))
-        .count() as f64;
-    assert!(
-        common >= 0.99 * n_sv,
-        "{}: only {common} support vectors shared with libsvm",
-        case.model
-    );
-    let bounded = r["n_bounded_SV(alpha==C)"].as_u64().unwrap() as f64;
-    let got_bounded = m.bounded_support_vectors() as f64;
-    assert!(
-        (got_bounded - bounded).abs() <= 0.01 * bounded,
-        "{}: {got_bounded} bounded SVs",
-        case.model
-    );
-
+    ours.sort_unstable();
+    libsvm.sort_unstable();
+    let bounded = r["n_bounded_SV(alpha==C)"].as_u64().unwrap() as usize;
     let obj = r["dual_objective_computed"].as_f64().unwrap();
     let rel = ((m.dual_objective() - obj) / obj).abs();
-    assert!(
-        rel <= 1e-4,
-        "{}: objective {} vs {obj} (rel {rel:e})",
-        case.model,
-        m.dual_objective()
-    );
-
     let want = floats(&r["decision_first20"]);
     let pred = floats(&r["predict_first20"]);
     let mut got = vec![0.0f32; 20];
     m.decision_values(&x[..20 * dim], &mut got);
+    let worst = got
+        .iter()
+        .zip(&want)
+        .map(|(&g, &w)| (f64::from(g) - w).abs())
+        .fold(0.0, f64::max);
+    // The measured deviations, for README's figures (`-- --nocapture` shows them).
+    println!(
+        "{}: {} SVs (libsvm {}), {} bounded (libsvm {bounded}), dual objective {} vs {obj} \
+         (rel {rel:.3e}), max |f - f_libsvm| over the first 20 rows {worst:.3e}",
+        case.model,
+        ours.len(),
+        libsvm.len(),
+        m.bounded_support_vectors(),
+        m.dual_objective(),
+    );
+
+    assert_eq!(
+        ours, libsvm,
+        "{}: support vectors differ from libsvm's",
+        case.model
+    );
+    assert_eq!(
+        m.bounded_support_vectors(),
+        bounded,
+        "{}: bounded support vectors",
+        case.model
+    );
+    assert!(
+        rel <= case.objective_tol,
+        "{}: objective {} vs {obj} (rel {rel:e})",
+        case.model,
+        m.dual_objective()
+    );
     for i in 0..20 {
         let d = (f64::from(got[i]) - want[i]).abs();
         assert!(
@@ -127,21 +134,23 @@ fn check(case: &Case) {
 fn rbf_matches_libsvm() {
     check(&Case {
         model: "SVC_rbf",
-        decision_tol: 1e-3,
+        objective_tol: 1e-7,
+        decision_tol: 6.5e-4,
     });
 }
 
 /// The linear dual is ill-conditioned (libsvm needs 329 000 SMO steps): libsvm stops at
 /// tol 1e-3 with `w` still 0.003 from the optimum, so its decision values are up to 9e-3 off
 /// the exact optimum, which the exact linear solver returns (its objective is lower than
-/// libsvm's). Decision values are therefore held to 1e-2, and the primal objective
-/// `1/2 |w|^2 + C sum hinge` must not exceed libsvm's, recomputed from the fixture's `coef_w`
-/// and intercept.
+/// libsvm's). Decision values are therefore held to 9e-3 (8.97e-3 measured), and the primal
+/// objective `1/2 |w|^2 + C sum hinge` must be below libsvm's, recomputed from the fixture's
+/// `coef_w` and intercept (4.4e-3 lower measured).
 #[test]
 fn linear_matches_libsvm() {
     check(&Case {
         model: "SVC_linear",
-        decision_tol: 1e-2,
+        objective_tol: 1e-7,
+        decision_tol: 9e-3,
     });
     let (x, y, dim) = load();
     let r = reference("SVC_linear");
@@ -179,13 +188,15 @@ fn linear_matches_libsvm() {
     };
     let ours = primal(&w, m.bias());
     let libsvm = primal(&floats(&r["coef_w"]), r["intercept"].as_f64().unwrap());
-    assert!(
-        ours <= libsvm + 1e-6,
-        "primal {ours} above libsvm's {libsvm}"
+    println!(
+        "SVC_linear: primal objective {ours} (libsvm {libsvm}, {:.2e} lower), duality gap {:.2e}",
+        libsvm - ours,
+        ours + m.dual_objective()
     );
-    // Strong duality at our solution: primal = -dual to within the KKT tolerance.
+    assert!(ours < libsvm, "primal {ours} not below libsvm's {libsvm}");
+    // Strong duality at our solution: primal = -dual (1e-12 measured).
     assert!(
-        (ours + m.dual_objective()).abs() <= 1e-3,
+        (ours + m.dual_objective()).abs() <= 1e-9,
         "gap {}",
         ours + m.dual_objective()
     );
