@@ -37,8 +37,8 @@ Run:     python3 tests/compare/cycle_opencv_sklearn.py                # runs `ca
 Env:     FARSIGHT_BENCH_RUNS (default 21, at least 11) for both sides.
 
 Prints one table of whole-cycle times (ms) with the ratio Python / farsight of the medians
-(> 1: farsight faster), the stage medians side by side, and the sanity checks. The machine's
-load affects both sides.
+(> 1: farsight faster) and of the CPU times, the stage medians side by side, and the sanity
+checks. The machine's load affects both sides.
 """
 
 import os
@@ -363,15 +363,16 @@ def main():
 
     print(f"OpenCV {cv2.__version__}, numpy {np.__version__}, scikit-learn {__import__('sklearn').__version__}; "
           f"whole cycle, one thread, {RUNS} runs a side (ms)\n")
-    print(f"{'case':<21} {'side':<24} {'median':>8} {'min':>8} {'cpu':>8} {'Python / farsight':>18}")
+    print(f"{'case':<21} {'side':<24} {'median':>8} {'min':>8} {'cpu':>8} {'Python / farsight':>18} {'cpu ratio':>10}")
     for name, p in py.items():
         print(f"{name:<21} {'OpenCV + scikit-learn':<24} {p['median']:8.1f} {p['min']:8.1f} {p['cpu']:8.1f}")
         for grid in ["off", "on"]:
             f = fs.get(name, {}).get(grid)
             if f:
                 print(f"{'':<21} {'farsight, grid ' + grid:<24} {f['median']:8.1f} {f['min']:8.1f} {f['cpu']:8.1f} "
-                      f"{p['median'] / f['median']:17.1f}x")
-    print("(median and min: wall time; cpu: mean thread CPU time; ratio of the wall-time medians)\n")
+                      f"{p['median'] / f['median']:17.1f}x {p['cpu'] / f['cpu']:9.1f}x")
+    print("(median and min: wall time; cpu: mean thread CPU time; Python / farsight: ratio of the wall-time\n"
+          " medians; cpu ratio: of the CPU times, steadier on a loaded machine)\n")
 
     print("stage medians, Python / farsight grid off (ms):")
     print(f"{'case':<21} " + " ".join(f"{s:>15}" for s in STAGES))
