@@ -60,6 +60,7 @@ from sklearn.svm import SVC  # noqa: E402
 
 HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
+sys.dont_write_bytecode = True  # no __pycache__ beside the sibling scripts imported here
 import features_opencv  # noqa: E402
 import stereo_opencv  # noqa: E402
 
