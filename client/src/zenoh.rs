@@ -4,7 +4,7 @@
 //! ```no_run
 //! # async fn demo(frame: farsight_proto::Frame) -> Result<(), farsight_client::zenoh::ZenohError> {
 //! use farsight_client::zenoh::ZenohClient;
-//! use farsight_proto::zenoh_config::ZenohArgs;
+//! use farsight_zenoh_config::ZenohArgs;
 //!
 //! let args = ZenohArgs { connect: vec!["tcp/127.0.0.1:7447".into()], ..ZenohArgs::default() };
 //! let client = ZenohClient::open(&args).await?;
@@ -19,8 +19,8 @@
 
 use std::time::Duration;
 
-use farsight_proto::zenoh_config::{ZenohArgs, ZenohConfigError, ZenohMode, build_config};
 use farsight_proto::{ErrorBody, Frame, FrameResult};
+use farsight_zenoh_config::{ZenohArgs, ZenohConfigError, ZenohMode, build_config};
 use zenoh::Session;
 use zenoh::bytes::{Encoding, ZBytes};
 use zenoh::handlers::FifoChannelHandler;

@@ -14,7 +14,6 @@
 //! - [`score`]: confusion counts and G-means of a mask against hand labels (eq. 7-8).
 //! - [`validate_vehicle`]: the rule every vehicle name keeps (one plain key chunk).
 //! - [`ErrorBody`]: the `{"error": {"code", "message"}}` body of every refused request.
-//! - `zenoh_config` (feature `zenoh`): the one builder of every Zenoh configuration.
 //! - `ros2` (feature `ros2`): ROS 2 Jazzy messages, CDR and rmw_zenoh names.
 //! - Feature `schema`: `schemars::JsonSchema` on every wire type, from which the server
 //!   generates its OpenAPI document.
@@ -59,8 +58,6 @@ pub mod ros2;
 mod schema;
 pub mod score;
 mod vehicle;
-#[cfg(feature = "zenoh")]
-pub mod zenoh_config;
 
 pub use api_error::{ErrorBody, ErrorDetail};
 pub use costmap::Costmap;

@@ -8,10 +8,10 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use farsight_proto::zenoh_config::{ZenohArgs, ZenohMode, build_config};
 use farsight_proto::{Camera, Frame, FrameImages, FrameResult, ImageData};
 use farsight_server::service::workers::pipeline_factory;
 use farsight_server::service::{RunningService, ServiceConfig};
+use farsight_zenoh_config::{ZenohArgs, ZenohMode, build_config};
 
 /// Generous bound for each step on a loaded machine.
 const STEP: Duration = Duration::from_secs(60);

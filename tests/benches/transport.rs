@@ -18,9 +18,9 @@ use std::time::{Duration, Instant};
 
 use farsight_client::http::HttpClient;
 use farsight_proto::Frame;
-use farsight_proto::zenoh_config::{ZenohArgs, ZenohMode, build_config};
 use farsight_server::service::workers::pipeline_factory;
 use farsight_tests::{free_port, png_frame, start, start_with, test_config, zenoh_client};
+use farsight_zenoh_config::{ZenohArgs, ZenohMode, build_config};
 
 const ROUNDS: usize = 30;
 const SCALING_FRAMES: usize = 24;

@@ -10,10 +10,10 @@ use std::net::TcpListener;
 use std::time::Duration;
 
 use farsight_client::zenoh::{ZenohClient, ZenohError};
-use farsight_proto::zenoh_config::{ZenohArgs, ZenohMode, build_config};
 use farsight_proto::{Camera, Frame, FrameImages, FrameResult, ImageData, Timings, pixels};
 use farsight_server::service::workers::{ProcessorFactory, pipeline_factory};
 use farsight_server::service::{RunningService, ServiceConfig};
+use farsight_zenoh_config::{ZenohArgs, ZenohMode, build_config};
 
 /// Upper bound of any single await in the tests.
 pub const TIMEOUT: Duration = Duration::from_secs(60);

@@ -11,9 +11,9 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use farsight_client::zenoh::{ZenohClient, ZenohError};
-use farsight_proto::zenoh_config::{ZenohArgs, ZenohMode, build_config};
 use farsight_server::service::fleet::{Member, owner};
 use farsight_tests::*;
+use farsight_zenoh_config::{ZenohArgs, ZenohMode, build_config};
 use zenoh::query::{ConsolidationMode, QueryTarget};
 
 const VEHICLES: usize = 12;

@@ -6,7 +6,7 @@ use farsight_client::http::HttpClient;
 use farsight_client::replay::args::ReplayCli;
 use farsight_client::replay::cli::run_replay;
 use farsight_client::replay::{EmbeddedProcessor, FrameProcessor, RemoteProcessor};
-use farsight_proto::zenoh_config::{ZenohArgs, ZenohMode};
+use farsight_zenoh_config::{ZenohArgs, ZenohMode};
 use farsight_tests::start;
 
 const LAGR: &str = concat!(

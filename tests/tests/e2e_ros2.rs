@@ -468,7 +468,7 @@ async fn a_replay_over_ros2_topics_scores_as_embedded() {
     use farsight_client::replay::args::ReplayCli;
     use farsight_client::replay::cli::run_replay;
     use farsight_client::replay::{EmbeddedProcessor, FrameProcessor, RemoteProcessor};
-    use farsight_proto::zenoh_config::{ZenohArgs, ZenohMode};
+    use farsight_zenoh_config::{ZenohArgs, ZenohMode};
 
     const LAGR: &str = concat!(
         env!("CARGO_MANIFEST_DIR"),

@@ -4,7 +4,7 @@ use std::time::Duration;
 
 use farsight_client::zenoh::ZenohError;
 use farsight_proto::ErrorBody;
-use farsight_proto::zenoh_config::{ZenohArgs, ZenohMode};
+use farsight_zenoh_config::{ZenohArgs, ZenohMode};
 use farsight_server::service::workers::pipeline_factory;
 use farsight_tests::*;
 
@@ -378,7 +378,7 @@ async fn losing_and_regaining_the_router_shows_in_the_metrics() {
             ..ZenohArgs::default()
         };
         let config =
-            farsight_proto::zenoh_config::build_config(&args, ZenohMode::Router, &[]).unwrap();
+            farsight_zenoh_config::build_config(&args, ZenohMode::Router, &[]).unwrap();
         zenoh::open(config)
     };
     let first = within("router open", router()).await.unwrap();

@@ -13,7 +13,6 @@ use farsight_client::replay::cli::{run_replay, run_synth};
 use farsight_client::replay::{
     EmbeddedProcessor, FrameProcessor, RecordingProcessor, RemoteProcessor,
 };
-use farsight_proto::zenoh_config::{ZenohArgs, ZenohMode};
 use farsight_server::record::{RecordOptions, Recorder};
 
 /// The service named on the command line, if any.
@@ -26,12 +25,7 @@ fn remote(args: &ReplayArgs) -> anyhow::Result<Option<RemoteProcessor>> {
             client = client.with_token(token.trim());
         }
         RemoteProcessor::http(client, url)?
-    } else if let Some(endpoint) = &args.zenoh {
-        let zenoh = ZenohArgs {
-            mode: Some(ZenohMode::Client),
-            connect: vec![endpoint.clone()],
-            ..ZenohArgs::default()
-        };
+    } else if let Some(zenoh) = args.zenoh_session() {
         if args.ros2 {
             let names = farsight_proto::ros2::names::Ros2Names::new(
                 args.ros2_domain_id,

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 
 use clap::{Args, Parser, Subcommand};
 use farsight_proto::{Camera, Labeling, Params, Weighting};
+use farsight_zenoh_config::{ZenohArgs, ZenohMode};
 
 use super::{ReplayConfig, Row};
 use crate::datasets::Dataset;
@@ -108,6 +109,12 @@ pub struct ReplayArgs {
     /// server's own listener or a router).
     #[arg(long, value_name = "ENDPOINT")]
     pub zenoh: Option<String>,
+    /// With `--zenoh`: the session's other settings, the `--zenoh-*` flags
+    /// `farsight-server` takes too: `--zenoh-config FILE` (e.g. the user and password a
+    /// router asks for), `--zenoh-set KEY=JSON5`, `--zenoh-mode`, more `--zenoh-connect`
+    /// endpoints. Read only with `--zenoh` (see [`ReplayArgs::zenoh_session`]).
+    #[command(flatten)]
+    pub zenoh_args: ZenohArgs,
     /// With `--zenoh`: `query` (request/reply) or `pubsub` (publish the frame, read the
     /// published result).
     #[arg(long, value_name = "MODE", default_value = "query", value_parser = ["query", "pubsub"])]
@@ -263,6 +270,18 @@ impl ReplayArgs {
         })
     }
 
+    /// The Zenoh session of `--zenoh ENDPOINT`, if given: [`ReplayArgs::zenoh_args`] with
+    /// `ENDPOINT` first among the endpoints to connect to, in client mode unless
+    /// `--zenoh-mode` names another (even when a `--zenoh-config` file names one: the
+    /// replay talks through the endpoint it is given).
+    pub fn zenoh_session(&self) -> Option<ZenohArgs> {
+        let endpoint = self.zenoh.as_ref()?;
+        let mut args = self.zenoh_args.clone();
+        args.connect.insert(0, endpoint.clone());
+        args.mode = args.mode.or(Some(ZenohMode::Client));
+        Some(args)
+    }
+
     /// The camera assumed for LAGR folders.
     pub fn lagr_camera(&self) -> Camera {
         Camera {
@@ -361,6 +380,41 @@ mod tests {
         assert!(parse(&["x", "--concurrency", "0"]).is_err());
         let cli = parse(&["x", "--set", "svm_c=-1"]).unwrap();
         assert!(cli.replay.config().is_err());
+    }
+
+    #[test]
+    fn zenoh_flags_shape_the_session_of_the_endpoint() {
+        let cli = parse(&["x"]).unwrap();
+        assert_eq!(cli.replay.zenoh_session(), None);
+        let cli = parse(&["x", "--zenoh", "tcp/127.0.0.1:7447"]).unwrap();
+        let session = cli.replay.zenoh_session().unwrap();
+        assert_eq!(session.connect, ["tcp/127.0.0.1:7447"]);
+        assert_eq!(session.mode, Some(ZenohMode::Client));
+        let cli = parse(&[
+            "x",
+            "--zenoh",
+            "tcp/127.0.0.1:7447",
+            "--zenoh-connect",
+            "tcp/127.0.0.1:7448",
+            "--zenoh-config",
+            "/run/secrets/zenoh_client",
+            "--zenoh-mode",
+            "peer",
+            "--zenoh-set",
+            "id=\"a1\"",
+        ])
+        .unwrap();
+        let session = cli.replay.zenoh_session().unwrap();
+        assert_eq!(
+            session.connect,
+            ["tcp/127.0.0.1:7447", "tcp/127.0.0.1:7448"]
+        );
+        assert_eq!(
+            session.config_file.as_deref(),
+            Some(Path::new("/run/secrets/zenoh_client"))
+        );
+        assert_eq!(session.mode, Some(ZenohMode::Peer));
+        assert_eq!(session.overrides, ["id=\"a1\""]);
     }
 
     #[test]

@@ -135,10 +135,7 @@ impl RemoteProcessor {
 
     /// A processor using a Zenoh session opened from `args`, by request/reply
     /// (`pubsub = false`) or publish/subscribe.
-    pub fn zenoh(
-        args: &farsight_proto::zenoh_config::ZenohArgs,
-        pubsub: bool,
-    ) -> anyhow::Result<Self> {
+    pub fn zenoh(args: &farsight_zenoh_config::ZenohArgs, pubsub: bool) -> anyhow::Result<Self> {
         let runtime = runtime()?;
         let client = runtime.block_on(ZenohClient::open(args))?;
         let endpoints = args.connect.join(",");
@@ -162,7 +159,7 @@ impl RemoteProcessor {
     /// A processor that sends frames as ROS 2 topics to the server's ROS 2 node (`names`:
     /// its domain and namespace) over a Zenoh session opened from `args`.
     pub fn ros2(
-        args: &farsight_proto::zenoh_config::ZenohArgs,
+        args: &farsight_zenoh_config::ZenohArgs,
         names: farsight_proto::ros2::names::Ros2Names,
     ) -> anyhow::Result<Self> {
         let runtime = runtime()?;

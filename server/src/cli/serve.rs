@@ -8,7 +8,7 @@ use std::path::PathBuf;
 
 use anyhow::Context as _;
 use clap::Args;
-use farsight_proto::zenoh_config::ZenohArgs;
+use farsight_zenoh_config::ZenohArgs;
 use farsight_server::service::workers::pipeline_factory;
 use farsight_server::service::{ConfigLayer, RunningService, ServiceConfig, shutdown_signal};
 
@@ -286,9 +286,9 @@ mod tests {
         assert_eq!(config.http_addr.to_string(), "0.0.0.0:8080");
         let zenoh = config.zenoh.unwrap();
         assert_eq!(zenoh.connect, ["tcp/zenohd:7447"]);
-        let built = farsight_proto::zenoh_config::build_config(
+        let built = farsight_zenoh_config::build_config(
             &zenoh,
-            farsight_proto::zenoh_config::ZenohMode::Peer,
+            farsight_zenoh_config::ZenohMode::Peer,
             &[],
         )
         .unwrap();

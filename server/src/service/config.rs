@@ -61,17 +61,17 @@
 //! refused unless `allow_unauthenticated` is set; so is a Zenoh listener outside the
 //! loopback range that does not authenticate who connects (no user/password dictionary,
 //! and for TLS listeners no mutual TLS; see
-//! [`farsight_proto::zenoh_config::unauthenticated_listeners`]). The Zenoh configuration
+//! [`farsight_zenoh_config::unauthenticated_listeners`]). The Zenoh configuration
 //! is built here once to check it, so a bad zenoh file or setting fails at start-up.
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use farsight_proto::zenoh_config::{
+use farsight_proto::{ParamError, Params};
+use farsight_zenoh_config::{
     ZenohArgs, ZenohConfigError, ZenohMode, build_config, unauthenticated_listeners,
 };
-use farsight_proto::{ParamError, Params};
 use serde::{Deserialize, Serialize};
 
 use crate::memory::MemoryLimits;

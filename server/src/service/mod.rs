@@ -49,7 +49,7 @@ pub mod zenoh;
 use std::net::SocketAddr;
 use std::sync::Arc;
 
-use farsight_proto::zenoh_config::{ZenohConfigError, ZenohMode, build_config};
+use farsight_zenoh_config::{ZenohConfigError, ZenohMode, build_config};
 use tokio::sync::watch;
 use tokio::task::JoinHandle;
 

@@ -10,10 +10,10 @@
 use std::io::Read as _;
 use std::time::Duration;
 
-use farsight_proto::zenoh_config::{ZenohArgs, ZenohMode};
 use farsight_server::service::RunningService;
 use farsight_server::service::workers::pipeline_factory;
 use farsight_tests::{PATIENT_TX, fake_processor, test_config};
+use farsight_zenoh_config::{ZenohArgs, ZenohMode};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();

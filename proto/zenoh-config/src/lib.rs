@@ -1,9 +1,20 @@
-//! The one builder of every Zenoh [`Config`] in farsight: server, clients and tests.
+//! # farsight-zenoh-config
 //!
-//! It lives here, behind the `zenoh` feature, because `farsight-proto` is the only crate
-//! both ends depend on (the server must not depend on the client, nor the client on the
-//! server outside its `embedded` feature). The default build of this crate stays free of
-//! I/O; this module reads a config file only when one is named.
+//! The one builder of every Zenoh [`Config`] in farsight: the server, the clients and
+//! the tests open their sessions from it (zenoh examples' habit: one shared args struct,
+//! one conversion).
+//!
+//! - [`ZenohArgs`]: the session flags every binary flattens into its own (`clap`), with
+//!   [`ZenohMode`].
+//! - [`build_config`]: those flags to a zenoh [`Config`]; it reads the config file when
+//!   one is named. Its failures are [`ZenohConfigError`]s.
+//! - [`exposure`]: the server's exposure rule as pure functions of a [`Config`] value:
+//!   [`unauthenticated_listeners`] and [`is_local_endpoint`].
+//!
+//! This crate sits in `proto/` because, like `farsight-proto`, both ends use it: the
+//! server must not depend on the client, nor the client on the server outside its
+//! `embedded` feature. It is kept apart from `farsight-proto` so that the wire types stay
+//! free of I/O and of command-line types.
 //!
 //! The steps follow the zenoh examples: a config file or zenoh's defaults, then the mode,
 //! the connect and listen endpoints, scouting, and last the generic `KEY=VALUE` JSON5
@@ -15,7 +26,7 @@
 //! override turns them back on, and each role names explicit endpoints.
 //!
 //! ```
-//! use farsight_proto::zenoh_config::{ZenohArgs, ZenohMode, build_config};
+//! use farsight_zenoh_config::{ZenohArgs, ZenohMode, build_config};
 //!
 //! let args = ZenohArgs {
 //!     connect: vec!["tcp/127.0.0.1:7447".into()],
@@ -25,6 +36,11 @@
 //! assert_eq!(config.get_json("scouting/multicast/enabled").unwrap(), "false");
 //! assert_eq!(config.get_json("mode").unwrap(), "\"client\"");
 //! ```
+#![deny(missing_docs)]
+
+pub mod exposure;
+
+pub use exposure::{is_local_endpoint, unauthenticated_listeners};
 
 use std::path::PathBuf;
 
@@ -207,125 +223,9 @@ pub fn build_config(
     Ok(config)
 }
 
-/// Whether `endpoint` (`proto/address[?metadata][#config]`) is reachable from this host
-/// only: a loopback address, `localhost`, or a Unix socket or pipe.
-pub fn is_local_endpoint(endpoint: &str) -> bool {
-    let Some((protocol, rest)) = endpoint.split_once('/') else {
-        return false;
-    };
-    if protocol.starts_with("unixsock") || protocol == "unixpipe" {
-        return true;
-    }
-    let address = rest.split(['?', '#']).next().unwrap_or_default();
-    let host = match address.strip_prefix('[') {
-        Some(bracketed) => bracketed.split(']').next().unwrap_or_default(),
-        None => address.rsplit_once(':').map_or(address, |(host, _)| host),
-    };
-    host.eq_ignore_ascii_case("localhost")
-        || host
-            .parse::<std::net::IpAddr>()
-            .is_ok_and(|ip| ip.is_loopback())
-}
-
-/// Every string inside a JSON value (endpoint lists may be per-mode maps).
-fn strings_in(value: &serde_json::Value, out: &mut Vec<String>) {
-    match value {
-        serde_json::Value::String(s) => out.push(s.clone()),
-        serde_json::Value::Array(items) => items.iter().for_each(|v| strings_in(v, out)),
-        serde_json::Value::Object(map) => map.values().for_each(|v| strings_in(v, out)),
-        _ => {}
-    }
-}
-
-fn json_value(config: &Config, key: &str) -> serde_json::Value {
-    config
-        .get_json(key)
-        .ok()
-        .and_then(|text| serde_json::from_str(&text).ok())
-        .unwrap_or(serde_json::Value::Null)
-}
-
-/// The listen endpoints of `config` that other hosts can reach and that do not check
-/// who connects. A listener checks its peers when zenoh's user/password authentication
-/// has a dictionary of accepted users (`transport/auth/usrpwd/dictionary_file`), or,
-/// for `tls/` and `quic/` listeners, when mutual TLS is on
-/// (`transport/link/tls/enable_mtls`). Per-mode endpoint maps count every mode's
-/// endpoints.
-pub fn unauthenticated_listeners(config: &Config) -> Vec<String> {
-    let mut listen = Vec::new();
-    strings_in(&json_value(config, "listen/endpoints"), &mut listen);
-    let dictionary = !json_value(config, "transport/auth/usrpwd/dictionary_file").is_null();
-    let mtls = json_value(config, "transport/link/tls/enable_mtls") == serde_json::json!(true);
-    listen
-        .into_iter()
-        .filter(|endpoint| !is_local_endpoint(endpoint))
-        .filter(|endpoint| {
-            let tls = endpoint.starts_with("tls/") || endpoint.starts_with("quic/");
-            !(dictionary || (tls && mtls))
-        })
-        .collect()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn endpoints_are_local_only_on_loopback() {
-        for local in [
-            "tcp/127.0.0.1:7447",
-            "tcp/127.3.2.1:0",
-            "tcp/[::1]:7447",
-            "tcp/localhost:7447",
-            "tls/localhost:7447?prio=1#iface=lo",
-            "unixsock-stream//tmp/zenoh.sock",
-        ] {
-            assert!(is_local_endpoint(local), "{local}");
-        }
-        for public in [
-            "tcp/0.0.0.0:7447",
-            "tcp/[::]:7447",
-            "tcp/192.168.1.20:7447",
-            "tls/zenohd:7447",
-            "tcp/127.0.0.1.example.com:7447",
-            "nonsense",
-        ] {
-            assert!(!is_local_endpoint(public), "{public}");
-        }
-    }
-
-    #[test]
-    fn public_listeners_need_a_user_dictionary_or_mutual_tls() {
-        let public = ZenohArgs {
-            listen: vec!["tcp/0.0.0.0:7447".into(), "tcp/127.0.0.1:7448".into()],
-            ..ZenohArgs::default()
-        };
-        let config = build_config(&public, ZenohMode::Peer, &[]).unwrap();
-        assert_eq!(unauthenticated_listeners(&config), ["tcp/0.0.0.0:7447"]);
-        let with_users = ZenohArgs {
-            overrides: vec![
-                r#"transport/auth/usrpwd/dictionary_file="/etc/zenoh/users.txt""#.into(),
-            ],
-            ..public.clone()
-        };
-        let config = build_config(&with_users, ZenohMode::Peer, &[]).unwrap();
-        assert!(unauthenticated_listeners(&config).is_empty());
-        // Mutual TLS protects TLS listeners only.
-        let mtls = ZenohArgs {
-            listen: vec!["tls/0.0.0.0:7447".into(), "tcp/0.0.0.0:7448".into()],
-            overrides: vec!["transport/link/tls/enable_mtls=true".into()],
-            ..ZenohArgs::default()
-        };
-        let config = build_config(&mtls, ZenohMode::Peer, &[]).unwrap();
-        assert_eq!(unauthenticated_listeners(&config), ["tcp/0.0.0.0:7448"]);
-        let loopback = build_config(
-            &ZenohArgs::default(),
-            ZenohMode::Peer,
-            &["tcp/127.0.0.1:7447"],
-        )
-        .unwrap();
-        assert!(unauthenticated_listeners(&loopback).is_empty());
-    }
 
     fn json(config: &Config, key: &str) -> String {
         config.get_json(key).unwrap()
