@@ -1,10 +1,16 @@
 # A Zenoh router, three farsight servers connected to it as Zenoh clients (one fleet:
 # each vehicle is served by one of them, README "Scaling out"), an HTTP load balancer in
 # front of them, and a replay job that sends frames through the router. Scouting is off
-# everywhere: every node names its endpoints. Not run on the development machines (no
-# Docker engine there).
+# everywhere: every node names its endpoints. The router admits only the user of its
+# dictionary (`zenoh_users`); the servers and the replay log in with the zenoh client
+# config `zenoh_client`. Not run on the development machines (no Docker engine there);
+# the setup lines below are run, and the router's config started with them, by
+# tests/tests/e2e_zenoh.rs.
 #
 #   echo "$(openssl rand -hex 32)" > docker/api-tokens.txt
+#   zenoh_password="$(openssl rand -hex 32)"
+#   echo "farsight:$zenoh_password" > docker/zenoh-users.txt
+#   echo "{ transport: { auth: { usrpwd: { user: \"farsight\", password: \"$zenoh_password\" } } } }" > docker/zenoh-client.json5
 #   docker compose -f docker/compose.yaml up --build
 name: farsight
 
@@ -14,6 +20,8 @@ services:
     command: ["-c", "/etc/zenoh/router.json5"]
     volumes:
       - ./zenoh/router.json5:/etc/zenoh/router.json5:ro
+    # The accepted users (`transport/auth/usrpwd/dictionary_file` of router.json5).
+    secrets: [zenoh_users]
 
   server:
     build: { context: .., dockerfile: docker/Dockerfile, target: server }
@@ -24,10 +32,11 @@ services:
     deploy:
       replicas: 3
     # HTTP binds all interfaces inside the container, so a token is required; only the
-    # load balancer's port is published, on the host's loopback.
+    # load balancer's port is published, on the host's loopback. Zenoh logs in to the
+    # router with the credentials of `zenoh_client`.
     # farsight-server command (parsed and resolved by the cli::serve tests):
-    command: ["serve", "--http-addr", "0.0.0.0:8080", "--api-token-file", "/run/secrets/api_tokens", "--zenoh-mode", "client", "--zenoh-connect", "tcp/zenohd:7447"]
-    secrets: [api_tokens]
+    command: ["serve", "--http-addr", "0.0.0.0:8080", "--api-token-file", "/run/secrets/api_tokens", "--zenoh-mode", "client", "--zenoh-connect", "tcp/zenohd:7447", "--zenoh-config", "/run/secrets/zenoh_client"]
+    secrets: [api_tokens, zenoh_client]
     healthcheck:
       # No curl in the slim image: bash's /dev/tcp probes the server's own HTTP port
       # (bash, not CMD-SHELL's /bin/sh, which is dash there and has no /dev/tcp; the
@@ -50,10 +59,18 @@ services:
     build: { context: .., dockerfile: docker/Dockerfile, target: replay }
     depends_on:
       server: { condition: service_healthy }
-    # Frames of the synthetic data set by Zenoh request/reply through the router.
-    command: ["synth:ds1", "--frames", "20", "--zenoh", "tcp/zenohd:7447", "--mode", "query", "--rate", "10", "--no-progress"]
+    # Frames of the synthetic data set by Zenoh request/reply through the router, logged
+    # in with the servers' credentials.
+    command: ["synth:ds1", "--frames", "20", "--zenoh", "tcp/zenohd:7447", "--zenoh-config", "/run/secrets/zenoh_client", "--mode", "query", "--rate", "10", "--no-progress"]
+    secrets: [zenoh_client]
     restart: "no"
 
 secrets:
   api_tokens:
     file: ./api-tokens.txt
+  # `user:password` lines: whom the router admits.
+  zenoh_users:
+    file: ./zenoh-users.txt
+  # A zenoh client config holding the user and password the servers and the replay send.
+  zenoh_client:
+    file: ./zenoh-client.json5

@@ -6,8 +6,8 @@ use farsight_client::http::HttpClient;
 use farsight_client::replay::args::ReplayCli;
 use farsight_client::replay::cli::run_replay;
 use farsight_client::replay::{EmbeddedProcessor, FrameProcessor, RemoteProcessor};
-use farsight_zenoh_config::{ZenohArgs, ZenohMode};
 use farsight_tests::start;
+use farsight_zenoh_config::{ZenohArgs, ZenohMode};
 
 const LAGR: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
@@ -108,4 +108,12 @@ fn the_compose_replay_command_parses() {
         ReplayCli::try_parse_from(std::iter::once("farsight-replay".to_string()).chain(words))
             .expect("farsight-replay accepts the compose command");
     assert_eq!(cli.replay.zenoh.as_deref(), Some("tcp/zenohd:7447"));
+    // It logs in to the router with the servers' zenoh client config.
+    let session = cli.replay.zenoh_session().expect("a Zenoh session");
+    assert_eq!(session.connect, ["tcp/zenohd:7447"]);
+    assert_eq!(
+        session.config_file.as_deref(),
+        Some(std::path::Path::new("/run/secrets/zenoh_client"))
+    );
+    assert!(compose.contains(r#""--zenoh-config", "/run/secrets/zenoh_client"]"#));
 }

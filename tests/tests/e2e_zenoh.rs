@@ -4,9 +4,9 @@ use std::time::Duration;
 
 use farsight_client::zenoh::ZenohError;
 use farsight_proto::ErrorBody;
-use farsight_zenoh_config::{ZenohArgs, ZenohMode};
 use farsight_server::service::workers::pipeline_factory;
 use farsight_tests::*;
+use farsight_zenoh_config::{ZenohArgs, ZenohMode, build_config};
 
 const W: usize = 320;
 const H: usize = 240;
@@ -377,8 +377,7 @@ async fn losing_and_regaining_the_router_shows_in_the_metrics() {
             listen: vec![endpoint.clone()],
             ..ZenohArgs::default()
         };
-        let config =
-            farsight_zenoh_config::build_config(&args, ZenohMode::Router, &[]).unwrap();
+        let config = build_config(&args, ZenohMode::Router, &[]).unwrap();
         zenoh::open(config)
     };
     let first = within("router open", router()).await.unwrap();
@@ -397,4 +396,93 @@ async fn losing_and_regaining_the_router_shows_in_the_metrics() {
     routers_become(&server, 1, "the router's return seen").await;
     server.shutdown().await;
     within("router close", second.close()).await.unwrap();
+}
+
+/// The compose file's router (`docker/zenoh/router.json5`), started in-process with only
+/// its listener moved to loopback and its dictionary to the file that the compose
+/// header's setup lines write (run here as written): the zenoh client config those lines
+/// write, the one the servers and the replay are given, gets in and sees the router; a
+/// session without credentials, or with a wrong password, is refused.
+#[tokio::test(flavor = "multi_thread")]
+async fn the_compose_router_admits_only_the_compose_credentials() {
+    let docker = concat!(env!("CARGO_MANIFEST_DIR"), "/../docker");
+    let compose = std::fs::read_to_string(format!("{docker}/compose.yaml")).unwrap();
+    // Where compose mounts the secrets: the router's dictionary is `zenoh_users`.
+    for mount in [
+        "file: ./zenoh-users.txt",
+        "file: ./zenoh-client.json5",
+        "\"--zenoh-config\", \"/run/secrets/zenoh_client\"",
+    ] {
+        assert!(compose.contains(mount), "compose.yaml lacks {mount}");
+    }
+    let router_file = format!("{docker}/zenoh/router.json5");
+    let router_json5 = std::fs::read_to_string(&router_file).unwrap();
+    assert!(router_json5.contains("dictionary_file: \"/run/secrets/zenoh_users\""));
+
+    let scratch =
+        std::env::temp_dir().join(format!("farsight-compose-zenoh-{}", std::process::id()));
+    std::fs::create_dir_all(scratch.join("docker")).unwrap();
+    let setup: Vec<&str> = compose
+        .lines()
+        .take_while(|l| l.starts_with('#'))
+        .filter_map(|l| l.strip_prefix("#   "))
+        .filter(|l| !l.starts_with("docker "))
+        .collect();
+    let status = std::process::Command::new("bash")
+        .args(["-euc", &setup.join("\n")])
+        .current_dir(&scratch)
+        .status()
+        .expect("bash runs");
+    assert!(status.success(), "the setup lines fail: {setup:?}");
+    let users = scratch.join("docker/zenoh-users.txt");
+    let credentials = scratch.join("docker/zenoh-client.json5");
+
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let router_args = ZenohArgs {
+        config_file: Some(router_file.into()),
+        listen: vec![endpoint.clone()],
+        overrides: vec![format!(
+            "transport/auth/usrpwd/dictionary_file={}",
+            serde_json::to_string(&users).unwrap()
+        )],
+        ..ZenohArgs::default()
+    };
+    let router_config = build_config(&router_args, ZenohMode::Peer, &[]).unwrap();
+    assert_eq!(router_config.get_json("mode").unwrap(), "\"router\"");
+    let router = within("router open", zenoh::open(router_config))
+        .await
+        .unwrap();
+    let session = |config_file: Option<std::path::PathBuf>| {
+        let args = ZenohArgs {
+            config_file,
+            mode: Some(ZenohMode::Client),
+            connect: vec![endpoint.clone()],
+            ..ZenohArgs::default()
+        };
+        zenoh::open(build_config(&args, ZenohMode::Client, &[]).unwrap())
+    };
+    let admitted = within("login", session(Some(credentials)))
+        .await
+        .expect("the compose credentials are admitted");
+    let routers: Vec<_> = admitted.info().routers_zid().await.collect();
+    assert_eq!(routers, [router.zid()]);
+    assert!(
+        within("anonymous login", session(None)).await.is_err(),
+        "a session without credentials is admitted"
+    );
+    let wrong = scratch.join("wrong.json5");
+    std::fs::write(
+        &wrong,
+        r#"{ transport: { auth: { usrpwd: { user: "farsight", password: "guess" } } } }"#,
+    )
+    .unwrap();
+    assert!(
+        within("wrong password", session(Some(wrong)))
+            .await
+            .is_err(),
+        "a wrong password is admitted"
+    );
+    within("client close", admitted.close()).await.unwrap();
+    within("router close", router.close()).await.unwrap();
+    std::fs::remove_dir_all(&scratch).unwrap();
 }

@@ -8,9 +8,9 @@ use std::path::PathBuf;
 
 use anyhow::Context as _;
 use clap::Args;
-use farsight_zenoh_config::ZenohArgs;
 use farsight_server::service::workers::pipeline_factory;
 use farsight_server::service::{ConfigLayer, RunningService, ServiceConfig, shutdown_signal};
+use farsight_zenoh_config::ZenohArgs;
 
 use super::ParamArgs;
 
@@ -276,22 +276,50 @@ mod tests {
             .expect("the server command in docker/compose.yaml");
         let mut argv: Vec<String> = serde_json::from_str(&format!("[\"serve\"{line}")).unwrap();
         assert_eq!(argv.remove(0), "serve");
-        let tokens = std::env::temp_dir().join(format!("farsight-compose-{}", std::process::id()));
-        std::fs::write(&tokens, "token\n").unwrap();
-        let at = argv.iter().position(|a| a == "--api-token-file").unwrap() + 1;
-        argv[at] = tokens.display().to_string();
+        // The secrets, at temporary paths (the zenoh client config as the compose
+        // header's setup lines write it).
+        let secret = |name: &str, text: &str| {
+            let path = std::env::temp_dir()
+                .join(format!("farsight-compose-{}-{name}", std::process::id()));
+            std::fs::write(&path, text).unwrap();
+            path
+        };
+        let tokens = secret("api_tokens", "token\n");
+        let zenoh_client = secret(
+            "zenoh_client.json5",
+            r#"{ transport: { auth: { usrpwd: { user: "farsight", password: "0a1b" } } } }"#,
+        );
+        for (flag, path) in [
+            ("--api-token-file", &tokens),
+            ("--zenoh-config", &zenoh_client),
+        ] {
+            let at = argv.iter().position(|a| a == flag).expect(flag) + 1;
+            argv[at] = path.display().to_string();
+        }
         let argv: Vec<&str> = argv.iter().map(String::as_str).collect();
-        let config = resolve(&argv).unwrap();
+        let config = resolve(&argv);
+        // Built while the file is there; checked once both files are removed.
+        let built = config
+            .as_ref()
+            .ok()
+            .and_then(|c| c.zenoh.as_ref())
+            .map(|zenoh| {
+                farsight_zenoh_config::build_config(
+                    zenoh,
+                    farsight_zenoh_config::ZenohMode::Peer,
+                    &[],
+                )
+            });
         std::fs::remove_file(&tokens).unwrap();
+        std::fs::remove_file(&zenoh_client).unwrap();
+        let config = config.unwrap();
         assert_eq!(config.http_addr.to_string(), "0.0.0.0:8080");
-        let zenoh = config.zenoh.unwrap();
-        assert_eq!(zenoh.connect, ["tcp/zenohd:7447"]);
-        let built = farsight_zenoh_config::build_config(
-            &zenoh,
-            farsight_zenoh_config::ZenohMode::Peer,
-            &[],
-        )
-        .unwrap();
+        assert_eq!(config.zenoh.unwrap().connect, ["tcp/zenohd:7447"]);
+        let built = built.unwrap().unwrap();
+        assert_eq!(
+            built.get_json("transport/auth/usrpwd/user").unwrap(),
+            "\"farsight\""
+        );
         assert_eq!(built.get_json("mode").unwrap(), "\"client\"");
         assert_eq!(
             built.get_json("scouting/multicast/enabled").unwrap(),
