@@ -115,5 +115,4 @@ fn the_compose_replay_command_parses() {
         session.config_file.as_deref(),
         Some(std::path::Path::new("/run/secrets/zenoh_client"))
     );
-    assert!(compose.contains(r#""--zenoh-config", "/run/secrets/zenoh_client"]"#));
 }

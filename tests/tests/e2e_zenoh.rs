@@ -464,7 +464,16 @@ async fn the_compose_router_admits_only_the_compose_credentials() {
     let admitted = within("login", session(Some(credentials)))
         .await
         .expect("the compose credentials are admitted");
-    let routers: Vec<_> = admitted.info().routers_zid().await.collect();
+    let routers = within("the router seen", async {
+        loop {
+            let routers: Vec<_> = admitted.info().routers_zid().await.collect();
+            if !routers.is_empty() {
+                return routers;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    })
+    .await;
     assert_eq!(routers, [router.zid()]);
     assert!(
         within("anonymous login", session(None)).await.is_err(),
