@@ -171,6 +171,24 @@ fn decode_file(
     image::DynamicImage::from_decoder(decoder).map_err(undecodable)
 }
 
+/// A pixel format as people name it (`ColorType` has only `Debug`, e.g. `L8`).
+fn color_name(color: image::ColorType) -> &'static str {
+    use image::ColorType::*;
+    match color {
+        L8 => "8-bit grey",
+        La8 => "8-bit grey with alpha",
+        Rgb8 => "8-bit RGB",
+        Rgba8 => "8-bit RGBA",
+        L16 => "16-bit grey",
+        La16 => "16-bit grey with alpha",
+        Rgb16 => "16-bit RGB",
+        Rgba16 => "16-bit RGBA",
+        Rgb32F => "32-bit float RGB",
+        Rgba32F => "32-bit float RGBA",
+        _ => "another pixel format",
+    }
+}
+
 /// Decodes a colour (or grey) image to 8-bit RGB.
 pub fn decode_rgb(image: &ImageData, max_pixels: u64) -> Result<Pixels, PixelError> {
     let (width, height, data) = match image {
@@ -230,8 +248,8 @@ pub fn decode_disparity(image: &ImageData, max_pixels: u64) -> Result<DisparityM
                     return Err(PixelError::Undecodable {
                         format: "png",
                         reason: format!(
-                            "disparity PNG must be 16-bit grey, found {:?}",
-                            other.color()
+                            "disparity PNG must be 16-bit grey, found {}",
+                            color_name(other.color())
                         ),
                     });
                 }

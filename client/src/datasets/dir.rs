@@ -113,10 +113,18 @@ impl DirDataset {
         params
             .apply_overrides(&manifest.pipeline)
             .map_err(|e| format_error(&manifest_path, e))?;
-        if !(manifest.camera.focal_px > 0.0 && manifest.camera.baseline_m > 0.0) {
+        let camera = manifest.camera;
+        let positive = |x: f64| x > 0.0 && x.is_finite();
+        if !(positive(camera.focal_px) && positive(camera.baseline_m)) {
             return Err(format_error(
                 &manifest_path,
-                "camera focal_px and baseline_m must be > 0",
+                "camera focal_px and baseline_m must be finite and > 0",
+            ));
+        }
+        if !camera.cx_px.into_iter().chain(camera.cy_px).all(f64::is_finite) {
+            return Err(format_error(
+                &manifest_path,
+                "camera cx_px and cy_px must be finite",
             ));
         }
         let io = |source| DatasetError::Io {

@@ -86,6 +86,12 @@ pub fn parse_lagr(bytes: &[u8]) -> Result<LagrFrame, String> {
         return Err(format!("`{IMAGE}` is a char array"));
     }
     let (width, height) = (image.dims[0], image.dims[1]);
+    if width == 0 || height == 0 {
+        return Err(format!(
+            "`{IMAGE}` has dims {:?}: an image without pixels",
+            image.dims
+        ));
+    }
     let plane = |array: &MatArray| -> Result<(), String> {
         if array.class == MatClass::Char {
             return Err(format!("`{}` is a char array", array.name));

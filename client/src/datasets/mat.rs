@@ -252,7 +252,8 @@ pub fn read_arrays(bytes: &[u8], wanted: &dyn Fn(&str) -> bool) -> Result<Vec<Ma
         b"MI" => Endian::Big,
         other => {
             return Err(MatError::NotMat(format!(
-                "endian indicator is {other:?}, expected \"IM\" or \"MI\""
+                "endian indicator is \"{}\", expected \"IM\" or \"MI\"",
+                other.escape_ascii()
             )));
         }
     };

@@ -185,7 +185,13 @@ fn text_report(result: &FrameResult, confusion: Option<&Confusion>) -> String {
     let w = &mut out;
     match (&result.status, &result.degenerate) {
         (Status::Degenerate, Some(d)) => {
-            let _ = writeln!(w, "status: degenerate ({:?}: {})", d.reason, d.message);
+            // The reason by its wire name (`no_near_field`), as `--json` and the service
+            // write it, not its Rust name.
+            let reason = serde_json::to_value(d.reason)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_owned))
+                .unwrap_or_default();
+            let _ = writeln!(w, "status: degenerate ({reason}: {})", d.message);
         }
         _ => {
             let _ = writeln!(w, "status: ok");
