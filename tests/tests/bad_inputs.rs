@@ -876,6 +876,7 @@ async fn cli_corpus(table: &mut Table) {
     let truncated_jpg = p("truncated.jpg", &truncated(real_jpeg()));
     let garbage = p("garbage.png", b"this is not an image");
     let bomb = p("bomb.png", &png_bomb());
+    let rgb_disparity = p("rgb-disp.png", &img);
     let grey8 = p("grey8.png", &pixels::encode_grey_png(96, 72, vec![3; 96 * 72]));
     let zeros = p("zeros.png", &pixels::encode_disparity_png(96, 72, &vec![0.0; 96 * 72]));
     let labels = p("labels.png", &pixels::encode_grey_png(48, 72, vec![0; 48 * 72]));
@@ -911,7 +912,7 @@ async fn cli_corpus(table: &mut Table) {
         ("run-frame: image not PNG or JPEG", SERVER_BIN, run_frame(&garbage, &disparity, &[]), says(1, "garbage.png")),
         ("run-frame: PNG header declaring 100000x100000", SERVER_BIN, run_frame(&bomb, &disparity, &[]), says(1, "bomb.png")),
         ("run-frame: 8-bit PNG as the 16-bit disparity", SERVER_BIN, run_frame(&image, &grey8, &[]), says(1, "grey8.png")),
-        ("run-frame: RGB PNG as the disparity", SERVER_BIN, run_frame(&image, &image, &[]), says(1, "image.png")),
+        ("run-frame: RGB PNG as the disparity", SERVER_BIN, run_frame(&image, &rgb_disparity, &[]), says(1, "rgb-disp.png")),
         ("run-frame: disparity file missing", SERVER_BIN, run_frame(&image, &missing, &[]), says(1, "missing.png")),
         ("run-frame: image and disparity of different sizes", SERVER_BIN, run_frame(&small, &disparity, &[]), says(1, "small.png")),
         ("run-frame: labels of another size", SERVER_BIN, run_frame(&image, &disparity, &["--labels", labels.as_str()]), says(1, "labels.png")),
@@ -967,8 +968,10 @@ async fn cli_corpus(table: &mut Table) {
         ("replay: dataset.toml focal 0", replay(&focal_dir, &[]), says(1, "dataset.toml")),
         ("replay: left PNG cut in its header", replay(&png_dir, &[]), says(1, "000000.left.png")),
         ("replay: LAGR file not a MAT-file", replay(&lagr_dir, &[]), says(1, "frame001.mat")),
-        ("replay: --lagr-focal-px 0", replay(&lagr_fixture, &["--lagr-focal-px", "0", "--frames", "1"]), says(1, "focal_px")),
-        ("replay: --lagr-baseline-m NaN", replay(&lagr_fixture, &["--lagr-baseline-m", "NaN", "--frames", "1"]), says(1, "baseline_m")),
+        ("replay: --lagr-focal-px 0", replay(&lagr_fixture, &["--lagr-focal-px", "0", "--frames", "1"]), says(1, "LAGR camera")),
+        ("replay: --lagr-baseline-m NaN", replay(&lagr_fixture, &["--lagr-baseline-m", "NaN", "--frames", "1"]), says(1, "LAGR camera")),
+        ("replay: --lagr-focal-px inf", replay(&lagr_fixture, &["--lagr-focal-px", "inf", "--frames", "1"]), says(1, "LAGR camera")),
+        ("replay: --lagr-cx-px NaN", replay(&lagr_fixture, &["--lagr-cx-px", "NaN", "--lagr-cy-px", "10", "--frames", "1"]), says(1, "LAGR camera")),
         ("replay: --set no_such_param=1", replay(&png_dir, &["--set", "no_such_param=1"]), says(1, "no_such_param")),
     ];
     for (name, args, expected) in cases {

@@ -118,7 +118,7 @@ impl DirDataset {
         if !(positive(camera.focal_px) && positive(camera.baseline_m)) {
             return Err(format_error(
                 &manifest_path,
-                "camera focal_px and baseline_m must be finite and > 0",
+                "camera focal_px and baseline_m must be > 0 and finite",
             ));
         }
         if !camera.cx_px.into_iter().chain(camera.cy_px).all(f64::is_finite) {

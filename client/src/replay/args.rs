@@ -212,7 +212,10 @@ pub enum OpenError {
     #[error("{0}")]
     Scenario(String),
     /// `--lagr-focal-px` or `--lagr-baseline-m` not positive.
-    #[error("LAGR camera: focal length {focal_px} px and baseline {baseline_m} m must be > 0")]
+    #[error(
+        "LAGR camera: focal length {focal_px} px and baseline {baseline_m} m must be finite \
+         and > 0, and the principal point finite"
+    )]
     Camera {
         /// The focal length given.
         focal_px: f64,
@@ -290,7 +293,9 @@ impl ReplayArgs {
             Ok(Box::new(DirDataset::open(path)?))
         } else if LagrDataset::detect(path) {
             let camera = self.lagr_camera();
-            if !(camera.focal_px > 0.0 && camera.baseline_m > 0.0) {
+            let positive = |x: f64| x > 0.0 && x.is_finite();
+            let finite = camera.cx_px.into_iter().chain(camera.cy_px).all(f64::is_finite);
+            if !(positive(camera.focal_px) && positive(camera.baseline_m) && finite) {
                 return Err(OpenError::Camera {
                     focal_px: camera.focal_px,
                     baseline_m: camera.baseline_m,
