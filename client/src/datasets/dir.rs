@@ -121,7 +121,12 @@ impl DirDataset {
                 "camera focal_px and baseline_m must be > 0 and finite",
             ));
         }
-        if !camera.cx_px.into_iter().chain(camera.cy_px).all(f64::is_finite) {
+        if !camera
+            .cx_px
+            .into_iter()
+            .chain(camera.cy_px)
+            .all(f64::is_finite)
+        {
             return Err(format_error(
                 &manifest_path,
                 "camera cx_px and cy_px must be finite",

@@ -294,7 +294,11 @@ impl ReplayArgs {
         } else if LagrDataset::detect(path) {
             let camera = self.lagr_camera();
             let positive = |x: f64| x > 0.0 && x.is_finite();
-            let finite = camera.cx_px.into_iter().chain(camera.cy_px).all(f64::is_finite);
+            let finite = camera
+                .cx_px
+                .into_iter()
+                .chain(camera.cy_px)
+                .all(f64::is_finite);
             if !(positive(camera.focal_px) && positive(camera.baseline_m) && finite) {
                 return Err(OpenError::Camera {
                     focal_px: camera.focal_px,
