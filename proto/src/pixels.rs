@@ -152,7 +152,7 @@ fn decode_file(
     };
     let undecodable = |e: image::ImageError| PixelError::Undecodable {
         format: name,
-        reason: e.to_string(),
+        reason: decoder_message(&e),
     };
     if format == ImageFormat::Jpeg && !jpeg_is_complete(bytes) {
         // The decoder fills a cut-off scan with grey and reports success.
@@ -169,6 +169,22 @@ fn decode_file(
     let (w, h) = decoder.dimensions();
     check_size(w as u64, h as u64, max_pixels)?;
     image::DynamicImage::from_decoder(decoder).map_err(undecodable)
+}
+
+/// A decoder's error as a sentence for people: the `png` crate writes a chunk's type as
+/// its `Debug` form (`ChunkType { type: IDAT, critical: true, ... }`); it becomes the
+/// type alone (`IDAT`).
+pub fn decoder_message(error: &image::ImageError) -> String {
+    let mut message = error.to_string();
+    const CHUNK: &str = "ChunkType { type: ";
+    while let Some(start) = message.find(CHUNK) {
+        let rest = &message[start + CHUNK.len()..];
+        let Some(end) = rest.find(" }") else { break };
+        let kind = rest[..end].split(',').next().unwrap_or_default().trim();
+        let kind = format!("`{}`", kind.escape_default());
+        message.replace_range(start..start + CHUNK.len() + end + 2, &kind);
+    }
+    message
 }
 
 /// A pixel format as people name it (`ColorType` has only `Debug`, e.g. `L8`).

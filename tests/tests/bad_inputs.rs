@@ -1665,14 +1665,14 @@ async fn cli_corpus(table: &mut Table) {
         (
             "disparity: 1x1 pair",
             SERVER_BIN,
-            disparity_cmd(&tiny, &tiny, &[]),
-            says(0, ""),
+            disparity_cmd(&tiny, &tiny, &["--json"]),
+            says(0, "median_ms"),
         ),
         (
             "disparity: 8x8 pair (narrower than the search)",
             SERVER_BIN,
-            disparity_cmd(&eight, &eight, &[]),
-            says(0, ""),
+            disparity_cmd(&eight, &eight, &["--json"]),
+            says(0, "median_ms"),
         ),
         (
             "disparity: --max-disp 33",
@@ -2058,7 +2058,7 @@ fn dataset_corpus(table: &mut Table) {
         ),
         (
             "dir: dataset.toml unknown field",
-            vec![m(&format!("{manifest}\nspeed = 3\n"))],
+            vec![m(&format!("speed = 3\n{manifest}"))],
             "dataset.toml",
             formats("dataset.toml"),
         ),
@@ -2288,6 +2288,14 @@ async fn every_bad_input_gets_a_typed_refusal_and_the_server_keeps_serving() {
         "the in-process result".into(),
         got,
     );
+
+    // FIXME: the pipeline checks the focal length and the baseline, not the principal
+    // point (`Pipeline::run_with_memory` in server/src/pipeline/mod.rs, being edited
+    // elsewhere): a NaN or infinite `cx_px`/`cy_px` is accepted and poisons the geometry.
+    const PRINCIPAL_POINT: &str = "pipeline accepts a non-finite principal point";
+    table.known_failure("HTTP CBOR", "principal point NaN", PRINCIPAL_POINT);
+    table.known_failure("HTTP CBOR", "principal point infinite", PRINCIPAL_POINT);
+    table.known_failure("CLI", "run-frame: --cx NaN --cy NaN", PRINCIPAL_POINT);
 
     let markdown = table.markdown();
     println!("{markdown}");

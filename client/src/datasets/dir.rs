@@ -95,7 +95,7 @@ fn png_size(path: &Path, bytes: &[u8]) -> Result<(usize, usize), DatasetError> {
     let reader = image::ImageReader::with_format(Cursor::new(bytes), image::ImageFormat::Png);
     let (w, h) = reader
         .into_dimensions()
-        .map_err(|e| format_error(path, e))?;
+        .map_err(|e| format_error(path, pixels::decoder_message(&e)))?;
     Ok((w as usize, h as usize))
 }
 

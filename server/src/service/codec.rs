@@ -176,7 +176,12 @@ fn image_pixels(part: &str, image: &ImageData) -> Result<u64, ApiError> {
         image::ImageReader::with_format(Cursor::new(data), format)
             .into_dimensions()
             .map(|(w, h)| w as u64 * h as u64)
-            .map_err(|e| undecodable(format!("image part `{part}`: {e}")))
+            .map_err(|e| {
+                undecodable(format!(
+                    "image part `{part}`: {}",
+                    pixels::decoder_message(&e)
+                ))
+            })
     };
     match image {
         ImageData::Png { data } => file(data, image::ImageFormat::Png),
