@@ -152,7 +152,7 @@ fn decode_file(
     };
     let undecodable = |e: image::ImageError| PixelError::Undecodable {
         format: name,
-        reason: e.to_string(),
+        reason: decoder_message(&e),
     };
     if format == ImageFormat::Jpeg && !jpeg_is_complete(bytes) {
         // The decoder fills a cut-off scan with grey and reports success.
@@ -179,7 +179,7 @@ pub fn dimensions(image: &ImageData) -> Result<(u32, u32), PixelError> {
             .into_dimensions()
             .map_err(|e| PixelError::Undecodable {
                 format: name,
-                reason: e.to_string(),
+                reason: decoder_message(&e),
             })
     };
     match image {
@@ -188,6 +188,40 @@ pub fn dimensions(image: &ImageData) -> Result<(u32, u32), PixelError> {
         ImageData::Rgb8 { width, height, .. }
         | ImageData::Gray8 { width, height, .. }
         | ImageData::DisparityF32Le { width, height, .. } => Ok((*width, *height)),
+    }
+}
+
+/// A decoder's error as a sentence for people: the `png` crate writes a chunk's type as
+/// its `Debug` form (`ChunkType { type: IDAT, critical: true, ... }`); it becomes the
+/// type alone (`IDAT`).
+fn decoder_message(error: &image::ImageError) -> String {
+    let mut message = error.to_string();
+    const CHUNK: &str = "ChunkType { type: ";
+    while let Some(start) = message.find(CHUNK) {
+        let rest = &message[start + CHUNK.len()..];
+        let Some(end) = rest.find(" }") else { break };
+        let kind = rest[..end].split(',').next().unwrap_or_default().trim();
+        let kind = format!("`{}`", kind.escape_default());
+        message.replace_range(start..start + CHUNK.len() + end + 2, &kind);
+    }
+    message
+}
+
+/// A pixel format as people name it (`ColorType` has only `Debug`, e.g. `L8`).
+fn color_name(color: image::ColorType) -> &'static str {
+    use image::ColorType::*;
+    match color {
+        L8 => "8-bit grey",
+        La8 => "8-bit grey with alpha",
+        Rgb8 => "8-bit RGB",
+        Rgba8 => "8-bit RGBA",
+        L16 => "16-bit grey",
+        La16 => "16-bit grey with alpha",
+        Rgb16 => "16-bit RGB",
+        Rgba16 => "16-bit RGBA",
+        Rgb32F => "32-bit float RGB",
+        Rgba32F => "32-bit float RGBA",
+        _ => "another pixel format",
     }
 }
 
@@ -250,8 +284,8 @@ pub fn decode_disparity(image: &ImageData, max_pixels: u64) -> Result<DisparityM
                     return Err(PixelError::Undecodable {
                         format: "png",
                         reason: format!(
-                            "disparity PNG must be 16-bit grey, found {:?}",
-                            other.color()
+                            "disparity PNG must be 16-bit grey, found {}",
+                            color_name(other.color())
                         ),
                     });
                 }
