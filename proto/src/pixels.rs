@@ -140,6 +140,25 @@ fn jpeg_is_complete(bytes: &[u8]) -> bool {
     (last_scan + 2..bytes.len().saturating_sub(1)).any(|i| marker(i, 0xD9))
 }
 
+/// A PNG's `PLTE` chunk length that is not a whole number of RGB entries, if it has one
+/// (chunks are walked up to the first `IDAT`; a malformed layout is left to the decoder).
+///
+/// The png crate (0.18.1) panics expanding such a palette (found by the fuzzer, `cargo
+/// bench -p farsight-tests --bench fuzz`, target `pixels`); the format requires
+/// `PLTE` to hold 3 bytes per entry.
+fn bad_png_palette(bytes: &[u8]) -> Option<usize> {
+    let mut at: usize = 8;
+    while let Some(head) = bytes.get(at..at.saturating_add(8)) {
+        let len = u32::from_be_bytes([head[0], head[1], head[2], head[3]]) as usize;
+        match &head[4..8] {
+            b"PLTE" if len % 3 != 0 => return Some(len),
+            b"IDAT" => return None,
+            _ => at = at.saturating_add(12).saturating_add(len),
+        }
+    }
+    None
+}
+
 fn decode_file(
     bytes: &[u8],
     format: ImageFormat,
@@ -159,6 +178,14 @@ fn decode_file(
         return Err(PixelError::Undecodable {
             format: name,
             reason: "the file is truncated: no end-of-image marker after its last scan".into(),
+        });
+    }
+    if format == ImageFormat::Png
+        && let Some(len) = bad_png_palette(bytes)
+    {
+        return Err(PixelError::Undecodable {
+            format: name,
+            reason: format!("PLTE chunk of {len} bytes is not a whole number of RGB entries"),
         });
     }
     let mut reader = ImageReader::with_format(Cursor::new(bytes), format);
@@ -458,6 +485,68 @@ mod tests {
             decode_disparity(&ImageData::Jpeg { data: vec![] }, DEFAULT_MAX_PIXELS),
             Err(PixelError::NotADisparity("jpeg"))
         ));
+    }
+
+    /// A 1x1 palette PNG whose `PLTE` chunk has `palette_len` bytes of entry 0 = grey 7.
+    fn palette_png(palette_len: usize) -> Vec<u8> {
+        fn crc32(bytes: &[u8]) -> u32 {
+            let mut crc = !0u32;
+            for &b in bytes {
+                crc ^= b as u32;
+                for _ in 0..8 {
+                    crc = if crc & 1 == 1 {
+                        (crc >> 1) ^ 0xEDB8_8320
+                    } else {
+                        crc >> 1
+                    };
+                }
+            }
+            !crc
+        }
+        fn chunk(out: &mut Vec<u8>, kind: &[u8], data: &[u8]) {
+            out.extend_from_slice(&(data.len() as u32).to_be_bytes());
+            let start = out.len();
+            out.extend_from_slice(kind);
+            out.extend_from_slice(data);
+            let crc = crc32(&out[start..]);
+            out.extend_from_slice(&crc.to_be_bytes());
+        }
+        // The IDAT of a 1x1 grey PNG: one scanline, filter 0 and index 0, as palette data.
+        let grey = encode_grey_png(1, 1, vec![0]);
+        let idat_at = grey.windows(4).position(|w| w == b"IDAT").unwrap();
+        let idat_len = u32::from_be_bytes(grey[idat_at - 4..idat_at].try_into().unwrap());
+        let idat = &grey[idat_at + 4..idat_at + 4 + idat_len as usize];
+        let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
+        chunk(&mut png, b"IHDR", &[0, 0, 0, 1, 0, 0, 0, 1, 8, 3, 0, 0, 0]);
+        chunk(&mut png, b"PLTE", &vec![7; palette_len]);
+        chunk(&mut png, b"IDAT", idat);
+        chunk(&mut png, b"IEND", &[]);
+        png
+    }
+
+    #[test]
+    fn a_palette_of_partial_entries_is_undecodable_not_a_panic() {
+        // Found by the fuzzer: a 4- or 10-byte PLTE panicked inside the png crate.
+        let whole = decode_rgb(
+            &ImageData::Png {
+                data: palette_png(3),
+            },
+            DEFAULT_MAX_PIXELS,
+        );
+        assert_eq!(whole.unwrap().data, [7, 7, 7]);
+        for len in [1, 4, 10] {
+            let image = ImageData::Png {
+                data: palette_png(len),
+            };
+            assert!(
+                matches!(
+                    decode_rgb(&image, DEFAULT_MAX_PIXELS),
+                    Err(PixelError::Undecodable { .. })
+                ),
+                "PLTE of {len} bytes"
+            );
+            assert!(decode_labels(&palette_png(len), DEFAULT_MAX_PIXELS).is_err());
+        }
     }
 
     #[test]

@@ -65,7 +65,10 @@ fn main() {
     let mut crashed = false;
     let mut totals = (0u64, 0u64);
     for target in &mut targets {
-        if only.as_ref().is_some_and(|o| !o.iter().any(|n| n == target.name)) {
+        if only
+            .as_ref()
+            .is_some_and(|o| !o.iter().any(|n| n == target.name))
+        {
             continue;
         }
         let report = fuzz::run(target, budget, seed, &dir);

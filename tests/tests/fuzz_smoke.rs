@@ -26,7 +26,11 @@ fn every_target_survives_a_short_seeded_run() {
         let report = fuzz::run(&mut target, budget, 13, &dir);
         print!("{}", report.render());
         // Debug builds are slower: only crashes and memory count here, not time.
-        let findings: Vec<_> = report.findings.iter().filter(|f| f.kind != "slow").collect();
+        let findings: Vec<_> = report
+            .findings
+            .iter()
+            .filter(|f| f.kind != "slow")
+            .collect();
         if !findings.is_empty() || !report.failing_seeds.is_empty() {
             failures.push(report.name);
         }

@@ -86,6 +86,10 @@ pub fn parse_lagr(bytes: &[u8]) -> Result<LagrFrame, String> {
         return Err(format!("`{IMAGE}` is a char array"));
     }
     let (width, height) = (image.dims[0], image.dims[1]);
+    if width == 0 || height == 0 {
+        // An empty image would also make the planes below chunks of zero values.
+        return Err(format!("`{IMAGE}` has dims {:?}: no pixels", image.dims));
+    }
     let plane = |array: &MatArray| -> Result<(), String> {
         if array.class == MatClass::Char {
             return Err(format!("`{}` is a char array", array.name));
@@ -358,6 +362,21 @@ mod tests {
         assert_eq!(image_to_u8(&doubles), vec![0, 255, 255]);
         let ints = array(MatClass::Int32, MatValues::I32(vec![-5, 17, 999]));
         assert_eq!(image_to_u8(&ints), vec![0, 17, 255]);
+    }
+
+    #[test]
+    fn an_empty_image_is_an_error_not_a_panic() {
+        // Found by the fuzzer (`cargo bench -p farsight-tests --bench fuzz`, target
+        // `lagr_mat`): a 0 x 3 x 3 image with a 0 x 3 disparity used to panic on
+        // `chunks_exact(0)`.
+        for dims in [[0, 3, 3], [2, 0, 3]] {
+            let file = mat_file(&[
+                (9, IMAGE, &dims[..], 2, Vec::new()),
+                (9, DISPARITY, &dims[..2], 2, Vec::new()),
+            ]);
+            let error = parse_lagr(&file).unwrap_err();
+            assert!(error.contains("no pixels"), "{error}");
+        }
     }
 
     #[test]

@@ -169,22 +169,28 @@ impl Report {
 }
 
 /// Normalises an error message into an outcome label: digits become `N`, text in
-/// backticks or double quotes becomes `_`, and it is cut at 90 characters, so that labels
-/// name kinds of errors rather than values.
+/// backticks or double quotes becomes `_` (a quote closes only before a delimiter, since
+/// the quoted text is often the fuzzer's own bytes), other characters than printable
+/// ASCII are dropped, and it is cut at 90 characters, so that labels name kinds of errors
+/// rather than values.
 pub fn label(prefix: &str, message: &str) -> Outcome {
     let mut out = String::with_capacity(prefix.len() + 2 + message.len().min(90));
     out.push_str(prefix);
     out.push_str(": ");
     let mut quote: Option<char> = None;
     let mut last_digit = false;
-    for c in message.chars() {
+    let mut chars = message.chars().peekable();
+    while let Some(c) = chars.next() {
         if out.len() >= prefix.len() + 92 {
             break;
         }
         match quote {
             Some(q) if c == q => {
-                quote = None;
-                out.push(c);
+                let next = chars.peek().copied();
+                if next.is_none_or(|n| " ,.;:)]}\n".contains(n)) {
+                    quote = None;
+                    out.push(c);
+                }
             }
             Some(_) => {}
             None if c == '`' || c == '"' => {
@@ -197,7 +203,8 @@ pub fn label(prefix: &str, message: &str) -> Outcome {
                     out.push('N');
                 }
             }
-            None => out.push(c),
+            None if c == ' ' || c.is_ascii_graphic() => out.push(c),
+            None => {}
         }
         last_digit = c.is_ascii_digit();
     }
@@ -390,7 +397,13 @@ fn mutate(rng: &mut ChaCha8Rng, data: &mut Vec<u8>, corpus: &[Vec<u8>], dict: &[
     let rounds = 1 + rng.random_range(0..4);
     for _ in 0..rounds {
         let len = data.len();
-        let at = |rng: &mut ChaCha8Rng| if len == 0 { 0 } else { rng.random_range(0..len) };
+        let at = |rng: &mut ChaCha8Rng| {
+            if len == 0 {
+                0
+            } else {
+                rng.random_range(0..len)
+            }
+        };
         match rng.random_range(0..12) {
             0 if len > 0 => {
                 let i = at(rng);
@@ -406,9 +419,10 @@ fn mutate(rng: &mut ChaCha8Rng, data: &mut Vec<u8>, corpus: &[Vec<u8>], dict: &[
             }
             2 if len > 0 => {
                 let i = at(rng);
-                data[i] = data[i].wrapping_add(rng.random_range(1..=16u8).wrapping_mul(
-                    if rng.random_bool(0.5) { 1 } else { 255 },
-                ));
+                data[i] = data[i].wrapping_add(
+                    rng.random_range(1..=16u8)
+                        .wrapping_mul(if rng.random_bool(0.5) { 1 } else { 255 }),
+                );
             }
             3 => {
                 // Truncate: near the end more often, as a cut-off transfer would.
@@ -515,9 +529,7 @@ pub fn run(target: &mut Target, budget: Budget, seed: u64, crash_dir: &Path) -> 
     const MAX_CORPUS: usize = 512;
     let mut next_seed = 0;
     let mut scratch = Vec::new();
-    let done = |report: &Report| {
-        report.execs >= budget.max_execs || start.elapsed() >= budget.time
-    };
+    let done = |report: &Report| report.execs >= budget.max_execs || start.elapsed() >= budget.time;
     while !done(&report) {
         let input: Vec<u8> = if next_seed < seeds {
             next_seed += 1;
@@ -612,7 +624,10 @@ pub fn run(target: &mut Target, budget: Budget, seed: u64, crash_dir: &Path) -> 
 
 /// One execution: outcome (or the panic message), time, peak heap above the start, and
 /// the size of a refused runaway allocation.
-fn execute(target: &mut Target, input: &[u8]) -> (Result<Outcome, String>, Duration, usize, Option<usize>) {
+fn execute(
+    target: &mut Target,
+    input: &[u8],
+) -> (Result<Outcome, String>, Duration, usize, Option<usize>) {
     let name: &'static str = target.name;
     let name_ref: &&'static str = &name;
     INPUT_PTR.store(input.as_ptr() as *mut u8, Ordering::SeqCst);

@@ -21,8 +21,7 @@ use axum::body::{Body, Bytes};
 use axum::http::{Request, StatusCode, header};
 use farsight_client::datasets::{lagr, mat};
 use farsight_proto::{
-    Camera, Frame, FrameImages, FrameResult, ImageData, ParamValue, Params, Status, Timings,
-    pixels,
+    Camera, Frame, FrameImages, FrameResult, ImageData, ParamValue, Params, Status, Timings, pixels,
 };
 use farsight_server::service::codec::{check_pixels, frame_from_cbor, frame_from_multipart};
 use farsight_server::service::workers::{Processor, ProcessorFactory};
@@ -80,17 +79,18 @@ fn frame_label(frame: &Frame) -> Outcome {
             format!("stereo {}+{}", left.format_name(), right.format_name())
         }
         FrameImages::Disparity { image, disparity } => {
-            format!("disparity {}+{}", image.format_name(), disparity.format_name())
+            format!(
+                "disparity {}+{}",
+                image.format_name(),
+                disparity.format_name()
+            )
         }
     };
     match check_pixels(frame, farsight_proto::pixels::DEFAULT_MAX_PIXELS) {
         Ok(()) => format!("ok:{kind}"),
         Err(e) => {
             assert!(
-                matches!(
-                    e.code,
-                    ErrorCode::Undecodable | ErrorCode::PayloadTooLarge
-                ),
+                matches!(e.code, ErrorCode::Undecodable | ErrorCode::PayloadTooLarge),
                 "check_pixels refused with {e:?}"
             );
             label(&format!("ok:{kind} then {}", e.code.as_str()), &e.message)
@@ -101,16 +101,13 @@ fn frame_label(frame: &Frame) -> Outcome {
 // ---------------------------------------------------------------------------------------
 // CBOR frames.
 
-fn stereo_frame(left: Vec<u8>, right: Vec<u8>) -> Frame {
+fn stereo_frame(left: ImageData, right: ImageData) -> Frame {
     Frame {
         vehicle: "ugv1".into(),
         seq: 7,
         timestamp_ns: 1_700_000_000_000_000_000,
         camera: Camera::new(721.5377, 0.5327),
-        images: FrameImages::Stereo {
-            left: ImageData::Png { data: left },
-            right: ImageData::Png { data: right },
-        },
+        images: FrameImages::Stereo { left, right },
         overrides: [
             ("memory".to_string(), ParamValue::Text("last".into())),
             ("ransac_iterations".to_string(), ParamValue::Integer(200)),
@@ -130,13 +127,27 @@ fn cbor_seeds(large: bool) -> Vec<Vec<u8>> {
         cbor(&small),
         cbor(&raw_frame("ugv2", 2, 16, 12)),
         cbor(&stereo_frame(
-            pixels::encode_rgb_jpeg(16, 16, &[90; 16 * 16 * 3], 80),
-            pixels::encode_grey_png(16, 16, vec![7; 256]),
+            ImageData::Jpeg {
+                data: pixels::encode_rgb_jpeg(16, 16, &[90; 16 * 16 * 3], 80),
+            },
+            ImageData::Png {
+                data: pixels::encode_grey_png(16, 16, vec![7; 256]),
+            },
         )),
-        cbor(&stereo_frame(fixture(TSUKUBA_LEFT), fixture(TSUKUBA_RIGHT))),
+        cbor(&stereo_frame(
+            ImageData::Png {
+                data: fixture(TSUKUBA_LEFT),
+            },
+            ImageData::Png {
+                data: fixture(TSUKUBA_RIGHT),
+            },
+        )),
     ];
     if large {
-        let mut kitti = stereo_frame(Vec::new(), Vec::new());
+        let mut kitti = stereo_frame(
+            ImageData::Png { data: Vec::new() },
+            ImageData::Png { data: Vec::new() },
+        );
         kitti.images = FrameImages::Disparity {
             image: ImageData::Png {
                 data: fixture(KITTI_IMAGE),
@@ -354,7 +365,8 @@ fn form(parts: &[Vec<u8>]) -> Vec<u8> {
     body
 }
 
-const META: &str = r#"{"vehicle":"ugv1","seq":1,"camera":{"focal_px":721.5377,"baseline_m":0.5327}}"#;
+const META: &str =
+    r#"{"vehicle":"ugv1","seq":1,"camera":{"focal_px":721.5377,"baseline_m":0.5327}}"#;
 
 fn multipart_seeds(large: bool) -> Vec<Vec<u8>> {
     let frame = png_frame("ugv1", 1, 32, 24);
@@ -525,33 +537,35 @@ pub fn multipart(large: bool) -> Target {
 /// this target fuzzes, and is far slower than the decoding in front of it).
 fn echo_factory() -> ProcessorFactory {
     Arc::new(|| -> Processor {
-        Box::new(|frame: &Frame, _: &Params, _: &farsight_server::memory::ModelMemory| {
-            Ok(FrameResult {
-                vehicle: frame.vehicle.clone(),
-                seq: frame.seq,
-                status: Status::Ok,
-                degenerate: None,
-                width: 1,
-                height: 1,
-                patch_size: 10,
-                patches_x: 1,
-                patches_y: 1,
-                mask: vec![farsight_proto::GROUND],
-                decision_values: vec![-1.0],
-                support_vectors: 0,
-                feature_names: Vec::new(),
-                feature_weights: Vec::new(),
-                ground_plane: None,
-                frame_plane: None,
-                label_counts: Default::default(),
-                timings_ms: Timings::default(),
-                skipped_frames: 0,
-                costmap: None,
-                model_source: None,
-                memory_models: Vec::new(),
-                own_weight: None,
-            })
-        })
+        Box::new(
+            |frame: &Frame, _: &Params, _: &farsight_server::memory::ModelMemory| {
+                Ok(FrameResult {
+                    vehicle: frame.vehicle.clone(),
+                    seq: frame.seq,
+                    status: Status::Ok,
+                    degenerate: None,
+                    width: 1,
+                    height: 1,
+                    patch_size: 10,
+                    patches_x: 1,
+                    patches_y: 1,
+                    mask: vec![farsight_proto::GROUND],
+                    decision_values: vec![-1.0],
+                    support_vectors: 0,
+                    feature_names: Vec::new(),
+                    feature_weights: Vec::new(),
+                    ground_plane: None,
+                    frame_plane: None,
+                    label_counts: Default::default(),
+                    timings_ms: Timings::default(),
+                    skipped_frames: 0,
+                    costmap: None,
+                    model_source: None,
+                    memory_models: Vec::new(),
+                    own_weight: None,
+                })
+            },
+        )
     })
 }
 
@@ -608,7 +622,10 @@ pub fn http_router() -> Target {
                 .expect("a valid request");
             let app = app.clone();
             rt.block_on(async move {
-                let response = app.oneshot(request).await.expect("the router is infallible");
+                let response = app
+                    .oneshot(request)
+                    .await
+                    .expect("the router is infallible");
                 let status = response.status();
                 let bytes = axum::body::to_bytes(response.into_body(), 64 * MIB)
                     .await
@@ -731,7 +748,11 @@ fn arbitrary_png(u: &mut Unstructured<'_>) -> arbitrary::Result<Vec<u8>> {
     let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::fast());
     z.write_all(&raw).expect("compressing to memory");
     let idat = z.finish().expect("compressing to memory");
-    let split = if u.arbitrary()? { idat.len() / 2 } else { idat.len() };
+    let split = if u.arbitrary()? {
+        idat.len() / 2
+    } else {
+        idat.len()
+    };
     png_chunk(&mut out, b"IDAT", &idat[..split]);
     if split < idat.len() {
         png_chunk(&mut out, b"IDAT", &idat[split..]);
@@ -767,7 +788,11 @@ fn pixel_label<T>(what: &str, result: &Result<T, pixels::PixelError>, detail: bo
 
 fn check_rgb(result: &Result<pixels::Pixels, pixels::PixelError>) {
     if let Ok(p) = result {
-        assert_eq!(p.data.len(), p.width * p.height * p.channels, "RGB buffer size");
+        assert_eq!(
+            p.data.len(),
+            p.width * p.height * p.channels,
+            "RGB buffer size"
+        );
         assert!((p.width * p.height) as u64 <= MAX_PIXELS && p.width * p.height > 0);
     }
 }
@@ -776,7 +801,10 @@ fn check_disparity(result: &Result<pixels::DisparityMap, pixels::PixelError>) {
     if let Ok(d) = result {
         assert_eq!(d.data.len(), d.width * d.height, "disparity buffer size");
         assert!((d.width * d.height) as u64 <= MAX_PIXELS && d.width * d.height > 0);
-        assert!(d.data.iter().all(|v| v.is_nan() || *v > 0.0), "invalid disparity kept");
+        assert!(
+            d.data.iter().all(|v| v.is_nan() || *v > 0.0),
+            "invalid disparity kept"
+        );
     }
 }
 
@@ -865,7 +893,11 @@ pub fn pixels_target(large: bool) -> Target {
                 0 => {
                     let kind = u.arbitrary()?;
                     let side = |u: &mut Unstructured<'_>| -> arbitrary::Result<u32> {
-                        Ok(if u.arbitrary()? { u.arbitrary()? } else { u.int_in_range(0..=8)? })
+                        Ok(if u.arbitrary()? {
+                            u.arbitrary()?
+                        } else {
+                            u.int_in_range(0..=8)?
+                        })
                     };
                     let (w, h) = (side(u)?, side(u)?);
                     raw_seed(kind, w, h, u.arbitrary()?)
@@ -901,7 +933,10 @@ pub fn pixels_target(large: bool) -> Target {
                 let rgb = pixels::decode_rgb(&image, MAX_PIXELS);
                 check_rgb(&rgb);
                 let disparity = pixels::decode_disparity(&image, MAX_PIXELS);
-                assert!(matches!(disparity, Err(pixels::PixelError::NotADisparity(_))));
+                assert!(matches!(
+                    disparity,
+                    Err(pixels::PixelError::NotADisparity(_))
+                ));
                 format!("{} (jpeg)", pixel_label("rgb", &rgb, true))
             } else if let Some((kind, image)) = raw_image(bytes) {
                 if kind == 2 {
@@ -911,7 +946,11 @@ pub fn pixels_target(large: bool) -> Target {
                 } else {
                     let rgb = pixels::decode_rgb(&image, MAX_PIXELS);
                     check_rgb(&rgb);
-                    format!("{} (raw {})", pixel_label("rgb", &rgb, true), image.format_name())
+                    format!(
+                        "{} (raw {})",
+                        pixel_label("rgb", &rgb, true),
+                        image.format_name()
+                    )
                 }
             } else {
                 "err too short".into()
@@ -937,7 +976,13 @@ const MI_COMPRESSED: u32 = 15;
 
 /// A MAT-file element: tag and data padded to 8 bytes.
 fn mat_element(out: &mut Vec<u8>, big: bool, kind: u32, data: &[u8]) {
-    let word = |v: u32| if big { v.to_be_bytes() } else { v.to_le_bytes() };
+    let word = |v: u32| {
+        if big {
+            v.to_be_bytes()
+        } else {
+            v.to_le_bytes()
+        }
+    };
     out.extend_from_slice(&word(kind));
     out.extend_from_slice(&word(data.len() as u32));
     out.extend_from_slice(data);
@@ -962,7 +1007,13 @@ fn mat_file(big: bool, arrays: &[MatSpec<'_>]) -> Vec<u8> {
     out.extend_from_slice(if big { &[0x01, 0x00] } else { &[0x00, 0x01] });
     out.extend_from_slice(if big { b"MI" } else { b"IM" });
     for a in arrays {
-        let word = |v: u32| if big { v.to_be_bytes() } else { v.to_le_bytes() };
+        let word = |v: u32| {
+            if big {
+                v.to_be_bytes()
+            } else {
+                v.to_le_bytes()
+            }
+        };
         let mut m = Vec::new();
         let mut flags = word(a.class).to_vec();
         flags.extend_from_slice(&[0; 4]);
@@ -1002,7 +1053,11 @@ fn small_lagr(big: bool, compressed: bool) -> Vec<u8> {
         (0..n)
             .flat_map(|i| {
                 let x = v + i as f32;
-                if big { x.to_be_bytes() } else { x.to_le_bytes() }
+                if big {
+                    x.to_be_bytes()
+                } else {
+                    x.to_le_bytes()
+                }
             })
             .collect()
     };
