@@ -151,7 +151,7 @@ fn bad_png_palette(bytes: &[u8]) -> Option<usize> {
     while let Some(head) = bytes.get(at..at.saturating_add(8)) {
         let len = u32::from_be_bytes([head[0], head[1], head[2], head[3]]) as usize;
         match &head[4..8] {
-            b"PLTE" if len % 3 != 0 => return Some(len),
+            b"PLTE" if !len.is_multiple_of(3) => return Some(len),
             b"IDAT" => return None,
             _ => at = at.saturating_add(12).saturating_add(len),
         }

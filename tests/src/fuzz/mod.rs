@@ -554,7 +554,12 @@ pub fn run(target: &mut Target, budget: Budget, seed: u64, crash_dir: &Path) -> 
             }
             input
         };
-        let (outcome, took, peak, runaway) = execute(target, &input);
+        let Executed {
+            outcome,
+            took,
+            peak,
+            runaway,
+        } = execute(target, &input);
         report.execs += 1;
         report.slowest = report.slowest.max(took);
         report.max_peak = report.max_peak.max(peak);
@@ -622,12 +627,18 @@ pub fn run(target: &mut Target, budget: Budget, seed: u64, crash_dir: &Path) -> 
     report
 }
 
-/// One execution: outcome (or the panic message), time, peak heap above the start, and
-/// the size of a refused runaway allocation.
-fn execute(
-    target: &mut Target,
-    input: &[u8],
-) -> (Result<Outcome, String>, Duration, usize, Option<usize>) {
+/// What one execution showed.
+struct Executed {
+    /// The outcome, or the panic message.
+    outcome: Result<Outcome, String>,
+    took: Duration,
+    /// Peak heap above the start.
+    peak: usize,
+    /// The size of a refused runaway allocation.
+    runaway: Option<usize>,
+}
+
+fn execute(target: &mut Target, input: &[u8]) -> Executed {
     let name: &'static str = target.name;
     let name_ref: &&'static str = &name;
     INPUT_PTR.store(input.as_ptr() as *mut u8, Ordering::SeqCst);
@@ -654,7 +665,12 @@ fn execute(
             .with(|p| p.borrow_mut().take())
             .unwrap_or_else(|| "panic (message not captured)".into())
     });
-    (result, took, peak, runaway)
+    Executed {
+        outcome: result,
+        took,
+        peak,
+        runaway,
+    }
 }
 
 /// Runs the target a crash file names (`<target>-<hash>.bin`) once on it, with panics

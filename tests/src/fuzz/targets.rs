@@ -1123,8 +1123,8 @@ fn arbitrary_mat(u: &mut Unstructured<'_>) -> arbitrary::Result<Vec<u8>> {
         };
         dims.push(d);
     }
-    for i in 0..names.len() {
-        let count: usize = dims[i].iter().map(|&d| d.max(0) as usize).product();
+    for d in &dims {
+        let count: usize = d.iter().map(|&d| d.max(0) as usize).product();
         let storage = *u.choose(&[1u32, 2, 3, 4, 5, 6, 7, 9, 12, 13, 16, 17, 18, 8, 0])?;
         let size = match storage {
             3 | 4 | 17 => 2,
