@@ -40,6 +40,12 @@ use rand_chacha::ChaCha8Rng;
 /// must), else naming the error's kind, with its message normalised by [`label`].
 pub type Outcome = String;
 
+/// A structure-aware input built from random bytes.
+pub type Generator = fn(&mut Unstructured<'_>) -> arbitrary::Result<Vec<u8>>;
+
+/// The code under test, on one input.
+pub type Exec = Box<dyn FnMut(&[u8]) -> Outcome>;
+
 /// What a target is and how to feed it.
 pub struct Target {
     /// Name, used in reports and crash file names.
@@ -49,12 +55,12 @@ pub struct Target {
     /// Tokens spliced in by the mutator (format magic, huge length headers).
     pub dict: Vec<Vec<u8>>,
     /// A structure-aware input built from random bytes, if the target has one.
-    pub generate: Option<fn(&mut Unstructured<'_>) -> arbitrary::Result<Vec<u8>>>,
+    pub generate: Option<Generator>,
     /// A repair applied after mutating (e.g. recomputing PNG chunk checksums), so that a
     /// share of the mutants gets past integrity checks; it is applied to half of them.
-    pub repair: Option<fn(&mut Vec<u8>)>,
+    pub repair: Option<fn(&mut [u8])>,
     /// The code under test.
-    pub exec: Box<dyn FnMut(&[u8]) -> Outcome>,
+    pub exec: Exec,
     /// A single allocation larger than this is a runaway: refused, input saved.
     pub alloc_cap: usize,
     /// A peak heap above this in one execution is a finding.
@@ -198,11 +204,8 @@ pub fn label(prefix: &str, message: &str) -> Outcome {
                 out.push(c);
                 out.push('_');
             }
-            None if c.is_ascii_digit() => {
-                if !last_digit {
-                    out.push('N');
-                }
-            }
+            None if c.is_ascii_digit() && !last_digit => out.push('N'),
+            None if c.is_ascii_digit() => {}
             None if c == ' ' || c.is_ascii_graphic() => out.push(c),
             None => {}
         }

@@ -660,7 +660,7 @@ pub fn http_router() -> Target {
 
 /// Recomputes every chunk's CRC of a PNG (after the signature), so that a mutated chunk
 /// reaches the decoder instead of failing its checksum.
-pub fn repair_png(bytes: &mut Vec<u8>) {
+pub fn repair_png(bytes: &mut [u8]) {
     if !bytes.starts_with(b"\x89PNG\r\n\x1a\n") {
         return;
     }
