@@ -367,6 +367,21 @@ mod tests {
     }
 
     #[test]
+    fn an_empty_image_is_an_error_not_a_panic() {
+        // Found by the fuzzer (`cargo bench -p farsight-tests --bench fuzz`, target
+        // `lagr_mat`): a 0 x 3 x 3 image with a 0 x 3 disparity used to panic on
+        // `chunks_exact(0)`.
+        for dims in [[0, 3, 3], [2, 0, 3]] {
+            let file = mat_file(&[
+                (9, IMAGE, &dims[..], 2, Vec::new()),
+                (9, DISPARITY, &dims[..2], 2, Vec::new()),
+            ]);
+            let error = parse_lagr(&file).unwrap_err();
+            assert!(error.contains("no pixels"), "{error}");
+        }
+    }
+
+    #[test]
     fn mismatched_or_missing_arrays_are_errors() {
         let image = (9, IMAGE, &[2, 1, 3][..], 2, vec![0u8; 6]);
         let missing = mat_file(std::slice::from_ref(&image));
