@@ -5,6 +5,8 @@
 //! Modelled on zenoh's test helper: loopback endpoints only, scouting off, free ports
 //! picked by binding port 0, and connectors closed before listeners.
 
+pub mod reliability;
+
 use std::future::IntoFuture;
 use std::net::TcpListener;
 use std::time::Duration;
