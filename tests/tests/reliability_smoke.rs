@@ -7,6 +7,11 @@
 //! The second test runs `target/debug/farsight-server`, which `cargo test --workspace`
 //! builds (for the server's own tests); alone, build it first with `cargo build -p
 //! farsight-server`.
+//!
+//! FIXME: the load uses bodies of a few KB. With bodies of a megabyte or more (the bench's
+//! KITTI pairs) about a quarter of the early 503s (queue full, refused before the body is
+//! read: `server/src/service/http.rs`) reach the client as a broken pipe instead, since
+//! the server closes the connection on an unread body; the bench reports them as errors.
 
 use std::time::{Duration, Instant};
 
