@@ -167,7 +167,7 @@ fn every_frame_stays_within_its_memory_bound_and_large_scratch_is_freed() {
     for (name, frame) in &cases {
         let mut params = Params::default();
         params.apply_overrides(&frame.overrides).unwrap();
-        let bound = frame_bytes_of(frame, &params).unwrap();
+        let bound = frame_bytes_of(frame, &params, u64::MAX).unwrap();
         // Three runs: with model memory on, the later ones recall the earlier models.
         let runs = if params.memory == Memory::None { 1 } else { 3 };
         let mut pipeline = Pipeline::new();

@@ -9,6 +9,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use farsight_proto::{Camera, Frame, FrameImages, FrameResult, ImageData};
+use farsight_server::pipeline::FrameLimits;
 use farsight_server::service::workers::pipeline_factory;
 use farsight_server::service::{RunningService, ServiceConfig};
 use farsight_zenoh_config::{ZenohArgs, ZenohMode, build_config};
@@ -88,10 +89,13 @@ async fn frames_travel_over_tls_to_trusting_clients_only() {
         ],
         ..ZenohArgs::default()
     });
-    let service = tokio::time::timeout(STEP, RunningService::start(config, pipeline_factory()))
-        .await
-        .expect("the service starts in time")
-        .expect("the service starts");
+    let service = tokio::time::timeout(
+        STEP,
+        RunningService::start(config, pipeline_factory(FrameLimits::default())),
+    )
+    .await
+    .expect("the service starts in time")
+    .expect("the service starts");
 
     let endpoint = format!("tls/localhost:{port}");
     let session = client(&endpoint, "ca.pem")

@@ -25,6 +25,7 @@ use farsight_client::datasets::{Dataset, DatasetError};
 use farsight_proto::{
     Camera, ErrorBody, Frame, FrameImages, FrameResult, ImageData, ParamValue, pixels,
 };
+use farsight_server::pipeline::FrameLimits;
 use farsight_server::service::workers::pipeline_factory;
 use farsight_tests::*;
 use reqwest::multipart::{Form, Part};
@@ -46,10 +47,6 @@ struct Row {
     input: String,
     expected: String,
     got: String,
-    /// A defect that must be fixed elsewhere (a file another engineer is editing): the
-    /// case is expected to fail today, and the test fails when it starts passing so that
-    /// the table is updated.
-    known_failure: Option<&'static str>,
 }
 
 #[derive(Default)]
@@ -70,18 +67,7 @@ impl Table {
             input: input.into(),
             expected,
             got,
-            known_failure: None,
         });
-    }
-
-    /// Marks the case named `input` of `entry` as a known failure, for `why`.
-    fn known_failure(&mut self, entry: &str, input: &str, why: &'static str) {
-        let row = self
-            .rows
-            .iter_mut()
-            .find(|r| r.entry == entry && r.input == input)
-            .unwrap_or_else(|| panic!("no case `{input}` of {entry}"));
-        row.known_failure = Some(why);
     }
 
     fn markdown(&self) -> String {
@@ -89,11 +75,10 @@ impl Table {
             "| # | entry point | input | expected | got | |\n|---|---|---|---|---|---|\n",
         );
         for (i, row) in self.rows.iter().enumerate() {
-            let verdict = match (row.expected == row.got, row.known_failure) {
-                (true, None) => "pass".to_owned(),
-                (false, None) => "**FAIL**".to_owned(),
-                (false, Some(why)) => format!("known failure: {why}"),
-                (true, Some(_)) => "**known failure passes: update the table**".to_owned(),
+            let verdict = if row.expected == row.got {
+                "pass"
+            } else {
+                "**FAIL**"
             };
             let cell = |s: &str| s.replace('|', "\\|").replace('\n', " ");
             out += &format!(
@@ -2043,7 +2028,9 @@ fn dataset_corpus(table: &mut Table) {
         files
     };
     let grey8 = pixels::encode_grey_png(W, H, vec![5; W * H]);
-    let dir_cases: Vec<(&str, Vec<(&str, Vec<u8>)>, &str, String)> = vec![
+    // (case, the directory's files, the file the error must name, the expected outcome)
+    type DirCase<'a> = (&'a str, Vec<(&'a str, Vec<u8>)>, &'a str, String);
+    let dir_cases: Vec<DirCase> = vec![
         (
             "dir: no dataset.toml",
             frame(&img, &disparity),
@@ -2243,7 +2230,12 @@ async fn every_bad_input_gets_a_typed_refusal_and_the_server_keeps_serving() {
     config.max_pixels = MAX_PIXELS;
     config.max_body_bytes = 1 << 20;
     config.client_overrides.retain(|name| name != "svm_gamma");
-    let server = start_with(config, pipeline_factory(), Some(endpoint.clone())).await;
+    let server = start_with(
+        config,
+        pipeline_factory(FrameLimits::default()),
+        Some(endpoint.clone()),
+    )
+    .await;
     let url = server.url();
     let mut table = Table::default();
 
@@ -2289,14 +2281,6 @@ async fn every_bad_input_gets_a_typed_refusal_and_the_server_keeps_serving() {
         got,
     );
 
-    // FIXME: the pipeline checks the focal length and the baseline, not the principal
-    // point (`Pipeline::run_with_memory` in server/src/pipeline/mod.rs, being edited
-    // elsewhere): a NaN or infinite `cx_px`/`cy_px` is accepted and poisons the geometry.
-    const PRINCIPAL_POINT: &str = "pipeline accepts a non-finite principal point";
-    table.known_failure("HTTP CBOR", "principal point NaN", PRINCIPAL_POINT);
-    table.known_failure("HTTP CBOR", "principal point infinite", PRINCIPAL_POINT);
-    table.known_failure("CLI", "run-frame: --cx NaN --cy NaN", PRINCIPAL_POINT);
-
     let markdown = table.markdown();
     println!("{markdown}");
     let path = Path::new(env!("CARGO_TARGET_TMPDIR")).join("bad_inputs.md");
@@ -2316,7 +2300,7 @@ async fn every_bad_input_gets_a_typed_refusal_and_the_server_keeps_serving() {
     let failures: Vec<String> = table
         .rows
         .iter()
-        .filter(|r| (r.expected == r.got) == r.known_failure.is_some())
+        .filter(|r| r.expected != r.got)
         .map(|r| {
             format!(
                 "{} / {}: expected `{}`, got `{}`",

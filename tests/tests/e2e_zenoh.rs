@@ -451,6 +451,7 @@ async fn a_slow_pubsub_decode_does_not_delay_healthz() {
     );
     within("client close", client.close()).await.unwrap();
     server.shutdown().await;
+}
 
 /// The compose file's router (`docker/zenoh/router.json5`), started in-process with only
 /// its listener moved to loopback and its dictionary to the file that the compose

@@ -8,14 +8,14 @@
 //! builds (for the server's own tests); alone, build it first with `cargo build -p
 //! farsight-server`.
 //!
-//! FIXME: the load uses bodies of a few KB. With bodies of a megabyte or more (the bench's
-//! KITTI pairs) about a quarter of the early 503s (queue full, refused before the body is
-//! read: `server/src/service/http.rs`) reach the client as a broken pipe instead, since
-//! the server closes the connection on an unread body; the bench reports them as errors.
+//! The load's bodies are large enough (a 640x480 frame, about a megabyte) that a 503
+//! sent while a client still writes would reach it as a broken pipe if the server closed
+//! the connection on the unread body.
 
 use std::time::{Duration, Instant};
 
 use farsight_client::http::HttpClient;
+use farsight_server::pipeline::FrameLimits;
 use farsight_server::service::workers::pipeline_factory;
 use farsight_tests::reliability::{
     ServerProcess, Upload, binary, check_answer, metric, metrics, run_load,
@@ -27,9 +27,10 @@ async fn sixteen_clients_get_answers_or_503s_and_the_server_answers_after() {
     let mut config = test_config(2);
     // Far fewer places than clients: most requests meet a full queue.
     config.queue_capacity = 2;
-    let server = start_with(config, pipeline_factory(), None).await;
+    let server = start_with(config, pipeline_factory(FrameLimits::default()), None).await;
     let url = server.url();
-    let upload = Upload::from_frame(&png_frame("smoke", 1, 96, 72), "96x72 image + disparity");
+    let frame = png_frame("smoke", 1, 640, 480);
+    let upload = Upload::from_frame(&frame, "640x480 image + disparity");
     let report = within(
         "the load",
         run_load(

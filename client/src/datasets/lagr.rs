@@ -87,10 +87,7 @@ pub fn parse_lagr(bytes: &[u8]) -> Result<LagrFrame, String> {
     }
     let (width, height) = (image.dims[0], image.dims[1]);
     if width == 0 || height == 0 {
-        return Err(format!(
-            "`{IMAGE}` has dims {:?}: an image without pixels",
-            image.dims
-        ));
+        return Err(format!("`{IMAGE}` has dims {:?}: no pixels", image.dims));
     }
     let plane = |array: &MatArray| -> Result<(), String> {
         if array.class == MatClass::Char {

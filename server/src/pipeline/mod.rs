@@ -273,7 +273,7 @@ impl Pipeline {
                 return Err(FrameError::Camera(format!("{name} {value} must be finite")));
             }
         }
-        let needed = frame_bytes_of(frame, &params)?;
+        let needed = frame_bytes_of(frame, &params, self.limits.max_pixels)?;
         if needed > self.limits.max_frame_bytes {
             return Err(FrameError::OverBudget {
                 needed,
@@ -856,14 +856,23 @@ impl Pipeline {
     }
 }
 
-/// [`budget::frame_bytes`] of `frame`, its size read from the reference image's header.
-pub fn frame_bytes_of(frame: &Frame, params: &Params) -> Result<u64, FrameError> {
+/// [`budget::frame_bytes`] of `frame`, its size read from the reference image's header;
+/// an image over `max_pixels` is refused first (`PixelError::TooLarge`).
+pub fn frame_bytes_of(frame: &Frame, params: &Params, max_pixels: u64) -> Result<u64, FrameError> {
     let (part, image, input) = match &frame.images {
         FrameImages::Stereo { left, .. } => ("left", left, budget::Input::Stereo),
         FrameImages::Disparity { image, .. } => ("image", image, budget::Input::Disparity),
     };
     let (width, height) =
         pixels::dimensions(image).map_err(|source| FrameError::Image { part, source })?;
+    if width as u64 * height as u64 > max_pixels {
+        let source = PixelError::TooLarge {
+            width: width as u64,
+            height: height as u64,
+            limit: max_pixels,
+        };
+        return Err(FrameError::Image { part, source });
+    }
     Ok(budget::frame_bytes(width, height, input, params))
 }
 

@@ -179,9 +179,19 @@ async fn frame_response(
         }
         return Err(too_large());
     }
-    // A full queue refuses before the body is read: no reason to receive megabytes
-    // that cannot be queued.
+    // A full queue refuses before the body is read: no reason to keep megabytes that
+    // cannot be queued. A client that asked `Expect: 100-continue` is answered at once
+    // (it sends nothing more); one already writing its body would see a broken pipe
+    // instead of the 503 if the connection closed under it, so that body is read and
+    // discarded first, streamed, for at most `EARLY_ANSWER_DRAIN`.
     if state.pool.queue_depth() >= state.pool.capacity() {
+        let waits_for_continue = parts
+            .headers
+            .get(header::EXPECT)
+            .is_some_and(|v| v.as_bytes().eq_ignore_ascii_case(b"100-continue"));
+        if !waits_for_continue {
+            discard(Body::new(body), EARLY_ANSWER_DRAIN).await;
+        }
         return Err(refused(Refused::QueueFull));
     }
     let read = tokio::time::timeout(
@@ -234,6 +244,9 @@ async fn frame_response(
     )
         .into_response())
 }
+
+/// The longest a refused request's body is read (and dropped) before its early answer.
+const EARLY_ANSWER_DRAIN: std::time::Duration = std::time::Duration::from_secs(2);
 
 /// Reads `body` to its end, or for at most `timeout`, keeping nothing.
 async fn discard(mut body: Body, timeout: std::time::Duration) {

@@ -25,7 +25,9 @@
 //! # async fn demo() -> Result<(), farsight_server::service::ServiceError> {
 //! use farsight_server::service::{RunningService, ServiceConfig, workers::pipeline_factory};
 //!
-//! let service = RunningService::start(ServiceConfig::loopback(2), pipeline_factory()).await?;
+//! let config = ServiceConfig::loopback(2);
+//! let factory = pipeline_factory(config.frame_limits());
+//! let service = RunningService::start(config, factory).await?;
 //! println!("serving on http://{}", service.http_addr());
 //! service.shutdown().await
 //! # }

@@ -139,7 +139,7 @@ impl ServiceState {
             .apply_overrides(&frame.overrides)
             .map_err(|e| unprocessable(format!("invalid parameters: {e}")))?;
         check_pixels(frame, self.config.max_pixels)?;
-        let needed = crate::pipeline::frame_bytes_of(frame, &params)?;
+        let needed = crate::pipeline::frame_bytes_of(frame, &params, self.config.max_pixels)?;
         let limit = self.config.max_frame_bytes;
         if needed > limit {
             return Err(FrameError::OverBudget { needed, limit }.into());

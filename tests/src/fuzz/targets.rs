@@ -538,7 +538,10 @@ pub fn multipart(large: bool) -> Target {
 fn echo_factory() -> ProcessorFactory {
     Arc::new(|| -> Processor {
         Box::new(
-            |frame: &Frame, _: &Params, _: &farsight_server::memory::ModelMemory| {
+            |frame: &Frame,
+             _: &Params,
+             _: &farsight_server::memory::ModelMemory,
+             _: &dyn Fn() -> bool| {
                 Ok(FrameResult {
                     vehicle: frame.vehicle.clone(),
                     seq: frame.seq,
