@@ -233,6 +233,36 @@ pub async fn zenoh_router(endpoint: &str) -> zenoh::Session {
         .expect("the zenoh router opens")
 }
 
+/// A 1x1 all-ground result of `frame`'s vehicle and seq, made at once: what the fake
+/// processors answer when the pipeline is not what a test exercises.
+pub fn all_ground_result(frame: &Frame) -> FrameResult {
+    FrameResult {
+        vehicle: frame.vehicle.clone(),
+        seq: frame.seq,
+        status: farsight_proto::Status::Ok,
+        degenerate: None,
+        width: 1,
+        height: 1,
+        patch_size: 10,
+        patches_x: 1,
+        patches_y: 1,
+        mask: vec![farsight_proto::GROUND],
+        decision_values: vec![-1.0],
+        support_vectors: 0,
+        feature_names: Vec::new(),
+        feature_weights: Vec::new(),
+        ground_plane: None,
+        frame_plane: None,
+        label_counts: Default::default(),
+        timings_ms: Timings::default(),
+        skipped_frames: 0,
+        costmap: None,
+        model_source: None,
+        memory_models: Vec::new(),
+        own_weight: None,
+    }
+}
+
 /// A processor that sleeps `delay`, panics on `seq == 666` and otherwise answers an
 /// all-ground result of the frame's vehicle and seq: for queue, backpressure and panic
 /// tests that must not depend on pipeline speed.
@@ -247,31 +277,7 @@ pub fn fake_processor(delay: Duration) -> ProcessorFactory {
                 if frame.seq == 666 {
                     panic!("injected panic on frame 666");
                 }
-                Ok(FrameResult {
-                    vehicle: frame.vehicle.clone(),
-                    seq: frame.seq,
-                    status: farsight_proto::Status::Ok,
-                    degenerate: None,
-                    width: 1,
-                    height: 1,
-                    patch_size: 10,
-                    patches_x: 1,
-                    patches_y: 1,
-                    mask: vec![farsight_proto::GROUND],
-                    decision_values: vec![-1.0],
-                    support_vectors: 0,
-                    feature_names: Vec::new(),
-                    feature_weights: Vec::new(),
-                    ground_plane: None,
-                    frame_plane: None,
-                    label_counts: Default::default(),
-                    timings_ms: Timings::default(),
-                    skipped_frames: 0,
-                    costmap: None,
-                    model_source: None,
-                    memory_models: Vec::new(),
-                    own_weight: None,
-                })
+                Ok(all_ground_result(frame))
             },
         )
     })

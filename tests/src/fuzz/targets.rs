@@ -20,16 +20,14 @@ use arbitrary::Unstructured;
 use axum::body::{Body, Bytes};
 use axum::http::{Request, StatusCode, header};
 use farsight_client::datasets::{lagr, mat};
-use farsight_proto::{
-    Camera, Frame, FrameImages, FrameResult, ImageData, ParamValue, Params, Status, Timings, pixels,
-};
+use farsight_proto::{Camera, Frame, FrameImages, ImageData, ParamValue, Params, pixels};
 use farsight_server::service::codec::{check_pixels, frame_from_cbor, frame_from_multipart};
 use farsight_server::service::workers::{Processor, ProcessorFactory};
 use farsight_server::service::{ApiError, ErrorCode, ServiceState};
 use tower::ServiceExt;
 
 use super::{Outcome, Target, label};
-use crate::{cbor, png_frame, raw_frame, test_config};
+use crate::{all_ground_result, cbor, png_frame, raw_frame, test_config};
 
 /// The multipart boundary of the `multipart` and `http_router` inputs.
 pub const BOUNDARY: &str = "FARSIGHTFUZZ";
@@ -541,33 +539,7 @@ fn echo_factory() -> ProcessorFactory {
             |frame: &Frame,
              _: &Params,
              _: &farsight_server::memory::ModelMemory,
-             _: &dyn Fn() -> bool| {
-                Ok(FrameResult {
-                    vehicle: frame.vehicle.clone(),
-                    seq: frame.seq,
-                    status: Status::Ok,
-                    degenerate: None,
-                    width: 1,
-                    height: 1,
-                    patch_size: 10,
-                    patches_x: 1,
-                    patches_y: 1,
-                    mask: vec![farsight_proto::GROUND],
-                    decision_values: vec![-1.0],
-                    support_vectors: 0,
-                    feature_names: Vec::new(),
-                    feature_weights: Vec::new(),
-                    ground_plane: None,
-                    frame_plane: None,
-                    label_counts: Default::default(),
-                    timings_ms: Timings::default(),
-                    skipped_frames: 0,
-                    costmap: None,
-                    model_source: None,
-                    memory_models: Vec::new(),
-                    own_weight: None,
-                })
-            },
+             _: &dyn Fn() -> bool| { Ok(all_ground_result(frame)) },
         )
     })
 }
