@@ -273,13 +273,7 @@ impl Pipeline {
                 return Err(FrameError::Camera(format!("{name} {value} must be finite")));
             }
         }
-        let needed = frame_bytes_of(frame, &params, self.limits.max_pixels)?;
-        if needed > self.limits.max_frame_bytes {
-            return Err(FrameError::OverBudget {
-                needed,
-                limit: self.limits.max_frame_bytes,
-            });
-        }
+        let needed = check_limits(frame, &params, self.limits)?;
         let outcome = self.run_within_budget(frame, &params, bank, abandoned);
         if needed > budget::KEEP_SCRATCH_BYTES {
             self.free_scratch();
@@ -874,6 +868,23 @@ pub fn frame_bytes_of(frame: &Frame, params: &Params, max_pixels: u64) -> Result
         return Err(FrameError::Image { part, source });
     }
     Ok(budget::frame_bytes(width, height, input, params))
+}
+
+/// Checks `frame` against `limits` from its headers alone: its pixels, then its memory
+/// bound ([`frame_bytes_of`]), which it returns.
+pub fn check_limits(
+    frame: &Frame,
+    params: &Params,
+    limits: FrameLimits,
+) -> Result<u64, FrameError> {
+    let needed = frame_bytes_of(frame, params, limits.max_pixels)?;
+    if needed > limits.max_frame_bytes {
+        return Err(FrameError::OverBudget {
+            needed,
+            limit: limits.max_frame_bytes,
+        });
+    }
+    Ok(needed)
 }
 
 /// The plane of a wire-form fit.

@@ -15,7 +15,6 @@ use super::metrics::{Metrics, Transport};
 use super::viewer::{Viewer, ViewerConfig};
 use super::workers::{ProcessError, ProcessorFactory, Refused, Tap, WorkerPool};
 use crate::memory::ModelMemory;
-use crate::pipeline::FrameError;
 use crate::record::{RecordError, RecordOptions, RecordSummary, Recorder};
 
 /// How long a refused client should wait before retrying.
@@ -139,11 +138,7 @@ impl ServiceState {
             .apply_overrides(&frame.overrides)
             .map_err(|e| unprocessable(format!("invalid parameters: {e}")))?;
         check_pixels(frame, self.config.max_pixels)?;
-        let needed = crate::pipeline::frame_bytes_of(frame, &params, self.config.max_pixels)?;
-        let limit = self.config.max_frame_bytes;
-        if needed > limit {
-            return Err(FrameError::OverBudget { needed, limit }.into());
-        }
+        crate::pipeline::check_limits(frame, &params, self.config.frame_limits())?;
         Ok(())
     }
 
