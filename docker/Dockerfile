@@ -8,9 +8,7 @@
 FROM rust:1.95-bookworm AS build
 WORKDIR /src
 COPY . .
-# `zenoh-tls` adds Zenoh's TLS links (see zenoh/tls.json5); everything else is the
-# default build.
-RUN cargo build --release --locked -p farsight-server --features zenoh-tls \
+RUN cargo build --release --locked -p farsight-server \
  && cargo build --release --locked -p farsight-client --bin farsight-replay
 
 FROM debian:bookworm-slim AS base

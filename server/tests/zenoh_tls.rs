@@ -1,9 +1,8 @@
-//! The Zenoh front end over TLS (`--features zenoh-tls`): the server listens on a
+//! The Zenoh front end over TLS: the server listens on a
 //! `tls/127.0.0.1` endpoint with the test certificate of `tests/tls/`, a client trusting
 //! the test CA gets its frame processed, and a client trusting another CA cannot connect.
 //!
-//! `cargo test -p farsight-server --features zenoh-tls --test zenoh_tls`
-#![cfg(feature = "zenoh-tls")]
+//! `cargo test -p farsight-server --test zenoh_tls`
 
 use std::path::PathBuf;
 use std::time::Duration;
