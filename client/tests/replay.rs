@@ -15,7 +15,7 @@ use farsight_client::datasets::lagr::{LAGR_DEFAULT_CAMERA, LagrDataset};
 use farsight_client::metrics;
 use farsight_client::replay::{
     DatasetRun, EmbeddedProcessor, FarFieldSource, FrameProcessor, FrameRecord, Outcome,
-    ProcessError, ReplayConfig, Row, run_dataset,
+    ProcessError, ReplayConfig, ReplayError, Row, run_dataset,
 };
 use farsight_client::report::summary::summarize;
 use farsight_client::report::{table, write_reports};
@@ -137,6 +137,7 @@ fn config(rows: Vec<Row>, max_frames: Option<usize>, overlay_dir: Option<&Path>)
         overlays: 1,
         overlay_dir: overlay_dir.map(Path::to_owned),
         concurrency: 1,
+        stop_after_failures: 0,
     }
 }
 
@@ -290,6 +291,89 @@ fn processor_failures_are_recorded_and_frames_limited() {
     let row = &summary.datasets[0].rows[0];
     assert_eq!((row.ok, row.errors, row.scored), (1, 1, 1));
     assert!(summary.datasets[0].overlays.is_empty());
+    std::fs::remove_dir_all(&data).unwrap();
+}
+
+/// A [`PlaneProcessor`] whose server "dies" after `answered` calls: every later call
+/// fails, as a request to a closed port does. Counts the calls over all its forks.
+struct DiesAfter {
+    answered: usize,
+    calls: Arc<AtomicUsize>,
+}
+
+impl FrameProcessor for DiesAfter {
+    fn describe(&self) -> String {
+        "dies".into()
+    }
+
+    fn process(&mut self, frame: &Frame, params: &Params) -> Result<FrameResult, ProcessError> {
+        if self.calls.fetch_add(1, Ordering::SeqCst) < self.answered {
+            return PlaneProcessor { fail_seq: None }.process(frame, params);
+        }
+        Err(ProcessError {
+            processor: self.describe(),
+            source: "Connection refused".into(),
+        })
+    }
+
+    fn fork(&self) -> Result<Box<dyn FrameProcessor>, ProcessError> {
+        Ok(Box::new(DiesAfter {
+            answered: self.answered,
+            calls: Arc::clone(&self.calls),
+        }))
+    }
+}
+
+#[test]
+fn a_replay_stops_after_repeated_failures_instead_of_trying_every_frame() {
+    let data = scratch_dir("replay-stop");
+    write_tiny_dataset(&data, 12);
+    let rows = vec![Row::new(Labeling::Basic, farsight_proto::Weighting::None)];
+    for lanes in [1, 3] {
+        let calls = Arc::new(AtomicUsize::new(0));
+        let mut processor = DiesAfter {
+            answered: 2,
+            calls: Arc::clone(&calls),
+        };
+        let mut config = config(rows.clone(), None, None);
+        config.stop_after_failures = 3;
+        config.concurrency = lanes;
+        let mut dataset = DirDataset::open(&data).unwrap();
+        let stopped = run_dataset(&mut dataset, &mut processor, &config, &mut |_| {}).unwrap_err();
+        let text = stopped.to_string();
+        assert!(
+            matches!(&stopped, ReplayError::Stopped { failed: 3, frame, .. } if frame == "000004"),
+            "{text}"
+        );
+        assert!(text.contains("3 frames in a row failed") && text.contains("Connection refused"));
+        // Two answers, three failures, and at most the frames already handed to the lanes.
+        let tried = calls.load(Ordering::SeqCst);
+        assert!(
+            (5..=5 + lanes).contains(&tried),
+            "{tried} calls with {lanes} lanes"
+        );
+    }
+    // 0 never stops.
+    let mut processor = DiesAfter {
+        answered: 2,
+        calls: Arc::default(),
+    };
+    let mut dataset = DirDataset::open(&data).unwrap();
+    let config_never = config(rows.clone(), None, None);
+    let run = run_dataset(&mut dataset, &mut processor, &config_never, &mut |_| {}).unwrap();
+    assert_eq!(run.records.len(), 12);
+    // A failure between answers does not count towards a stop.
+    let mut config = config(rows.clone(), None, None);
+    config.stop_after_failures = 2;
+    let mut dataset = DirDataset::open(&data).unwrap();
+    let run = run_dataset(
+        &mut dataset,
+        &mut PlaneProcessor { fail_seq: Some(3) },
+        &config,
+        &mut |_| {},
+    )
+    .unwrap();
+    assert_eq!(run.records.len(), 12);
     std::fs::remove_dir_all(&data).unwrap();
 }
 

@@ -36,9 +36,10 @@ const REQUEST_TIMEOUT: Duration = Duration::from_secs(120);
 /// Frames of the replay killed mid-way, and the answered frames after which it is killed.
 const REPLAY_FRAMES: usize = 20;
 const KILL_AFTER: f64 = 5.0;
-/// The replay must have exited this long after its server's SIGKILL (it still reads every
-/// frame left, about a second each for DS1, and fails each at once).
-const REPLAY_EXIT_BOUND: Duration = Duration::from_secs(120);
+/// The replay must have exited this long after its server's SIGKILL (it stops after 5
+/// failed frames in a row, its default, each generated first: about a second each for
+/// DS1, and failed at once).
+const REPLAY_EXIT_BOUND: Duration = Duration::from_secs(60);
 /// Frames in flight at the SIGTERM (2 workers + 6 queued of the default 8).
 const IN_FLIGHT: usize = 8;
 /// Router outages, each followed by a restart on the same port.
@@ -349,11 +350,12 @@ async fn kill_during_replay(server_bin: &std::path::Path, replay_bin: &std::path
                 cause.replace('|', "\\|")
             ),
             timing: format!(
-                "replay exited {:.1} s after the kill ({left:.0} frames left: {:.2} s a frame)",
+                "replay exited {:.1} s after the kill ({left:.0} frames were left)",
                 exit.as_secs_f64(),
-                exit.as_secs_f64() / left.max(1.0)
             ),
-            pass: !status.success() && status.code().is_some() && !tail.is_empty(),
+            pass: !status.success()
+                && status.code().is_some()
+                && tail.contains("frames in a row failed"),
         },
         None => Outcome {
             fault,

@@ -101,6 +101,11 @@ pub struct ReplayArgs {
     /// first failure's causes and exits 1, after its tables and reports).
     #[arg(long)]
     pub allow_failures: bool,
+    /// Stop once N frames in a row have failed (every row of each), as when the server is
+    /// gone, instead of trying every remaining frame; exits 1 naming the last cause. 0:
+    /// never stop early.
+    #[arg(long, value_name = "N", default_value_t = 5)]
+    pub stop_after_failures: usize,
     /// Send frames to the farsight HTTP service at URL (e.g. `http://127.0.0.1:8080`)
     /// instead of running the pipeline in-process.
     #[arg(long, value_name = "URL", conflicts_with = "zenoh")]
@@ -270,6 +275,7 @@ impl ReplayArgs {
             overlays: self.overlays,
             overlay_dir: self.out.clone(),
             concurrency: usize::from(self.concurrency),
+            stop_after_failures: self.stop_after_failures,
         })
     }
 

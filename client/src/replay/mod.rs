@@ -229,6 +229,9 @@ pub struct ReplayConfig {
     pub overlay_dir: Option<PathBuf>,
     /// Frames processed at once (`--concurrency`; 0 counts as 1).
     pub concurrency: usize,
+    /// The replay stops after this many frames in a row failed in every row, as when the
+    /// server is gone (`--stop-after-failures`; 0: never stops).
+    pub stop_after_failures: usize,
 }
 
 /// The records of one dataset.
@@ -263,6 +266,22 @@ pub enum ReplayError {
     /// A processor could not be forked for another lane.
     #[error("cannot start another lane: {0}")]
     Fork(ProcessError),
+    /// Too many frames in a row failed (every row of each): the replay stopped there
+    /// instead of trying the rest.
+    #[error(
+        "stopped at frame {frame} of {dataset}: {failed} frames in a row failed \
+         (--stop-after-failures 0 to go on); the last: {cause}"
+    )]
+    Stopped {
+        /// Dataset name.
+        dataset: String,
+        /// The last frame tried.
+        frame: String,
+        /// Frames in a row that failed.
+        failed: usize,
+        /// The last frame's first error, with its causes.
+        cause: String,
+    },
     /// An overlay image could not be written.
     #[error("{path}: {source}")]
     Write {
@@ -467,6 +486,8 @@ struct Replay<'a> {
     overlays: Vec<OverlayRef>,
     /// Per row, the previous frame's hand labels and mask (for the class flips).
     previous: Vec<Option<(Vec<u8>, Vec<u8>)>>,
+    /// Frames in a row, up to the last recorded, of which every row failed.
+    failed_in_a_row: usize,
 }
 
 impl<'a> Replay<'a> {
@@ -483,6 +504,7 @@ impl<'a> Replay<'a> {
             records: Vec::new(),
             overlays: Vec::new(),
             previous: vec![None; config.rows.len()],
+            failed_in_a_row: 0,
         }
     }
 
@@ -708,6 +730,32 @@ impl<'a> Replay<'a> {
                 .map_err(|(path, source)| ReplayError::Write { path, source })?;
             self.overlays.push(written);
         }
-        Ok(())
+        self.stop_after_repeated_failures(&pending.name)
+    }
+
+    /// Counts the frame just recorded towards the failures in a row; an error once there
+    /// are `stop_after_failures` of them.
+    fn stop_after_repeated_failures(&mut self, frame: &str) -> Result<(), ReplayError> {
+        let rows = self.config.rows.len();
+        let recorded = &self.records[self.records.len() - rows..];
+        if recorded.is_empty()
+            || !recorded
+                .iter()
+                .all(|r| matches!(r.outcome, Outcome::Error(_)))
+        {
+            self.failed_in_a_row = 0;
+            return Ok(());
+        }
+        self.failed_in_a_row += 1;
+        let limit = self.config.stop_after_failures;
+        if limit == 0 || self.failed_in_a_row < limit {
+            return Ok(());
+        }
+        Err(ReplayError::Stopped {
+            dataset: self.name.clone(),
+            frame: frame.to_owned(),
+            failed: self.failed_in_a_row,
+            cause: recorded[0].outcome.detail().to_owned(),
+        })
     }
 }
