@@ -42,10 +42,27 @@ fn json_value(config: &Config, key: &str) -> serde_json::Value {
         .unwrap_or(serde_json::Value::Null)
 }
 
+/// The user/password dictionary file `config` names
+/// (`transport/auth/usrpwd/dictionary_file`), if any.
+pub fn dictionary_file(config: &Config) -> Option<std::path::PathBuf> {
+    match json_value(config, "transport/auth/usrpwd/dictionary_file") {
+        serde_json::Value::String(path) => Some(path.into()),
+        _ => None,
+    }
+}
+
+/// The users of a dictionary file's `text` as zenoh reads it: its lines that are not
+/// blank (`user:password` each; zenoh refuses the file at open if one is not). A
+/// dictionary with none turns zenoh's user/password authentication off.
+pub fn dictionary_users(text: &str) -> usize {
+    text.lines().filter(|line| !line.trim().is_empty()).count()
+}
+
 /// The listen endpoints of `config` that other hosts can reach and that do not check
 /// who connects. A listener checks its peers when zenoh's user/password authentication
-/// has a dictionary of accepted users (`transport/auth/usrpwd/dictionary_file`), or,
-/// for `tls/` and `quic/` listeners, when mutual TLS is on
+/// has a dictionary of accepted users (`transport/auth/usrpwd/dictionary_file`, and
+/// `dictionary_has_users`: the caller read the file, see [`dictionary_file`] and
+/// [`dictionary_users`]), or, for `tls/` and `quic/` listeners, when mutual TLS is on
 /// (`transport/link/tls/enable_mtls`).
 ///
 /// A per-mode endpoint map (`{ router: [...], peer: [...] }`) counts the endpoints of the
@@ -53,7 +70,7 @@ fn json_value(config: &Config, key: &str) -> serde_json::Value {
 /// is set). So zenoh's own defaults, which a config file without `listen` keeps, count
 /// too: a peer listens on `tcp/[::]:0` and a router on `tcp/[::]:7447`, both exposed; a
 /// client listens nowhere.
-pub fn unauthenticated_listeners(config: &Config) -> Vec<String> {
+pub fn unauthenticated_listeners(config: &Config, dictionary_has_users: bool) -> Vec<String> {
     let mode = match json_value(config, "mode") {
         serde_json::Value::String(mode) => mode,
         _ => "peer".to_owned(),
@@ -66,7 +83,7 @@ pub fn unauthenticated_listeners(config: &Config) -> Vec<String> {
     };
     let mut listen = Vec::new();
     strings_in(&endpoints, &mut listen);
-    let dictionary = !json_value(config, "transport/auth/usrpwd/dictionary_file").is_null();
+    let dictionary = dictionary_has_users && dictionary_file(config).is_some();
     let mtls = json_value(config, "transport/link/tls/enable_mtls") == serde_json::json!(true);
     listen
         .into_iter()
@@ -114,7 +131,10 @@ mod tests {
             ..ZenohArgs::default()
         };
         let config = build_config(&public, ZenohMode::Peer, &[]).unwrap();
-        assert_eq!(unauthenticated_listeners(&config), ["tcp/0.0.0.0:7447"]);
+        assert_eq!(
+            unauthenticated_listeners(&config, true),
+            ["tcp/0.0.0.0:7447"]
+        );
         let with_users = ZenohArgs {
             overrides: vec![
                 r#"transport/auth/usrpwd/dictionary_file="/etc/zenoh/users.txt""#.into(),
@@ -122,7 +142,16 @@ mod tests {
             ..public.clone()
         };
         let config = build_config(&with_users, ZenohMode::Peer, &[]).unwrap();
-        assert!(unauthenticated_listeners(&config).is_empty());
+        assert_eq!(
+            dictionary_file(&config).as_deref(),
+            Some(std::path::Path::new("/etc/zenoh/users.txt"))
+        );
+        assert!(unauthenticated_listeners(&config, true).is_empty());
+        // A dictionary without users: zenoh authenticates nobody.
+        assert_eq!(
+            unauthenticated_listeners(&config, false),
+            ["tcp/0.0.0.0:7447"]
+        );
         // Mutual TLS protects TLS listeners only.
         let mtls = ZenohArgs {
             listen: vec!["tls/0.0.0.0:7447".into(), "tcp/0.0.0.0:7448".into()],
@@ -130,14 +159,24 @@ mod tests {
             ..ZenohArgs::default()
         };
         let config = build_config(&mtls, ZenohMode::Peer, &[]).unwrap();
-        assert_eq!(unauthenticated_listeners(&config), ["tcp/0.0.0.0:7448"]);
+        assert_eq!(
+            unauthenticated_listeners(&config, true),
+            ["tcp/0.0.0.0:7448"]
+        );
         let loopback = build_config(
             &ZenohArgs::default(),
             ZenohMode::Peer,
             &["tcp/127.0.0.1:7447"],
         )
         .unwrap();
-        assert!(unauthenticated_listeners(&loopback).is_empty());
+        assert!(unauthenticated_listeners(&loopback, true).is_empty());
+    }
+
+    #[test]
+    fn a_dictionary_counts_the_lines_zenoh_reads_as_users() {
+        assert_eq!(dictionary_users(""), 0);
+        assert_eq!(dictionary_users("\n  \n\t\n"), 0);
+        assert_eq!(dictionary_users("farsight:secret\n\nother:pw"), 2);
     }
 
     #[test]
@@ -145,7 +184,7 @@ mod tests {
         let per_mode = |mode: &str| {
             let mut config = Config::default();
             config.insert_json5("mode", &format!("\"{mode}\"")).unwrap();
-            unauthenticated_listeners(&config)
+            unauthenticated_listeners(&config, true)
         };
         // zenoh's defaults, kept by a config file that names no listener (e.g. one that
         // only carries a client's user and password).
@@ -153,7 +192,7 @@ mod tests {
         assert_eq!(per_mode("router"), ["tcp/[::]:7447"]);
         assert!(per_mode("client").is_empty());
         assert_eq!(
-            unauthenticated_listeners(&Config::default()),
+            unauthenticated_listeners(&Config::default(), true),
             ["tcp/[::]:0"]
         );
         let mut explicit = Config::default();
@@ -163,8 +202,11 @@ mod tests {
                 r#"{ client: ["tcp/0.0.0.0:7447"], peer: ["tcp/127.0.0.1:7447"] }"#,
             )
             .unwrap();
-        assert!(unauthenticated_listeners(&explicit).is_empty());
+        assert!(unauthenticated_listeners(&explicit, true).is_empty());
         explicit.insert_json5("mode", r#""client""#).unwrap();
-        assert_eq!(unauthenticated_listeners(&explicit), ["tcp/0.0.0.0:7447"]);
+        assert_eq!(
+            unauthenticated_listeners(&explicit, true),
+            ["tcp/0.0.0.0:7447"]
+        );
     }
 }

@@ -9,7 +9,8 @@
 //! - [`build_config`]: those flags to a zenoh [`Config`]; it reads the config file when
 //!   one is named. Its failures are [`ZenohConfigError`]s.
 //! - [`exposure`]: the server's exposure rule as pure functions of a [`Config`] value:
-//!   [`unauthenticated_listeners`] and [`is_local_endpoint`].
+//!   [`unauthenticated_listeners`], [`is_local_endpoint`], and [`dictionary_file`] with
+//!   [`dictionary_users`] for the caller that reads the dictionary.
 //!
 //! This crate sits in `proto/` because, like `farsight-proto`, both ends use it: the
 //! server must not depend on the client, nor the client on the server outside its
@@ -40,7 +41,9 @@
 
 pub mod exposure;
 
-pub use exposure::{is_local_endpoint, unauthenticated_listeners};
+pub use exposure::{
+    dictionary_file, dictionary_users, is_local_endpoint, unauthenticated_listeners,
+};
 
 use std::path::PathBuf;
 

@@ -71,7 +71,8 @@ use std::time::Duration;
 
 use farsight_proto::{ParamError, Params};
 use farsight_zenoh_config::{
-    ZenohArgs, ZenohConfigError, ZenohMode, build_config, unauthenticated_listeners,
+    ZenohArgs, ZenohConfigError, ZenohMode, build_config, dictionary_file, dictionary_users,
+    unauthenticated_listeners,
 };
 use serde::{Deserialize, Serialize};
 
@@ -395,9 +396,22 @@ impl ConfigLayer {
                 scouting: self.zenoh_scouting.unwrap_or(false),
                 overrides: self.zenoh_set.unwrap_or_default(),
             };
-            let exposed = unauthenticated_listeners(&build_config(&args, ZenohMode::Peer, &[])?);
+            let zenoh = build_config(&args, ZenohMode::Peer, &[])?;
+            // Read here, as zenoh will: a dictionary without users turns its
+            // authentication off.
+            let dictionary = dictionary_file(&zenoh)
+                .map(|path| match std::fs::read_to_string(&path) {
+                    Ok(text) => Ok((path, dictionary_users(&text))),
+                    Err(source) => Err(ConfigError::ZenohDictionary { path, source }),
+                })
+                .transpose()?;
+            let has_users = dictionary.as_ref().is_some_and(|(_, users)| *users > 0);
+            let exposed = unauthenticated_listeners(&zenoh, has_users);
             if !exposed.is_empty() && !allow_unauthenticated {
-                return Err(ConfigError::ZenohUnauthenticated(exposed));
+                return Err(ConfigError::ZenohUnauthenticated {
+                    listeners: exposed,
+                    empty_dictionary: dictionary.map(|(path, _)| path),
+                });
             }
             Some(args)
         } else {
@@ -683,12 +697,29 @@ pub enum ConfigError {
     Zenoh(#[from] ZenohConfigError),
     /// The security rule, for Zenoh listeners.
     #[error(
-        "refusing to listen on {} without Zenoh authentication: set a user/password \
+        "refusing to listen on {} without Zenoh authentication{}: set a user/password \
          dictionary (transport/auth/usrpwd/dictionary_file) or mutual TLS in --zenoh-config, \
          listen on a loopback address, or pass --allow-unauthenticated",
-        .0.join(", ")
+        listeners.join(", "),
+        empty_dictionary.as_ref().map_or(String::new(), |path| format!(
+            " (the user/password dictionary {} holds no user, so zenoh checks nobody)",
+            path.display()
+        ))
     )]
-    ZenohUnauthenticated(Vec<String>),
+    ZenohUnauthenticated {
+        /// The listeners other hosts could reach unchecked.
+        listeners: Vec<String>,
+        /// The dictionary file named, when it holds no user.
+        empty_dictionary: Option<PathBuf>,
+    },
+    /// The Zenoh user/password dictionary named cannot be read.
+    #[error("the zenoh user/password dictionary {}: {source}", path.display())]
+    ZenohDictionary {
+        /// The file named.
+        path: PathBuf,
+        /// Why it cannot be read.
+        source: std::io::Error,
+    },
 }
 
 #[cfg(test)]
@@ -877,7 +908,7 @@ mod tests {
             ..ConfigLayer::default()
         };
         match public().resolve() {
-            Err(e @ ConfigError::ZenohUnauthenticated(_)) => {
+            Err(e @ ConfigError::ZenohUnauthenticated { .. }) => {
                 assert!(e.to_string().contains("tcp/0.0.0.0:7447"), "{e}");
             }
             other => panic!("expected the Zenoh refusal, got {other:?}"),
@@ -887,17 +918,49 @@ mod tests {
             ..public()
         };
         assert!(opted_out.resolve().is_ok());
-        let users = temp_file(
-            "zenoh-users.json5",
-            r#"{ transport: { auth: { usrpwd: { dictionary_file: "/etc/zenoh/users.txt" } } } }"#,
-        );
-        let authenticated = ConfigLayer {
-            zenoh_config: Some(users.clone()),
-            ..public()
+        let with_dictionary = |users: &str| {
+            let dictionary = temp_file("zenoh-users.txt", users);
+            let config = temp_file(
+                "zenoh-users.json5",
+                &format!(
+                    "{{ transport: {{ auth: {{ usrpwd: {{ dictionary_file: {:?} }} }} }} }}",
+                    dictionary.display()
+                ),
+            );
+            let resolved = ConfigLayer {
+                zenoh_config: Some(config.clone()),
+                ..public()
+            }
+            .resolve();
+            std::fs::remove_file(&config).unwrap();
+            std::fs::remove_file(&dictionary).unwrap();
+            resolved
         };
-        let resolved = authenticated.resolve();
-        std::fs::remove_file(&users).unwrap();
+        let resolved = with_dictionary("farsight:secret\n");
         assert!(resolved.is_ok(), "{resolved:?}");
+        // Zenoh turns its authentication off for a dictionary without users.
+        match with_dictionary("\n \n") {
+            Err(e @ ConfigError::ZenohUnauthenticated { .. }) => {
+                assert!(e.to_string().contains("holds no user"), "{e}");
+            }
+            other => panic!("expected the Zenoh refusal, got {other:?}"),
+        }
+        let missing = temp_file(
+            "zenoh-missing-users.json5",
+            r#"{ transport: { auth: { usrpwd: { dictionary_file: "/nonexistent/users.txt" } } } }"#,
+        );
+        let resolved = ConfigLayer {
+            zenoh_config: Some(missing.clone()),
+            ..public()
+        }
+        .resolve();
+        std::fs::remove_file(&missing).unwrap();
+        match resolved {
+            Err(e @ ConfigError::ZenohDictionary { .. }) => {
+                assert!(e.to_string().contains("/nonexistent/users.txt"), "{e}");
+            }
+            other => panic!("expected the dictionary error, got {other:?}"),
+        }
         // A bad zenoh setting fails here, at start-up.
         let bad = ConfigLayer {
             zenoh_set: Some(vec!["no/such/key=1".into()]),
