@@ -18,7 +18,7 @@ use farsight_client::http::HttpClient;
 use farsight_server::pipeline::FrameLimits;
 use farsight_server::service::workers::pipeline_factory;
 use farsight_tests::reliability::{
-    ServerProcess, Upload, binary, check_answer, metric, metrics, run_load,
+    ServerProcess, Upload, binary, check_answer, metric, metrics, mib, run_load,
 };
 use farsight_tests::*;
 
@@ -139,4 +139,128 @@ async fn sigterm_with_frames_in_flight_answers_them_all_and_exits_0() {
         "{IN_FLIGHT} frames in flight answered, exit 0 {:?} after SIGTERM",
         signalled.elapsed()
     );
+}
+
+/// Distinct vehicle names sent over Zenoh pub/sub: past every per-vehicle ceiling of the
+/// server first (the largest, the fleet's `MAX_SEEN_VEHICLES`), then four times as many,
+/// the server's memory read after every [`NAMES_STEP`].
+const WARM_UP_NAMES: usize = 70_000;
+const NAMES: usize = 330_000;
+const NAMES_STEP: usize = 65_000;
+const _: () = assert!(WARM_UP_NAMES > farsight_server::service::fleet::MAX_SEEN_VEHICLES);
+/// How far the server's RSS may rise over the warm-up's once every per-vehicle map the
+/// frames reach (skipped counts, recorder channels, the live view, the fleet's ownership)
+/// is full. Measured, it moves by a few MiB either way from step to step (the allocator,
+/// frames in the queues); any one map left unbounded would grow by at least 25 MiB over
+/// the 260 000 names after the warm-up (64 bytes of name and a table slot each).
+const NAMES_GROWTH_BOUND_MIB: f64 = 12.0;
+
+/// Frames the server has taken off Zenoh pub/sub so far: processed, refused or dropped.
+fn pubsub_frames_seen(text: &str) -> f64 {
+    text.lines()
+        .filter(|line| {
+            (line.starts_with("farsight_frames_total{")
+                || line.starts_with("farsight_errors_total{"))
+                && line.contains("transport=\"zenoh_pubsub\"")
+                || line.starts_with("farsight_dropped_frames_total{")
+        })
+        .filter_map(|line| line.rsplit_once(' ')?.1.parse::<f64>().ok())
+        .sum()
+}
+
+/// Waits until the server has taken `sent` frames off Zenoh and nothing is queued or in
+/// a worker.
+async fn settle(http: &reqwest::Client, url: &str, sent: usize) {
+    within("the server to take every frame", async {
+        loop {
+            let text = metrics(http, url).await.unwrap();
+            let idle = metric(&text, "farsight_frames_in_flight") == Some(0.0)
+                && metric(&text, "farsight_queue_depth") == Some(0.0);
+            if idle && pubsub_frames_seen(&text) as usize >= sent {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    })
+    .await
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn vehicle_names_past_every_ceiling_leave_the_servers_memory_flat() {
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let scratch = std::env::temp_dir().join(format!("farsight-names-{}", std::process::id()));
+    std::fs::create_dir_all(&scratch).unwrap();
+    let recording = scratch.join("names.mcap");
+    let bin = binary("farsight-server");
+    let args: Vec<String> = [
+        "--zenoh-listen",
+        &endpoint,
+        "--workers",
+        "1",
+        "--queue-capacity",
+        "2",
+        "--record",
+        recording.to_str().unwrap(),
+    ]
+    .into_iter()
+    .map(str::to_owned)
+    .collect();
+    let server = tokio::task::spawn_blocking(move || {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        ServerProcess::spawn(&bin, &args)
+    })
+    .await
+    .unwrap();
+    let client = zenoh_client(&endpoint, Duration::from_secs(30)).await;
+    let http = reqwest::Client::new();
+    // Tiny frames (degenerate results: no model to keep; the model memory's byte
+    // ceilings are `server/src/memory.rs`'s tests).
+    let frame_of = |i: usize| raw_frame(&format!("v{i:063}"), 1, 16, 12);
+    let steps: Vec<std::ops::Range<usize>> = std::iter::once(0..WARM_UP_NAMES)
+        .chain(
+            (WARM_UP_NAMES..NAMES)
+                .step_by(NAMES_STEP)
+                .map(|start| start..(start + NAMES_STEP).min(NAMES)),
+        )
+        .collect();
+    let mut rss_mib = Vec::new();
+    for range in steps {
+        let sent = range.end;
+        for i in range {
+            let frame = frame_of(i);
+            // Blocking, not dropping, when the server's side is full: every name arrives.
+            client
+                .session()
+                .put(format!("farsight/{}/frame", frame.vehicle), cbor(&frame))
+                .congestion_control(zenoh::qos::CongestionControl::Block)
+                .await
+                .unwrap();
+        }
+        settle(&http, &server.url, sent).await;
+        rss_mib.push(mib(server.memory().rss_kib));
+    }
+    let growth = rss_mib[1..].iter().fold(f64::MIN, |a, &b| a.max(b)) - rss_mib[0];
+    let text = metrics(&http, &server.url).await.unwrap();
+    println!(
+        "{NAMES} vehicle names over Zenoh pub/sub, all taken ({} processed); server RSS after {WARM_UP_NAMES} names and every {NAMES_STEP} more: \
+         {} MiB (at most {growth:+.1} MiB over the first), peak {:.1} MiB",
+        metric(&text, "farsight_frames_total{transport=\"zenoh_pubsub\"}").unwrap(),
+        rss_mib
+            .iter()
+            .map(|m| format!("{m:.1}"))
+            .collect::<Vec<_>>()
+            .join(" / "),
+        mib(server.memory().peak_kib),
+    );
+    assert!(
+        growth < NAMES_GROWTH_BOUND_MIB,
+        "RSS rose {growth:.1} MiB over {} vehicle names past the ceilings",
+        NAMES - WARM_UP_NAMES
+    );
+    // Still serving.
+    let answer = within("a query after the names", client.process(&frame_of(7))).await;
+    assert_eq!(answer.unwrap().vehicle, frame_of(7).vehicle);
+    drop(server);
+    let _ = std::fs::remove_dir_all(&scratch);
 }
