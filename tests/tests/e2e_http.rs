@@ -772,6 +772,7 @@ async fn a_slow_decode_on_one_connection_does_not_delay_healthz_on_another() {
     });
     let healthz = format!("{}/healthz", server.url());
     let client = reqwest::Client::new();
+    let decode_started = std::time::Instant::now();
     let (mut probes, mut worst) = (0, Duration::ZERO);
     while !post.is_finished() {
         let started = std::time::Instant::now();
@@ -785,9 +786,13 @@ async fn a_slow_decode_on_one_connection_does_not_delay_healthz_on_another() {
         probes >= 3,
         "the decode was long enough to probe ({probes} probes)"
     );
+    // Had the decode run on the runtime's one thread, a probe would have waited for most
+    // of it; a probe may still meet the machine's own scheduling delays (a busy 2-core
+    // machine running other tests: one of 39 557 probes took 259 ms once).
+    let decoding = decode_started.elapsed();
     assert!(
-        worst < Duration::from_millis(200),
-        "/healthz waited {worst:?} behind the decode ({probes} probes)"
+        worst < (decoding / 4).max(Duration::from_millis(200)),
+        "/healthz waited {worst:?} behind a decode of {decoding:?} ({probes} probes)"
     );
 }
 

@@ -431,6 +431,7 @@ async fn a_slow_pubsub_decode_does_not_delay_healthz() {
         .unwrap();
     let healthz = format!("{}/healthz", server.url());
     let http = reqwest::Client::new();
+    let decode_started = std::time::Instant::now();
     let (mut probes, mut worst) = (0, Duration::ZERO);
     within("the frame's refusal", async {
         while !state.metrics.render(0, 0, 1).contains(refused) {
@@ -445,9 +446,13 @@ async fn a_slow_pubsub_decode_does_not_delay_healthz() {
         probes >= 3,
         "the decode was long enough to probe ({probes} probes)"
     );
+    // Had the decode run on the runtime's one thread, a probe would have waited for most
+    // of it; a probe may still meet the machine's own scheduling delays (a busy 2-core
+    // machine running other tests: one of 39 557 probes took 259 ms once).
+    let decoding = decode_started.elapsed();
     assert!(
-        worst < Duration::from_millis(200),
-        "/healthz waited {worst:?} behind the decode ({probes} probes)"
+        worst < (decoding / 4).max(Duration::from_millis(200)),
+        "/healthz waited {worst:?} behind a decode of {decoding:?} ({probes} probes)"
     );
     within("client close", client.close()).await.unwrap();
     server.shutdown().await;
