@@ -143,7 +143,7 @@ async fn sigterm_with_frames_in_flight_answers_them_all_and_exits_0() {
 
 /// Distinct vehicle names sent over Zenoh pub/sub: past every per-vehicle ceiling of the
 /// server first (the largest, the fleet's `MAX_SEEN_VEHICLES`), then four times as many,
-/// the server's memory read after every [`NAMES_STEP`].
+/// the server's memory read after every `NAMES_STEP`.
 const WARM_UP_NAMES: usize = 70_000;
 const NAMES: usize = 330_000;
 const NAMES_STEP: usize = 65_000;
@@ -192,23 +192,25 @@ async fn vehicle_names_past_every_ceiling_leave_the_servers_memory_flat() {
     let scratch = std::env::temp_dir().join(format!("farsight-names-{}", std::process::id()));
     std::fs::create_dir_all(&scratch).unwrap();
     let recording = scratch.join("names.mcap");
-    let bin = binary("farsight-server");
-    let args: Vec<String> = [
-        "--zenoh-listen",
-        &endpoint,
-        "--workers",
-        "1",
-        "--queue-capacity",
-        "2",
-        "--record",
-        recording.to_str().unwrap(),
-    ]
-    .into_iter()
-    .map(str::to_owned)
-    .collect();
+    let (bin, listen, record) = (
+        binary("farsight-server"),
+        endpoint.clone(),
+        recording.display().to_string(),
+    );
     let server = tokio::task::spawn_blocking(move || {
-        let args: Vec<&str> = args.iter().map(String::as_str).collect();
-        ServerProcess::spawn(&bin, &args)
+        ServerProcess::spawn(
+            &bin,
+            &[
+                "--zenoh-listen",
+                &listen,
+                "--workers",
+                "1",
+                "--queue-capacity",
+                "2",
+                "--record",
+                &record,
+            ],
+        )
     })
     .await
     .unwrap();
@@ -240,11 +242,11 @@ async fn vehicle_names_past_every_ceiling_leave_the_servers_memory_flat() {
         settle(&http, &server.url, sent).await;
         rss_mib.push(mib(server.memory().rss_kib));
     }
-    let growth = rss_mib[1..].iter().fold(f64::MIN, |a, &b| a.max(b)) - rss_mib[0];
+    let growth = rss_mib[1..].iter().copied().fold(f64::MIN, f64::max) - rss_mib[0];
     let text = metrics(&http, &server.url).await.unwrap();
     println!(
-        "{NAMES} vehicle names over Zenoh pub/sub, all taken ({} processed); server RSS after {WARM_UP_NAMES} names and every {NAMES_STEP} more: \
-         {} MiB (at most {growth:+.1} MiB over the first), peak {:.1} MiB",
+        "{NAMES} vehicle names over Zenoh pub/sub, all taken ({} processed); server RSS \
+         after {WARM_UP_NAMES} names and every {NAMES_STEP} more: {} MiB (at most {growth:+.1} MiB over the first), peak {:.1} MiB",
         metric(&text, "farsight_frames_total{transport=\"zenoh_pubsub\"}").unwrap(),
         rss_mib
             .iter()

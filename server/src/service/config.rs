@@ -410,7 +410,9 @@ impl ConfigLayer {
             if !exposed.is_empty() && !allow_unauthenticated {
                 return Err(ConfigError::ZenohUnauthenticated {
                     listeners: exposed,
-                    empty_dictionary: dictionary.map(|(path, _)| path),
+                    empty_dictionary: dictionary
+                        .filter(|(_, users)| *users == 0)
+                        .map(|(path, _)| path),
                 });
             }
             Some(args)
