@@ -214,6 +214,12 @@ impl GroundFrame {
     }
 }
 
+/// The name of a vehicle's ground frame, every cost grid's `frame_id`:
+/// `<vehicle>/ground`.
+pub fn ground_frame_id(vehicle: &str) -> String {
+    format!("{vehicle}/ground")
+}
+
 /// The cost of a classified patch from its SVM decision value `s` (positive = obstacle):
 /// an obstacle costs `50 + round(50 tanh s)` (50 just past the decision boundary, 88 at
 /// the margin `s = 1`, towards 100), traversable ground `round(49 (1 - tanh |s|))` (49

@@ -7,11 +7,12 @@
 use std::sync::Arc;
 use std::time::Duration;
 
+use farsight_core::pipeline::Pipeline;
+use farsight_core::wire;
 use farsight_proto::{Camera, Frame, FrameImages, ImageData, Params, pixels};
-use farsight_server::pipeline::Pipeline;
 use farsight_server::service::viewer::{Viewer, ViewerConfig};
 
-#[path = "../tests/common/box_scene.rs"]
+#[path = "../core/tests/common/box_scene.rs"]
 mod box_scene;
 use box_scene::box_scene;
 
@@ -53,7 +54,7 @@ fn frame() -> Frame {
 
 fn main() {
     let frame = Arc::new(frame());
-    let result = Pipeline::new().run(&frame, &Params::default()).unwrap();
+    let result = wire::run_frame(&mut Pipeline::new(), &frame, &Params::default()).unwrap();
     let viewer = Viewer::start(ViewerConfig {
         viewer_max: 1,
         jpeg_quality: 75,
@@ -116,12 +117,11 @@ fn main() {
                 .map(|_| {
                     let start = thread_cpu_ns();
                     let overlay =
-                        farsight_server::render::overlay(&frame, &result.mask, 75, 1 << 24)
-                            .unwrap();
+                        farsight_core::render::overlay(&frame, &result.mask, 75, 1 << 24).unwrap();
                     let grid = result
                         .costmap
                         .as_ref()
-                        .map(farsight_server::render::costmap_png);
+                        .map(farsight_core::render::costmap_png);
                     std::hint::black_box((overlay, grid));
                     (thread_cpu_ns() - start) as f64 / 1e6
                 })

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use base64::Engine as _;
 use farsight_proto::{Camera, Frame, FrameImages, ImageData, pixels};
 
-#[path = "common/box_scene.rs"]
+#[path = "../core/tests/common/box_scene.rs"]
 mod box_scene;
 use box_scene::box_scene;
 

@@ -7,8 +7,8 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
+use farsight_core::pipeline::FrameLimits;
 use farsight_proto::{Camera, Frame, FrameImages, FrameResult, ImageData};
-use farsight_server::pipeline::FrameLimits;
 use farsight_server::service::workers::pipeline_factory;
 use farsight_server::service::{RunningService, ServiceConfig};
 use farsight_zenoh_config::{ZenohArgs, ZenohMode, build_config};

@@ -23,9 +23,10 @@ use farsight_client::datasets::Dataset;
 use farsight_client::datasets::lagr::LagrDataset;
 use std::time::Instant;
 
+use farsight_core::model_bank::{ModelBank, run_remembering};
+use farsight_core::pipeline::Pipeline;
+use farsight_core::wire;
 use farsight_proto::{Camera, Frame, FrameImages, ImageData, Kernel, Memory, Params, pixels};
-use farsight_server::memory::{ModelMemory, run_remembering};
-use farsight_server::pipeline::Pipeline;
 
 const LAGR: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
@@ -60,7 +61,7 @@ fn main() {
             kernel,
             ..Params::default()
         };
-        let warm = pipeline.run(&frame, &params).expect("frame runs");
+        let warm = wire::run_frame(&mut pipeline, &frame, &params).expect("frame runs");
         let c = warm.label_counts;
         println!(
             "pipeline kernel={kernel} {}x{} patches={} training_patches={} (ground {} / obstacle {}) support_vectors={}",
@@ -74,8 +75,7 @@ fn main() {
         );
         let timings: Vec<_> = (0..runs)
             .map(|_| {
-                pipeline
-                    .run(&frame, &params)
+                wire::run_frame(&mut pipeline, &frame, &params)
                     .expect("frame runs")
                     .timings_ms
             })
@@ -102,7 +102,7 @@ fn costmap_cost(frame: &farsight_proto::Frame, runs: usize) {
     for _ in 0..runs {
         for (params, times) in [(&on, &mut with), (&off, &mut without)] {
             let t = Instant::now();
-            pipeline.run(frame, params).expect("frame runs");
+            wire::run_frame(&mut pipeline, frame, params).expect("frame runs");
             times.push(t.elapsed().as_secs_f64() * 1e3);
         }
     }
@@ -120,7 +120,7 @@ fn memory_cost(dataset: &mut LagrDataset, frame: &farsight_proto::Frame, runs: u
         memory_k: 10,
         ..Params::default()
     };
-    let memory = ModelMemory::default();
+    let memory = ModelBank::default();
     let mut pipeline = Pipeline::new();
     // Ten past models: the fixture's frames in turn, each with its own RANSAC seed.
     for k in 0..10 {
@@ -142,12 +142,11 @@ fn memory_cost(dataset: &mut LagrDataset, frame: &farsight_proto::Frame, runs: u
     let mut voters = 0;
     for _ in 0..runs {
         let t = Instant::now();
-        pipeline.run(frame, &none).expect("frame runs");
+        wire::run_frame(&mut pipeline, frame, &none).expect("frame runs");
         plain.push(t.elapsed().as_secs_f64() * 1e3);
         let t = Instant::now();
-        let (r, _) = pipeline
-            .run_with_memory(frame, &ensemble, &bank, &|| false)
-            .expect("frame runs");
+        let (r, _) =
+            wire::run(&mut pipeline, frame, &ensemble, &bank, &|| false).expect("frame runs");
         voted.push(t.elapsed().as_secs_f64() * 1e3);
         voters = r.memory_models.len();
     }
@@ -228,12 +227,12 @@ fn compare(dir: &Path, dataset: &mut LagrDataset, runs: usize) {
                 costmap_enabled: grid,
                 ..Params::default()
             };
-            let warm = pipeline.run(frame, &params).expect("frame runs");
+            let warm = wire::run_frame(&mut pipeline, frame, &params).expect("frame runs");
             let (mut wall, mut stages) = (Vec::new(), Vec::new());
             let cpu = thread_cpu_ns();
             for _ in 0..runs {
                 let t = Instant::now();
-                let r = pipeline.run(frame, &params).expect("frame runs");
+                let r = wire::run_frame(&mut pipeline, frame, &params).expect("frame runs");
                 wall.push(t.elapsed().as_secs_f64() * 1e3);
                 stages.push(r.timings_ms);
             }

@@ -17,8 +17,8 @@
 use std::time::{Duration, Instant};
 
 use farsight_client::http::HttpClient;
+use farsight_core::pipeline::FrameLimits;
 use farsight_proto::Frame;
-use farsight_server::pipeline::FrameLimits;
 use farsight_server::service::workers::pipeline_factory;
 use farsight_tests::{free_port, png_frame, start, start_with, test_config, zenoh_client};
 use farsight_zenoh_config::{ZenohArgs, ZenohMode, build_config};

@@ -7,7 +7,7 @@ Run:    python3 tests/compare/features_opencv.py            (runs the farsight b
 
 Both sides use the KITTI image fixtures/stereo/kitti2015/image_2/000000_10.png stretched
 to 640x480 by nearest neighbour, src(x * 1242 // 640, y * 375 // 480), and 10x10 patches
-(3072). OpenCV computes the same definition as farsight (server/src/pipeline/features/
+(3072). OpenCV computes the same definition as farsight (server/core/src/pipeline/features/
 gabor.rs): cvtColor to Lab on float RGB; a pyramid of 2x2 box averages (cv2.resize
 INTER_AREA, exact for the even sizes of 640x480); per level a 15x15 Gabor pair from
 getGaborKernel (wavelength 4, sigma 2.25, gamma 1, psi 0 and -pi/2) normalised so that

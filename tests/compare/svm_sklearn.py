@@ -2,7 +2,7 @@
 """Times scikit-learn's SVC (libsvm) against farsight's SVM on the same data, in one run.
 
 Data: fixtures/svm/svm_fixture_768.csv (768 rows, 38 features, labels +-1), the same cases
-as the farsight bench binary (server/benches/svm.rs): fit on all 768 rows and on the first
+as the farsight bench binary (server/core/benches/svm.rs): fit on all 768 rows and on the first
 400, linear and RBF (C=1, gamma="scale", tol=1e-3), and decision_function on 3072 rows
 (the fixture four times). Single thread on both sides; median and minimum of N runs.
 

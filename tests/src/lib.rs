@@ -13,8 +13,9 @@ use std::net::TcpListener;
 use std::time::Duration;
 
 use farsight_client::zenoh::{ZenohClient, ZenohError};
+use farsight_core::pipeline::FrameLimits;
+use farsight_core::wire;
 use farsight_proto::{Camera, Frame, FrameImages, FrameResult, ImageData, Timings, pixels};
-use farsight_server::pipeline::FrameLimits;
 use farsight_server::service::workers::{ProcessorFactory, pipeline_factory};
 use farsight_server::service::{RunningService, ServiceConfig};
 use farsight_zenoh_config::{ZenohArgs, ZenohMode, build_config};
@@ -127,9 +128,8 @@ pub fn untimed(mut result: FrameResult) -> FrameResult {
 
 /// The in-process pipeline's result for `frame` with default parameters.
 pub fn in_process(frame: &Frame) -> FrameResult {
-    let mut pipeline = farsight_server::pipeline::Pipeline::new();
-    let result = pipeline
-        .run(frame, &farsight_proto::Params::default())
+    let mut pipeline = farsight_core::pipeline::Pipeline::new();
+    let result = wire::run_frame(&mut pipeline, frame, &farsight_proto::Params::default())
         .expect("the in-process pipeline accepts the test frame");
     untimed(result)
 }
@@ -271,7 +271,7 @@ pub fn fake_processor(delay: Duration) -> ProcessorFactory {
         Box::new(
             move |frame: &Frame,
                   _: &farsight_proto::Params,
-                  _: &farsight_server::memory::ModelMemory,
+                  _: &farsight_core::model_bank::ModelBank,
                   _: &dyn Fn() -> bool| {
                 std::thread::sleep(delay);
                 if frame.seq == 666 {

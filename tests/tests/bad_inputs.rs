@@ -22,10 +22,10 @@ use std::time::Duration;
 use farsight_client::datasets::dir::DirDataset;
 use farsight_client::datasets::lagr::{LAGR_DEFAULT_CAMERA, LagrDataset};
 use farsight_client::datasets::{Dataset, DatasetError};
+use farsight_core::pipeline::FrameLimits;
 use farsight_proto::{
     Camera, ErrorBody, Frame, FrameImages, FrameResult, ImageData, ParamValue, pixels,
 };
-use farsight_server::pipeline::FrameLimits;
 use farsight_server::service::workers::pipeline_factory;
 use farsight_tests::*;
 use reqwest::multipart::{Form, Part};

@@ -4,8 +4,8 @@ use std::time::Duration;
 
 use base64::Engine as _;
 use farsight_client::http::{HttpClient, HttpError};
+use farsight_core::pipeline::FrameLimits;
 use farsight_proto::{FrameImages, FrameResult, ImageData, ParamValue, Params, pixels};
-use farsight_server::pipeline::FrameLimits;
 use farsight_server::service::workers::pipeline_factory;
 use farsight_tests::*;
 use reqwest::multipart::{Form, Part};

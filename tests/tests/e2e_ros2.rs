@@ -7,13 +7,13 @@
 
 use std::time::Duration;
 
+use farsight_core::pipeline::FrameLimits;
 use farsight_proto::ros2::convert;
 use farsight_proto::ros2::msg::{
     CameraInfo, CompressedImage, DisparityImage, Header, Image, Message, OccupancyGrid,
     RegionOfInterest, StringMsg, Time, from_cdr, to_cdr,
 };
 use farsight_proto::{Camera, Frame, FrameImages, ImageData, pixels};
-use farsight_server::pipeline::FrameLimits;
 use farsight_server::service::config::Ros2Config;
 use farsight_server::service::workers::pipeline_factory;
 use farsight_tests::*;

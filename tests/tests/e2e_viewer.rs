@@ -14,7 +14,7 @@ use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use farsight_client::http::HttpClient;
-use farsight_server::pipeline::FrameLimits;
+use farsight_core::pipeline::FrameLimits;
 use farsight_server::service::workers::pipeline_factory;
 use farsight_tests::*;
 

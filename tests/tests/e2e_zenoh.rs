@@ -3,8 +3,8 @@
 use std::time::Duration;
 
 use farsight_client::zenoh::ZenohError;
+use farsight_core::pipeline::FrameLimits;
 use farsight_proto::ErrorBody;
-use farsight_server::pipeline::FrameLimits;
 use farsight_server::service::workers::pipeline_factory;
 use farsight_tests::*;
 use farsight_zenoh_config::{ZenohArgs, ZenohMode, build_config};

@@ -15,7 +15,7 @@
 use std::time::{Duration, Instant};
 
 use farsight_client::http::HttpClient;
-use farsight_server::pipeline::FrameLimits;
+use farsight_core::pipeline::FrameLimits;
 use farsight_server::service::workers::pipeline_factory;
 use farsight_tests::reliability::{
     ServerProcess, Upload, binary, check_answer, metric, metrics, mib, run_load,
@@ -217,7 +217,7 @@ async fn vehicle_names_past_every_ceiling_leave_the_servers_memory_flat() {
     let client = zenoh_client(&endpoint, Duration::from_secs(30)).await;
     let http = reqwest::Client::new();
     // Tiny frames (degenerate results: no model to keep; the model memory's byte
-    // ceilings are `server/src/memory.rs`'s tests).
+    // ceilings are `server/core/src/model_bank.rs`'s tests).
     let frame_of = |i: usize| raw_frame(&format!("v{i:063}"), 1, 16, 12);
     let steps: Vec<std::ops::Range<usize>> = std::iter::once(0..WARM_UP_NAMES)
         .chain(

@@ -13,7 +13,7 @@ use farsight_client::replay::cli::{run_replay, run_synth};
 use farsight_client::replay::{
     EmbeddedProcessor, FrameProcessor, RecordingProcessor, RemoteProcessor,
 };
-use farsight_server::record::{RecordOptions, Recorder};
+use farsight_record::{RecordOptions, Recorder};
 
 /// The service named on the command line, if any.
 fn remote(args: &ReplayArgs) -> anyhow::Result<Option<RemoteProcessor>> {

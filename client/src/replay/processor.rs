@@ -34,8 +34,8 @@ pub trait FrameProcessor: Send {
 /// a model memory of its own (as the service's: per vehicle, default limits).
 #[cfg(feature = "embedded")]
 pub struct EmbeddedProcessor {
-    pipeline: farsight_server::pipeline::Pipeline,
-    memory: std::sync::Arc<farsight_server::memory::ModelMemory>,
+    pipeline: farsight_core::pipeline::Pipeline,
+    memory: std::sync::Arc<farsight_core::model_bank::ModelBank>,
 }
 
 #[cfg(feature = "embedded")]
@@ -43,7 +43,7 @@ impl EmbeddedProcessor {
     /// A processor with a fresh pipeline and an empty model memory.
     pub fn new() -> Self {
         EmbeddedProcessor {
-            pipeline: farsight_server::pipeline::Pipeline::new(),
+            pipeline: farsight_core::pipeline::Pipeline::new(),
             memory: std::sync::Arc::default(),
         }
     }
@@ -63,7 +63,7 @@ impl FrameProcessor for EmbeddedProcessor {
     }
 
     fn process(&mut self, frame: &Frame, params: &Params) -> Result<FrameResult, ProcessError> {
-        farsight_server::memory::run_remembering(
+        farsight_core::model_bank::run_remembering(
             &mut self.pipeline,
             &self.memory,
             frame,
@@ -81,7 +81,7 @@ impl FrameProcessor for EmbeddedProcessor {
     /// finish, which can differ from run to run).
     fn fork(&self) -> Result<Box<dyn FrameProcessor>, ProcessError> {
         Ok(Box::new(EmbeddedProcessor {
-            pipeline: farsight_server::pipeline::Pipeline::new(),
+            pipeline: farsight_core::pipeline::Pipeline::new(),
             memory: std::sync::Arc::clone(&self.memory),
         }))
     }

@@ -1,12 +1,12 @@
 //! `farsight-replay ... --record FILE.mcap`: a [`FrameProcessor`] that hands every
-//! result, with its frame, to an MCAP recording (`farsight_server::record`, the same
+//! result, with its frame, to an MCAP recording (`farsight_record`, the same
 //! writer and channels as `farsight-server serve --record`).
 
 use std::ops::DerefMut;
 use std::sync::Arc;
 
 use farsight_proto::{Frame, FrameResult, Params};
-use farsight_server::record::RecordHandle;
+use farsight_record::RecordHandle;
 
 use super::{FrameProcessor, ProcessError};
 

@@ -5,8 +5,8 @@ use std::time::Instant;
 
 use anyhow::Context;
 use clap::Args;
-use farsight_server::stereo::aggregate::{Isa, IsaLevel};
-use farsight_server::stereo::{SgmMatcher, SgmParams, rgb_to_grey};
+use farsight_core::stereo::aggregate::{Isa, IsaLevel};
+use farsight_core::stereo::{SgmMatcher, SgmParams, rgb_to_grey};
 
 use super::ParamArgs;
 

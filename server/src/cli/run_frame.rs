@@ -5,10 +5,11 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use clap::Args;
+use farsight_core::pipeline::{FrameError, Pipeline};
+use farsight_core::wire;
 use farsight_proto::pixels::{self, DEFAULT_MAX_PIXELS};
 use farsight_proto::score::Confusion;
 use farsight_proto::{Camera, Frame, FrameImages, FrameResult, ImageData, Status};
-use farsight_server::pipeline::{FrameError, Pipeline};
 use serde_json::json;
 
 use super::ParamArgs;
@@ -87,7 +88,7 @@ pub fn run(args: &RunFrameArgs) -> anyhow::Result<()> {
         },
         overrides: Default::default(),
     };
-    let result = Pipeline::new().run(&frame, &params).map_err(|e| match &e {
+    let result = wire::run_frame(&mut Pipeline::new(), &frame, &params).map_err(|e| match &e {
         FrameError::Image { part, source } => {
             let path = if *part == "image" {
                 &args.image

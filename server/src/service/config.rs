@@ -54,7 +54,7 @@
 //! subscribes to those vehicles only, and shares them by rendezvous hashing with the
 //! other servers that take them (`super::fleet`).
 //!
-//! The `memory_*` keys bound the model memory (parameter `memory`; `crate::memory`): the
+//! The `memory_*` keys bound the model memory (parameter `memory`; `farsight_core::model_bank`): the
 //! bytes of past models one vehicle and all vehicles keep, and how long a model, or a
 //! quiet vehicle's bank, is kept.
 //!
@@ -76,7 +76,7 @@ use farsight_zenoh_config::{
 };
 use serde::{Deserialize, Serialize};
 
-use crate::memory::MemoryLimits;
+use farsight_core::model_bank::MemoryLimits;
 use farsight_proto::ros2::names::Ros2Names;
 
 use super::listener::ConnectionLimits;
@@ -92,8 +92,9 @@ pub const DEFAULT_REQUEST_TIMEOUT_MS: u64 = 30_000;
 /// Ceiling of `max_pixels` (8192 x 8192): per-pixel buffers of a frame this large already
 /// take gigabytes.
 pub const MAX_PIXELS_CEILING: u64 = 1 << 26;
-/// Default `frame_memory_mib` ([`crate::pipeline::budget::DEFAULT_MAX_FRAME_BYTES`]).
-pub const DEFAULT_FRAME_MEMORY_MIB: u64 = crate::pipeline::budget::DEFAULT_MAX_FRAME_BYTES >> 20;
+/// Default `frame_memory_mib` ([`farsight_core::pipeline::budget::DEFAULT_MAX_FRAME_BYTES`]).
+pub const DEFAULT_FRAME_MEMORY_MIB: u64 =
+    farsight_core::pipeline::budget::DEFAULT_MAX_FRAME_BYTES >> 20;
 /// Ceiling of `frame_memory_mib` (64 GiB): each worker may need this much at once.
 pub const FRAME_MEMORY_MIB_CEILING: u64 = 65_536;
 /// Default `viewer_max`.
@@ -359,7 +360,7 @@ impl ConfigLayer {
         }
         let viewer_jpeg_quality = self
             .viewer_jpeg_quality
-            .unwrap_or(crate::render::DEFAULT_JPEG_QUALITY);
+            .unwrap_or(farsight_core::render::DEFAULT_JPEG_QUALITY);
         if !(1..=100).contains(&viewer_jpeg_quality) {
             return Err(ConfigError::Invalid(format!(
                 "viewer_jpeg_quality {viewer_jpeg_quality} is not in 1..=100"
@@ -615,8 +616,8 @@ impl ServiceConfig {
     }
 
     /// The pipeline's limits: `max_pixels` and `frame_memory_mib`.
-    pub fn frame_limits(&self) -> crate::pipeline::FrameLimits {
-        crate::pipeline::FrameLimits {
+    pub fn frame_limits(&self) -> farsight_core::pipeline::FrameLimits {
+        farsight_core::pipeline::FrameLimits {
             max_pixels: self.max_pixels,
             max_frame_bytes: self.max_frame_bytes,
         }

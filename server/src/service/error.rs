@@ -8,7 +8,7 @@ use axum::response::{IntoResponse, Response};
 use farsight_proto::ErrorBody;
 use farsight_proto::pixels::PixelError;
 
-use crate::pipeline::FrameError;
+use farsight_core::pipeline::FrameError;
 
 /// What kind of refusal; decides the status code and the `code` word of the body.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -140,7 +140,9 @@ impl From<FrameError> for ApiError {
             FrameError::SizeMismatch { .. }
             | FrameError::Params(_)
             | FrameError::Camera(_)
+            | FrameError::BufferLength { .. }
             | FrameError::Stereo(_) => ErrorCode::Unprocessable,
+            FrameError::Svm(_) => ErrorCode::Internal,
         };
         ApiError::new(code, e.to_string())
     }

@@ -41,7 +41,7 @@ use zenoh::sample::{Sample, SampleKind};
 
 use super::metrics::{DropReason, Metrics};
 use super::zenoh::vehicle_of;
-use crate::memory::ModelMemory;
+use farsight_core::model_bank::ModelBank;
 
 /// The key expression prefix of the servers' liveliness tokens.
 pub const SERVERS_PREFIX: &str = "farsight/@servers";
@@ -190,13 +190,13 @@ pub struct Fleet {
     me: Member,
     view: Mutex<View>,
     metrics: Arc<Metrics>,
-    memory: Arc<ModelMemory>,
+    memory: Arc<ModelBank>,
 }
 
 impl Fleet {
     /// A fleet of one: `me`. A vehicle that moves to another server has its past models
     /// dropped from `memory` (its new owner starts an empty bank).
-    pub fn new(me: Member, metrics: Arc<Metrics>, memory: Arc<ModelMemory>) -> Self {
+    pub fn new(me: Member, metrics: Arc<Metrics>, memory: Arc<ModelBank>) -> Self {
         let mut view = View::default();
         view.members.insert(me.id.clone(), me.clone());
         metrics.fleet_servers(1);
@@ -477,7 +477,7 @@ mod tests {
     #[test]
     fn the_view_follows_tokens_and_counts_moved_vehicles() {
         let metrics = Arc::new(Metrics::default());
-        let memory = Arc::new(ModelMemory::default());
+        let memory = Arc::new(ModelBank::default());
         let fleet = Fleet::new(member("me", 1), Arc::clone(&metrics), Arc::clone(&memory));
         let vs = vehicles(200);
         assert!(
@@ -486,7 +486,7 @@ mod tests {
         );
         let now = std::time::Instant::now();
         for v in &vs {
-            memory.store(v, crate::memory::tests::model(4), 10, now);
+            memory.store(v, farsight_core::model_bank::testing::model(4), 10, now);
         }
         let other = member("other", 1);
         fleet.apply(&other.token_key(), SampleKind::Put);

@@ -185,9 +185,9 @@ impl Metrics {
         self.frames[transport.index()].load(Ordering::Relaxed)
     }
 
-    /// Appends the model memory's gauges (what [`crate::memory::ModelMemory::usage`]
+    /// Appends the model memory's gauges (what [`farsight_core::model_bank::ModelBank::usage`]
     /// reports) to a [`Metrics::render`] text.
-    pub fn render_memory(out: &mut String, usage: crate::memory::MemoryUsage) {
+    pub fn render_memory(out: &mut String, usage: farsight_core::model_bank::MemoryUsage) {
         for (name, help, value) in [
             (
                 "farsight_memory_vehicles",

@@ -10,7 +10,7 @@
 //! - [`workers`]: the bounded queue and the worker threads (latest-wins per vehicle for
 //!   pub/sub, panics caught per frame).
 //! - [`viewer`]: the live page `GET /` and its push channel (a tap of the pool; see
-//!   also [`crate::record`], the other tap, for `record = FILE.mcap`).
+//!   also [`farsight_record`], the other tap, for `record = FILE.mcap`).
 //! - [`state`]: what the front ends share; [`error`]: every refusal, written once;
 //!   [`auth`]: bearer tokens; [`metrics`]: Prometheus text; [`openapi`]: the API document.
 //!
@@ -91,7 +91,7 @@ pub enum ServiceError {
     Io(#[from] std::io::Error),
     /// The recording could not be created or finished.
     #[error(transparent)]
-    Record(#[from] crate::record::RecordError),
+    Record(#[from] farsight_record::RecordError),
 }
 
 /// A started service.

@@ -364,7 +364,7 @@ impl Outputs {
         if let Some(image) = left {
             let mask = result.mask.clone();
             let drawn = tokio::task::spawn_blocking(move || {
-                crate::render::image_overlay(&image, &mask, jpeg_quality, max_pixels)
+                farsight_core::render::image_overlay(&image, &mask, jpeg_quality, max_pixels)
             })
             .await;
             match drawn {
@@ -623,7 +623,7 @@ async fn run(
         };
         let outputs = Arc::clone(&entry.outputs);
         let left = if outputs.overlay.has_subscribers().await {
-            Some(crate::render::left_image(&frame).clone())
+            Some(farsight_core::render::left_image(&frame).clone())
         } else {
             None
         };

@@ -14,8 +14,8 @@ use super::error::{ApiError, ErrorCode};
 use super::metrics::{Metrics, Transport};
 use super::viewer::{Viewer, ViewerConfig};
 use super::workers::{ProcessError, ProcessorFactory, Refused, Tap, WorkerPool};
-use crate::memory::ModelMemory;
-use crate::record::{RecordError, RecordOptions, RecordSummary, Recorder};
+use farsight_core::model_bank::ModelBank;
+use farsight_record::{RecordError, RecordOptions, RecordSummary, Recorder};
 
 /// How long a refused client should wait before retrying.
 pub const RETRY_AFTER: Duration = Duration::from_secs(1);
@@ -28,7 +28,7 @@ pub struct ServiceState {
     /// The metrics.
     pub metrics: Arc<Metrics>,
     /// Every vehicle's past models (parameter `memory`).
-    pub memory: Arc<ModelMemory>,
+    pub memory: Arc<ModelBank>,
     /// The resolved configuration.
     pub config: ServiceConfig,
     /// The live page's source of updates (a tap of the pool).
@@ -46,7 +46,7 @@ impl ServiceState {
         factory: ProcessorFactory,
     ) -> Result<Arc<Self>, ServiceError> {
         let metrics = Arc::new(Metrics::default());
-        let memory = Arc::new(ModelMemory::new(config.memory));
+        let memory = Arc::new(ModelBank::new(config.memory));
         let viewer = Viewer::start(ViewerConfig {
             viewer_max: config.viewer_max,
             jpeg_quality: config.viewer_jpeg_quality,
@@ -138,7 +138,7 @@ impl ServiceState {
             .apply_overrides(&frame.overrides)
             .map_err(|e| unprocessable(format!("invalid parameters: {e}")))?;
         check_pixels(frame, self.config.max_pixels)?;
-        crate::pipeline::check_limits(frame, &params, self.config.frame_limits())?;
+        farsight_core::wire::check_limits(frame, &params, self.config.frame_limits())?;
         Ok(())
     }
 

@@ -20,7 +20,7 @@
 //!   on their own, and nothing blocks the thread (an async runtime's) that drops it.
 //!
 //! The pool knows nothing of the algorithm: it runs whatever [`ProcessorFactory`] makes,
-//! the real [`Pipeline`](crate::pipeline::Pipeline) in service ([`pipeline_factory`]), slow
+//! the real [`Pipeline`](farsight_core::pipeline::Pipeline) in service ([`pipeline_factory`]), slow
 //! or panicking fakes in tests.
 
 use std::collections::{HashMap, VecDeque};
@@ -33,14 +33,14 @@ use farsight_proto::{Frame, FrameResult, Params};
 use tokio::sync::oneshot;
 
 use super::metrics::{DropReason, Metrics};
-use crate::memory::{ModelMemory, run_remembering};
-use crate::pipeline::{FrameError, FrameLimits, Pipeline};
+use farsight_core::model_bank::{ModelBank, run_remembering};
+use farsight_core::pipeline::{FrameError, FrameLimits, Pipeline};
 
 /// One worker's frame processor (it may keep scratch state across frames): a frame, its
 /// base parameters, the service's model memory and a check of whether anyone still waits
 /// for the answer (to ask between stages) in, a result out.
 pub type Processor = Box<
-    dyn FnMut(&Frame, &Params, &ModelMemory, &dyn Fn() -> bool) -> Result<FrameResult, FrameError>
+    dyn FnMut(&Frame, &Params, &ModelBank, &dyn Fn() -> bool) -> Result<FrameResult, FrameError>
         + Send,
 >;
 
@@ -48,13 +48,20 @@ pub type Processor = Box<
 pub type ProcessorFactory = Arc<dyn Fn() -> Processor + Send + Sync>;
 
 /// Something shown every processed frame, on the worker thread that processed it: the
-/// live viewer ([`super::viewer`]) and MCAP recordings ([`crate::record`]).
+/// live viewer ([`super::viewer`]) and MCAP recordings ([`farsight_record`]).
 ///
 /// It must not hold the worker up when it has nothing to do; heavy work (decoding,
 /// drawing, encoding) belongs on a thread of its own.
 pub trait Tap: Send + Sync {
     /// `frame` was processed into `result` (with `skipped_frames` filled in).
     fn processed(&self, frame: &Arc<Frame>, result: &FrameResult);
+}
+
+/// The recorder's tap: every processed frame goes to the recording's queue.
+impl Tap for farsight_record::RecordHandle {
+    fn processed(&self, frame: &Arc<Frame>, result: &FrameResult) {
+        self.record(Arc::clone(frame), result.clone());
+    }
 }
 
 /// The factory of the real learning cycle: one [`Pipeline`] per worker, refusing frames
@@ -65,7 +72,7 @@ pub fn pipeline_factory(limits: FrameLimits) -> ProcessorFactory {
         Box::new(
             move |frame: &Frame,
                   params: &Params,
-                  memory: &ModelMemory,
+                  memory: &ModelBank,
                   abandoned: &dyn Fn() -> bool| {
                 run_remembering(&mut pipeline, memory, frame, params, abandoned)
             },
@@ -148,7 +155,7 @@ struct Shared {
     work: Condvar,
     capacity: usize,
     params: Params,
-    memory: Arc<ModelMemory>,
+    memory: Arc<ModelBank>,
     metrics: Arc<Metrics>,
     taps: Vec<Arc<dyn Tap>>,
 }
@@ -185,7 +192,7 @@ impl WorkerPool {
         workers: usize,
         capacity: usize,
         params: Params,
-        memory: Arc<ModelMemory>,
+        memory: Arc<ModelBank>,
         factory: ProcessorFactory,
         metrics: Arc<Metrics>,
     ) -> std::io::Result<Self> {
@@ -205,7 +212,7 @@ impl WorkerPool {
         workers: usize,
         capacity: usize,
         params: Params,
-        memory: Arc<ModelMemory>,
+        memory: Arc<ModelBank>,
         factory: ProcessorFactory,
         metrics: Arc<Metrics>,
         taps: Vec<Arc<dyn Tap>>,
@@ -479,7 +486,7 @@ pub(crate) mod tests {
     pub(crate) fn fake(delay: Duration) -> ProcessorFactory {
         Arc::new(move || -> Processor {
             Box::new(
-                move |frame: &Frame, _: &Params, _: &ModelMemory, _: &dyn Fn() -> bool| {
+                move |frame: &Frame, _: &Params, _: &ModelBank, _: &dyn Fn() -> bool| {
                     std::thread::sleep(delay);
                     if frame.seq == 666 {
                         panic!("injected panic");
@@ -605,7 +612,7 @@ pub(crate) mod tests {
         // between stages.
         let factory: ProcessorFactory = Arc::new(|| -> Processor {
             Box::new(
-                |frame: &Frame, _: &Params, _: &ModelMemory, abandoned: &dyn Fn() -> bool| {
+                |frame: &Frame, _: &Params, _: &ModelBank, abandoned: &dyn Fn() -> bool| {
                     for _ in 0..2000 {
                         if frame.seq == 0 && abandoned() {
                             return Err(FrameError::Abandoned { stage: "svm" });
@@ -667,7 +674,7 @@ pub(crate) mod tests {
         let factory: ProcessorFactory = Arc::new(move || -> Processor {
             counter.fetch_add(1, Ordering::SeqCst);
             Box::new(
-                |frame: &Frame, _: &Params, _: &ModelMemory, _: &dyn Fn() -> bool| Ok(echo(frame)),
+                |frame: &Frame, _: &Params, _: &ModelBank, _: &dyn Fn() -> bool| Ok(echo(frame)),
             )
         });
         let pool = WorkerPool::new(

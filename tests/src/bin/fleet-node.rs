@@ -10,7 +10,7 @@
 use std::io::Read as _;
 use std::time::Duration;
 
-use farsight_server::pipeline::FrameLimits;
+use farsight_core::pipeline::FrameLimits;
 use farsight_server::service::RunningService;
 use farsight_server::service::workers::pipeline_factory;
 use farsight_tests::{PATIENT_TX, fake_processor, test_config};

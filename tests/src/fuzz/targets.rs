@@ -538,7 +538,7 @@ fn echo_factory() -> ProcessorFactory {
         Box::new(
             |frame: &Frame,
              _: &Params,
-             _: &farsight_server::memory::ModelMemory,
+             _: &farsight_core::model_bank::ModelBank,
              _: &dyn Fn() -> bool| { Ok(all_ground_result(frame)) },
         )
     })

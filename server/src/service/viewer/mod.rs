@@ -35,7 +35,7 @@ use serde::Serialize;
 use tokio::sync::watch;
 
 use super::workers::Tap;
-use crate::render::{self, Figures};
+use farsight_core::render::{self, Figures};
 
 /// Most vehicles listed (the most recently seen are kept): names are the clients' choice.
 pub const MAX_LISTED_VEHICLES: usize = 256;
