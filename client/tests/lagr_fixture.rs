@@ -1,4 +1,4 @@
-//! The LAGR reader against `../shared/fixtures/lagr`: both files (MATLAB-written and
+//! The LAGR reader against `tests/fixtures/lagr`: both files (MATLAB-written and
 //! compressed; scipy-written and uncompressed), every probe of `expected.json`.
 
 use std::path::{Path, PathBuf};
@@ -12,7 +12,7 @@ use serde_json::Value;
 fn fixture_dir() -> PathBuf {
     Path::new(concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../../shared/fixtures/lagr/labeled_lagr_data_640x480_DS1A"
+        "/../tests/fixtures/lagr/labeled_lagr_data_640x480_DS1A"
     ))
     .to_owned()
 }

@@ -1,5 +1,5 @@
 //! farsight's ROS 2 CDR against messages written by the Python `rosbags` package
-//! (`../shared/fixtures/ros2/` and `golden/ros2/`, see their READMEs): every file decodes
+//! (`tests/fixtures/ros2/` and `golden/ros2/`, see their READMEs): every file decodes
 //! to the values it was written from, and those values encode to the same bytes.
 #![cfg(feature = "ros2")]
 
@@ -15,7 +15,7 @@ use farsight_proto::{Camera, Costmap, ImageData};
 fn shared(name: &str) -> Vec<u8> {
     read(
         PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-            .join("../../shared/fixtures/ros2")
+            .join("../tests/fixtures/ros2")
             .join(name),
     )
 }

@@ -30,7 +30,7 @@ use farsight_proto::{Camera, Frame, FrameImages, ImageData, Kernel, Memory, Para
 
 const LAGR: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
-    "/../../shared/fixtures/lagr/labeled_lagr_data_640x480_DS1A"
+    "/fixtures/lagr/labeled_lagr_data_640x480_DS1A"
 );
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -165,7 +165,7 @@ fn memory_cost(dataset: &mut LagrDataset, frame: &farsight_proto::Frame, runs: u
 
 const KITTI: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
-    "/../../shared/fixtures/stereo/kitti2015"
+    "/fixtures/stereo/kitti2015"
 );
 
 /// The KITTI crop of `--compare`: columns `0..1240`, rows `15..375` (both sizes multiples

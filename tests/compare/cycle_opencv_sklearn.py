@@ -2,7 +2,7 @@
 """The whole learning cycle written with OpenCV, numpy and scikit-learn, timed beside farsight's.
 
 One cycle per frame, as farsight's `Pipeline::run` with the default parameters runs it
-(../shared/paper.md): disparity (OpenCV StereoSGBM for a stereo pair, set up as
+(*Computationally Efficient Navigation System for Unmanned Ground Vehicles*): disparity (OpenCV StereoSGBM for a stereo pair, set up as
 stereo_opencv.py's speed runs set it up: grey images, MODE_SGBM_3WAY, blockSize 5, P1 = 8*25,
 P2 = 32*25, 128 disparities), the near field (range <= 7 m), a RANSAC ground plane in
 disparity space in numpy (300 plausible hypotheses scored on at most 4096 near-field pixels,
@@ -65,7 +65,7 @@ import features_opencv  # noqa: E402
 import stereo_opencv  # noqa: E402
 
 ROOT = HERE.parents[1]
-FIX = ROOT / ".." / "shared" / "fixtures"
+FIX = ROOT / "tests" / "fixtures"
 LAGR = FIX / "lagr" / "labeled_lagr_data_640x480_DS1A"
 KITTI = FIX / "stereo" / "kitti2015"
 KITTI_CROP = (0, 15, 1240, 360)  # x0, y0, width, height: as tests/benches/pipeline.rs

@@ -36,7 +36,7 @@ import cv2
 import numpy as np
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
-KITTI = os.path.join(ROOT, "..", "shared", "fixtures", "stereo", "kitti2015", "image_2", "000000_10.png")
+KITTI = os.path.join(ROOT, "tests", "fixtures", "stereo", "kitti2015", "image_2", "000000_10.png")
 W, H, PATCH = 640, 480, 10
 WAVELENGTH, SIGMA, RADIUS = 4.0, 2.25, 7
 ORIENTATIONS = [0.0, 45.0, 90.0, 135.0]

@@ -7,7 +7,7 @@ Run by hand from the workspace root, after building the CLI:
     cargo build --release -p farsight-server
     python3 tests/compare/stereo_opencv.py [--bin target/release/farsight-server] [--runs 7]
 
-Quality: every pair in ../shared/fixtures/stereo; bad-2 = share of ground-truth pixels whose
+Quality: every pair in tests/fixtures/stereo; bad-2 = share of ground-truth pixels whose
 estimate is off by more than 2 px, a missing estimate counting as bad; density = share of
 pixels with an estimate. Both are taken over columns x >= max disparity (OpenCV leaves the
 left band empty). OpenCV: MODE_SGBM_3WAY, blockSize 5, P1 = 8*cn*25, P2 = 32*cn*25, on the
@@ -34,7 +34,7 @@ import time
 import cv2
 import numpy as np
 
-FIX = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "..", "shared", "fixtures", "stereo")
+FIX = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "fixtures", "stereo")
 
 # name, left, right, ground truth, divisor, invalid value (None = every pixel valid), max disparity
 PAIRS = [

@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 from sklearn.svm import SVC  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
-CSV = ROOT / ".." / "shared" / "fixtures" / "svm" / "svm_fixture_768.csv"
+CSV = ROOT / "tests" / "fixtures" / "svm" / "svm_fixture_768.csv"
 RUNS = max(11, int(os.environ.get("FARSIGHT_BENCH_RUNS", "21")))
 
 

@@ -23,7 +23,7 @@ use reqwest::multipart::{Form, Part};
 /// The KITTI 2015 fixtures: `image_2` (left), `image_3` (right), `disp_occ_0`.
 pub const KITTI: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
-    "/../../shared/fixtures/stereo/kitti2015"
+    "/fixtures/stereo/kitti2015"
 );
 
 /// The KITTI 2015 camera (README's curl example).

@@ -11,7 +11,7 @@
 //! is the test's own evidence: `cargo test -p farsight-tests --test bad_inputs --
 //! --nocapture`. RELIABILITY.md holds a copy of it.
 //!
-//! Bad inputs are built from real fixtures (`../shared/fixtures`) or by hand (a PNG
+//! Bad inputs are built from real fixtures (`tests/fixtures`) or by hand (a PNG
 //! header declaring 100000 x 100000 pixels, CBOR with lengths of 2^62, MAT-files).
 //! Images are small, so the whole test stays well under a minute in a debug build.
 
@@ -34,7 +34,7 @@ use reqwest::multipart::{Form, Part};
 const W: usize = 64;
 const H: usize = 48;
 
-const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/fixtures");
+const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures");
 
 /// The server's pixel limit in this test (a 1024 x 1024 image).
 const MAX_PIXELS: u64 = 1 << 20;

@@ -11,7 +11,7 @@ use farsight_zenoh_config::{ZenohArgs, ZenohMode};
 
 const LAGR: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
-    "/../../shared/fixtures/lagr/labeled_lagr_data_640x480_DS1A"
+    "/fixtures/lagr/labeled_lagr_data_640x480_DS1A"
 );
 
 /// G-means (all, far) and mean support vectors per row of a replay's summary, replayed

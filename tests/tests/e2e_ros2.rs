@@ -2,7 +2,7 @@
 //! CDR messages on rmw_zenoh's exact key expressions, with the liveliness tokens a ROS 2
 //! publisher declares, over loopback Zenoh (scouting off). No ROS installation: the key
 //! expressions and tokens are spelled out here literally, the calibration messages are
-//! the ones the Python `rosbags` package wrote (`../shared/fixtures/ros2/`), and the
+//! the ones the Python `rosbags` package wrote (`tests/fixtures/ros2/`), and the
 //! answers are compared with the in-process pipeline's.
 
 use std::time::Duration;
@@ -20,7 +20,7 @@ use farsight_tests::*;
 use zenoh::Session;
 use zenoh_ext::{AdvancedSubscriberBuilderExt, HistoryConfig};
 
-const KITTI: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/fixtures");
+const KITTI: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures");
 
 /// rmw_zenoh's data key of `topic` (no leading slash) in domain 0.
 fn key(topic: &str, dds_type: &str, hash: &str) -> String {
@@ -478,7 +478,7 @@ async fn a_replay_over_ros2_topics_scores_as_embedded() {
 
     const LAGR: &str = concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../../shared/fixtures/lagr/labeled_lagr_data_640x480_DS1A"
+        "/fixtures/lagr/labeled_lagr_data_640x480_DS1A"
     );
     fn scores(processor: &mut dyn FrameProcessor) -> (Option<f64>, Option<f64>, Option<f64>) {
         let cli = ReplayCli::parse_from(["farsight-replay", LAGR, "--no-progress", "--json"]);

@@ -436,7 +436,7 @@ mod tests {
     fn datasets_open_by_kind_and_bad_ones_are_named() {
         let lagr = concat!(
             env!("CARGO_MANIFEST_DIR"),
-            "/../../shared/fixtures/lagr/labeled_lagr_data_640x480_DS1A"
+            "/../tests/fixtures/lagr/labeled_lagr_data_640x480_DS1A"
         );
         let cli = parse(&[lagr, "--lagr-focal-px", "500"]).unwrap();
         let dataset = cli.replay.open_dataset(lagr).unwrap();

@@ -20,7 +20,7 @@ pub fn scratch_dir(test: &str) -> PathBuf {
 pub fn lagr_fixture() -> PathBuf {
     Path::new(concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../../shared/fixtures/lagr/labeled_lagr_data_640x480_DS1A"
+        "/../tests/fixtures/lagr/labeled_lagr_data_640x480_DS1A"
     ))
     .to_owned()
 }

@@ -25,7 +25,7 @@ const RUNS: usize = 21;
 const PATCH: usize = 10;
 const KITTI: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
-    "/../../../shared/fixtures/stereo/kitti2015/image_2/000000_10.png"
+    "/../../tests/fixtures/stereo/kitti2015/image_2/000000_10.png"
 );
 
 /// Median wall-clock and thread-CPU milliseconds of [`RUNS`] calls of `f`, after one

@@ -13,7 +13,7 @@ use farsight_proto::Params;
 
 const KITTI: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
-    "/../../../shared/fixtures/stereo/kitti2015/"
+    "/../../tests/fixtures/stereo/kitti2015/"
 );
 const RUNS: usize = 7;
 

@@ -12,12 +12,12 @@ use farsight_core::pipeline::svm::{self, SvmKernel, SvmModel, SvmParams};
 
 const CSV: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
-    "/../../../shared/fixtures/svm/svm_fixture_768.csv"
+    "/../../tests/fixtures/svm/svm_fixture_768.csv"
 );
 
 fn load() -> (Vec<f32>, Vec<f64>, usize) {
     let text =
-        std::fs::read_to_string(CSV).expect("fixture csv (see /work/shared/fixtures/README.md)");
+        std::fs::read_to_string(CSV).expect("fixture csv (see tests/fixtures/README.md)");
     let mut lines = text.lines();
     let dim = lines.next().expect("header").split(',').count() - 1;
     let (mut x, mut y) = (Vec::new(), Vec::new());

@@ -23,7 +23,7 @@
 //! use farsight_proto::{Camera, ImageData, Params};
 //!
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
-//! # let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/fixtures/stereo/kitti2015");
+//! # let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/fixtures/stereo/kitti2015");
 //! let png = |path: String| -> Result<_, Box<dyn std::error::Error>> {
 //!     let data = std::fs::read(path)?;
 //!     Ok(pixels::decode_rgb(&ImageData::Png { data }, DEFAULT_MAX_PIXELS)?)

@@ -14,7 +14,7 @@ use rand::{Rng, SeedableRng};
 
 const KITTI: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
-    "/../../../shared/fixtures/stereo/kitti2015/image_2/000000_10.png"
+    "/../../tests/fixtures/stereo/kitti2015/image_2/000000_10.png"
 );
 const FEATURES: usize = 38;
 const SCALES: usize = 4;

@@ -67,7 +67,7 @@ static ALLOCATOR: Counting = Counting;
 
 const KITTI: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
-    "/../../../shared/fixtures/stereo/kitti2015"
+    "/../../tests/fixtures/stereo/kitti2015"
 );
 
 fn png(path: &str) -> ImageData {

@@ -8,7 +8,7 @@ use farsight_proto::pixels::{DEFAULT_MAX_PIXELS, decode_disparity};
 
 const KITTI: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
-    "/../../../shared/fixtures/stereo/kitti2015"
+    "/../../tests/fixtures/stereo/kitti2015"
 );
 const FOCAL: f64 = 721.5377;
 const BASELINE: f64 = 0.5327;

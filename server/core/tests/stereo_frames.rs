@@ -7,7 +7,7 @@ use farsight_proto::{Camera, Frame, FrameImages, ImageData, Params, Status};
 
 const KITTI: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
-    "/../../../shared/fixtures/stereo/kitti2015"
+    "/../../tests/fixtures/stereo/kitti2015"
 );
 
 fn png(path: &str) -> ImageData {

@@ -1,4 +1,4 @@
-//! The matcher on real pairs with ground truth (`../shared/fixtures/stereo`), scored as in
+//! The matcher on real pairs with ground truth (`tests/fixtures/stereo`), scored as in
 //! issue 3: bad-2 over ground-truth pixels (a missing estimate counts as bad) and density,
 //! both on columns `x >= max_disparity`.
 //!
@@ -12,7 +12,7 @@ use farsight_proto::Params;
 
 const FIXTURES: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
-    "/../../../shared/fixtures/stereo/"
+    "/../../tests/fixtures/stereo/"
 );
 
 /// Ground-truth encodings.

@@ -6,11 +6,11 @@ use serde_json::Value;
 
 const CSV: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
-    "/../../../shared/fixtures/svm/svm_fixture_768.csv"
+    "/../../tests/fixtures/svm/svm_fixture_768.csv"
 );
 const JSON: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
-    "/../../../shared/fixtures/svm/svm_fixture_768.json"
+    "/../../tests/fixtures/svm/svm_fixture_768.json"
 );
 
 /// Features (row-major), labels, dim.

@@ -170,7 +170,7 @@ mod tests {
 
     const TSUKUBA: &str = concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../../shared/fixtures/stereo/middlebury/tsukuba/"
+        "/../tests/fixtures/stereo/middlebury/tsukuba/"
     );
 
     fn args(left: &str, right: &str, output: PathBuf) -> DisparityArgs {

@@ -38,7 +38,7 @@ pub const MAX_PIXELS: u64 = 1 << 20;
 const MIB: usize = 1 << 20;
 
 fn fixtures() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures")
 }
 
 fn fixture(path: &str) -> Vec<u8> {

@@ -4,7 +4,7 @@
 Run once, by hand (`pip install rosbags==0.11.9 && python3
 proto/tests/golden/ros2/generate.py`); the files are committed and
 `proto/tests/ros2_golden.rs` checks farsight's CDR against them byte for byte, next to
-the shared golden messages in `../shared/fixtures/ros2/` (written the same way).
+the shared golden messages in `tests/fixtures/ros2/` (written the same way).
 
 - `type_hashes.json`: the Jazzy type hash (REP 2011, RIHS01) of every type farsight
   reads or writes, by `Typestore.hash_rihs01`.
