@@ -19,6 +19,7 @@
 
 use std::time::Duration;
 
+use farsight_proto::keys::Channel;
 use farsight_proto::{ErrorBody, Frame, FrameResult};
 use farsight_zenoh_config::{ZenohArgs, ZenohConfigError, ZenohMode, build_config};
 use zenoh::Session;
@@ -146,10 +147,7 @@ impl ZenohClient {
     pub async fn publish(&self, frame: &Frame) -> Result<(), ZenohError> {
         farsight_proto::validate_vehicle(&frame.vehicle)?;
         self.session
-            .put(
-                format!("farsight/{}/frame", frame.vehicle),
-                Self::encode(frame)?,
-            )
+            .put(Channel::Frame.key(&frame.vehicle), Self::encode(frame)?)
             .encoding(Encoding::APPLICATION_CBOR)
             .await
             .map_err(session_error)
@@ -159,7 +157,7 @@ impl ZenohClient {
     pub async fn subscribe(&self, vehicle: &str) -> Result<ResultSubscriber, ZenohError> {
         let subscriber = self
             .session
-            .declare_subscriber(format!("farsight/{vehicle}/traversability"))
+            .declare_subscriber(Channel::Traversability.key(vehicle))
             .await
             .map_err(session_error)?;
         Ok(ResultSubscriber {
@@ -179,7 +177,7 @@ impl ZenohClient {
         farsight_proto::validate_vehicle(&frame.vehicle)?;
         // Shared, not copied, by each attempt.
         let payload = ZBytes::from(Self::encode(frame)?);
-        let key = format!("farsight/{}/process", frame.vehicle);
+        let key = Channel::Process.key(&frame.vehicle);
         let mut attempts = 0;
         loop {
             attempts += 1;

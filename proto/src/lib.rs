@@ -12,7 +12,9 @@
 //! - [`Params`]: every parameter of the learning cycle with its documented default.
 //! - Label codes [`GROUND`], [`OBSTACLE`], [`UNKNOWN`] and the [`FEATURE_NAMES`].
 //! - [`score`]: confusion counts and G-means of a mask against hand labels (eq. 7-8).
-//! - [`validate_vehicle`]: the rule every vehicle name keeps (one plain key chunk).
+//! - [`keys`]: the Zenoh key space (`farsight/<vehicle>/frame`, ..., the servers'
+//!   liveliness tokens) and [`validate_vehicle`], the rule every vehicle name keeps (one
+//!   plain key chunk).
 //! - [`ErrorBody`]: the `{"error": {"code", "message"}}` body of every refused request.
 //! - `ros2` (feature `ros2`): ROS 2 Jazzy messages, CDR and rmw_zenoh names.
 //! - Feature `schema`: `schemars::JsonSchema` on every wire type, from which the server
@@ -47,6 +49,7 @@
 mod api_error;
 pub mod costmap;
 mod frame;
+pub mod keys;
 mod labels;
 pub mod overlay;
 mod params;
@@ -57,11 +60,11 @@ pub mod ros2;
 #[cfg(feature = "schema")]
 mod schema;
 pub mod score;
-mod vehicle;
 
 pub use api_error::{ErrorBody, ErrorDetail};
 pub use costmap::Costmap;
 pub use frame::{Camera, Frame, FrameImages, ImageData};
+pub use keys::{MAX_VEHICLE_LEN, VehicleNameError, validate_vehicle};
 pub use labels::{
     FEATURE_COUNT, FEATURE_NAMES, GABOR_ORIENTATIONS, GABOR_SCALES, GROUND, OBSTACLE, UNKNOWN,
 };
@@ -73,4 +76,3 @@ pub use result::{
     Degenerate, DegenerateReason, FrameResult, GroundPlane, LabelCounts, MemoryModel, ModelSource,
     Status, Timings,
 };
-pub use vehicle::{MAX_VEHICLE_LEN, VehicleNameError, validate_vehicle};

@@ -11,6 +11,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use farsight_client::zenoh::{ZenohClient, ZenohError};
+use farsight_proto::keys::Channel;
 use farsight_server::service::fleet::{Member, owner};
 use farsight_tests::*;
 use farsight_zenoh_config::{ZenohArgs, ZenohMode, build_config};
@@ -311,7 +312,7 @@ async fn replies_to_one_query(client: &ZenohClient, v: &str, seq: u64) -> usize 
         "raw query",
         client
             .session()
-            .get(format!("farsight/{v}/process"))
+            .get(Channel::Process.key(v))
             .payload(cbor(&raw_frame(v, seq, 4, 4)))
             .target(QueryTarget::All)
             .consolidation(ConsolidationMode::None)

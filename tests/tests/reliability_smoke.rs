@@ -15,6 +15,7 @@
 use std::time::{Duration, Instant};
 
 use farsight_client::http::HttpClient;
+use farsight_proto::keys::Channel;
 use farsight_server::pipeline::FrameLimits;
 use farsight_server::service::workers::pipeline_factory;
 use farsight_tests::reliability::{
@@ -234,7 +235,7 @@ async fn vehicle_names_past_every_ceiling_leave_the_servers_memory_flat() {
             // Blocking, not dropping, when the server's side is full: every name arrives.
             client
                 .session()
-                .put(format!("farsight/{}/frame", frame.vehicle), cbor(&frame))
+                .put(Channel::Frame.key(&frame.vehicle), cbor(&frame))
                 .congestion_control(zenoh::qos::CongestionControl::Block)
                 .await
                 .unwrap();

@@ -50,7 +50,7 @@
 //! command line `--client-overrides ''`). The `[params]` table and `--set` are the
 //! operator's and are not restricted.
 //! `zenoh_vehicles` is fixed sharding for operators: a key-expression chunk matched
-//! against vehicle names (`ugv-north-*`; see [`super::fleet::vehicles_filter`]). The server
+//! against vehicle names (`ugv-north-*`; see [`super::vehicles::vehicles_filter`]). The server
 //! subscribes to those vehicles only, and shares them by rendezvous hashing with the
 //! other servers that take them (`super::fleet`).
 //!
@@ -368,7 +368,7 @@ impl ConfigLayer {
         let zenoh_vehicles = self
             .zenoh_vehicles
             .as_deref()
-            .map(super::fleet::vehicles_filter)
+            .map(super::vehicles::vehicles_filter)
             .transpose()
             .map_err(ConfigError::Invalid)?;
         let zenoh = if self.zenoh_enabled.unwrap_or(true) {

@@ -29,7 +29,6 @@
 //! their owner (`farsight_dropped_frames_total{reason="not_owned"}`).
 
 use std::collections::{BTreeMap, HashMap};
-use std::fmt::Write as _;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 
@@ -39,14 +38,16 @@ use zenoh::Session;
 use zenoh::key_expr::{OwnedKeyExpr, keyexpr};
 use zenoh::sample::{Sample, SampleKind};
 
+use farsight_proto::keys::{self, Channel, vehicle_of};
+
 use super::metrics::{DropReason, Metrics};
-use super::zenoh::vehicle_of;
+use super::vehicles::vehicles_filter;
 use crate::memory::ModelMemory;
 
-/// The key expression prefix of the servers' liveliness tokens.
-pub const SERVERS_PREFIX: &str = "farsight/@servers";
 /// Every server's liveliness token.
-pub const SERVERS_KEYS: &str = "farsight/@servers/**";
+pub use farsight_proto::keys::SERVERS_KEYS;
+/// The key expression prefix of the servers' liveliness tokens.
+pub use farsight_proto::keys::SERVERS_PREFIX;
 /// How long a joining server waits for the current tokens.
 const JOIN_TIMEOUT: Duration = Duration::from_secs(5);
 
@@ -63,41 +64,28 @@ pub struct Member {
 
 impl Member {
     /// The liveliness token key: `farsight/@servers/<id>/<workers>`, followed by
-    /// `/<vehicles as hex>` when the server takes only some vehicles (a key expression
-    /// with wildcards cannot be a chunk of a token's key, its hex digits can).
+    /// `/<vehicles as hex>` when the server takes only some vehicles
+    /// ([`keys::server_token_key`]).
     pub fn token_key(&self) -> String {
-        let mut key = format!("{SERVERS_PREFIX}/{}/{}", self.id, self.workers);
-        if let Some(vehicles) = &self.vehicles {
-            key.push('/');
-            for byte in vehicles.as_str().bytes() {
-                let _ = write!(key, "{byte:02x}");
-            }
-        }
-        key
+        keys::server_token_key(
+            &self.id,
+            self.workers,
+            self.vehicles.as_ref().map(|v| v.as_str()),
+        )
     }
 
-    /// The member a token key describes, or `None` for a key of another shape.
+    /// The member a token key describes, or `None` for a key of another shape
+    /// ([`keys::parse_server_token`]) or whose vehicles are not a `zenoh_vehicles`
+    /// expression.
     pub fn from_token_key(key: &str) -> Option<Member> {
-        let rest = key.strip_prefix(SERVERS_PREFIX)?.strip_prefix('/')?;
-        let mut chunks = rest.split('/');
-        let id = chunks.next().filter(|id| !id.is_empty())?.to_owned();
-        let workers = chunks.next()?.parse().ok().filter(|&w| w > 0)?;
-        let vehicles = match chunks.next() {
+        let token = keys::parse_server_token(key)?;
+        let vehicles = match token.vehicles {
             None => None,
-            Some(hex) => {
-                let bytes = (0..hex.len())
-                    .step_by(2)
-                    .map(|i| u8::from_str_radix(hex.get(i..i + 2)?, 16).ok())
-                    .collect::<Option<Vec<u8>>>()?;
-                Some(vehicles_filter(&String::from_utf8(bytes).ok()?).ok()?)
-            }
+            Some(expr) => Some(vehicles_filter(&expr).ok()?),
         };
-        if chunks.next().is_some() {
-            return None;
-        }
         Some(Member {
-            id,
-            workers,
+            id: token.id,
+            workers: token.workers,
             vehicles,
         })
     }
@@ -109,25 +97,6 @@ impl Member {
             Some(filter) => keyexpr::new(vehicle).is_ok_and(|v| filter.intersects(v)),
         }
     }
-}
-
-/// Checks and canonizes a `zenoh_vehicles` expression: one key-expression chunk
-/// matched against the vehicle name. A `*` inside a chunk is read as Zenoh's `$*` (any
-/// characters), so `ugv-north-*` means what it looks like; a lone `*` is every vehicle.
-pub fn vehicles_filter(expr: &str) -> Result<OwnedKeyExpr, String> {
-    let expr = expr.trim();
-    if expr.contains('/') || expr == "**" {
-        return Err(format!(
-            "zenoh_vehicles `{expr}`: one chunk only (it matches the vehicle name)"
-        ));
-    }
-    let zenoh_expr = if expr == "*" {
-        expr.to_owned()
-    } else {
-        expr.replace("$*", "*").replace('*', "$*")
-    };
-    OwnedKeyExpr::autocanonize(zenoh_expr)
-        .map_err(|e| format!("zenoh_vehicles `{expr}`: not a key expression: {e}"))
 }
 
 /// A stable 64-bit hash of (server id, vehicle): FNV-1a over both, separated, then the
@@ -220,12 +189,12 @@ impl Fleet {
 
     /// The key expression of the pub/sub frames this server takes.
     pub fn frame_keys(&self) -> String {
-        format!("farsight/{}/frame", self.vehicles_chunk())
+        Channel::Frame.key(self.vehicles_chunk())
     }
 
     /// The key expression of the queries this server takes.
     pub fn process_keys(&self) -> String {
-        format!("farsight/{}/process", self.vehicles_chunk())
+        Channel::Process.key(self.vehicles_chunk())
     }
 
     fn vehicles_chunk(&self) -> &str {
@@ -456,10 +425,6 @@ mod tests {
         let members = [north.clone(), member("any", 1)];
         assert_eq!(owner(&members, "ugv-south-1").unwrap().id, "any");
         assert_eq!(owner(std::slice::from_ref(&north), "ugv-south-1"), None);
-        assert_eq!(vehicles_filter("*").unwrap().as_str(), "*");
-        assert!(vehicles_filter("a/b").is_err());
-        assert!(vehicles_filter("**").is_err());
-        assert!(vehicles_filter("a#b").is_err());
         for m in [north, member("0123abcd", 3)] {
             assert_eq!(Member::from_token_key(&m.token_key()), Some(m.clone()));
         }
@@ -500,9 +465,8 @@ mod tests {
                 "{v}"
             );
         }
-        assert!(!fleet.admits(&format!("farsight/{}/frame", {
-            vs.iter().find(|v| !fleet.owns(v)).unwrap()
-        })));
+        let moved = vs.iter().find(|v| !fleet.owns(v)).unwrap();
+        assert!(!fleet.admits(&Channel::Frame.key(moved)));
         fleet.apply(&other.token_key(), SampleKind::Delete);
         assert!(vs.iter().all(|v| fleet.owns(v)));
         fleet.apply(&fleet.me().token_key(), SampleKind::Delete);

@@ -44,6 +44,7 @@ pub mod metrics;
 pub mod openapi;
 pub mod ros2;
 pub mod state;
+pub mod vehicles;
 pub mod viewer;
 pub mod workers;
 pub mod zenoh;

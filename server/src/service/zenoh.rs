@@ -27,6 +27,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use farsight_proto::Frame;
+use farsight_proto::keys::{Channel, vehicle_of};
 use tokio::sync::watch;
 use tokio::task::JoinSet;
 use zenoh::Session;
@@ -39,21 +40,6 @@ use super::error::{ApiError, ErrorCode};
 use super::fleet::{self, Fleet, Member};
 use super::metrics::Transport;
 use super::state::{ServiceState, log_unanswered, processing_error, refused};
-
-/// The results key of `vehicle`.
-pub fn results_key(vehicle: &str) -> String {
-    format!("farsight/{vehicle}/traversability")
-}
-
-/// The cost-grid key of `vehicle`.
-pub fn costmap_key(vehicle: &str) -> String {
-    format!("farsight/{vehicle}/costmap")
-}
-
-/// The `<vehicle>` chunk of `farsight/<vehicle>/...`.
-pub(super) fn vehicle_of(key: &str) -> Option<&str> {
-    key.strip_prefix("farsight/")?.split('/').next()
-}
 
 /// Pub/sub frames decoded at once, ahead of the oldest one not yet queued.
 pub const DECODE_AHEAD: usize = 4;
@@ -314,7 +300,7 @@ fn on_decoded(
                     return;
                 };
                 let put = session
-                    .put(results_key(&vehicle), result)
+                    .put(Channel::Traversability.key(&vehicle), result)
                     .encoding(Encoding::APPLICATION_CBOR)
                     .await;
                 match put {
@@ -325,7 +311,7 @@ fn on_decoded(
                 }
                 if let Some(costmap) = costmap {
                     let put = session
-                        .put(costmap_key(&vehicle), costmap)
+                        .put(Channel::Costmap.key(&vehicle), costmap)
                         .encoding(Encoding::APPLICATION_CBOR)
                         .await;
                     if let Err(e) = put {
@@ -389,19 +375,5 @@ async fn on_query(state: Arc<ServiceState>, query: Query) {
     };
     if let Err(e) = sent {
         tracing::error!(key, "replying failed: {e}");
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn vehicles_come_from_the_second_chunk() {
-        assert_eq!(vehicle_of("farsight/ugv1/frame"), Some("ugv1"));
-        assert_eq!(vehicle_of("farsight/ugv1/process"), Some("ugv1"));
-        assert_eq!(vehicle_of("other/ugv1/frame"), None);
-        assert_eq!(results_key("ugv1"), "farsight/ugv1/traversability");
-        assert_eq!(costmap_key("ugv1"), "farsight/ugv1/costmap");
     }
 }
