@@ -475,90 +475,150 @@ pub(crate) mod tests {
         }
     }
 
-    /// A processor that sleeps `delay`, panics on `seq == 666`, and echoes the frame.
-    pub(crate) fn fake(delay: Duration) -> ProcessorFactory {
-        Arc::new(move || -> Processor {
-            Box::new(
-                move |frame: &Frame, _: &Params, _: &ModelMemory, _: &dyn Fn() -> bool| {
-                    std::thread::sleep(delay);
-                    if frame.seq == 666 {
-                        panic!("injected panic");
-                    }
-                    Ok(echo(frame))
-                },
-            )
-        })
+    /// How long a test waits for anything before it fails: long, so that a busy machine
+    /// never fails a test, which only waits this long when what it names is broken.
+    const DEADLINE: Duration = Duration::from_secs(60);
+
+    /// A fake processor held by a gate: each frame it takes is announced on `started` and
+    /// then waits for [`Gate::release`]. It panics on `seq == 666` and echoes the frame.
+    struct Gate {
+        started: Mutex<std::sync::mpsc::Receiver<u64>>,
+        permits: Arc<(Mutex<usize>, Condvar)>,
     }
 
-    fn pool(workers: usize, capacity: usize, delay: Duration) -> WorkerPool {
-        WorkerPool::new(
+    impl Gate {
+        /// The gate and the factory of processors behind it.
+        fn new() -> (Gate, ProcessorFactory) {
+            let (tell, started) = std::sync::mpsc::channel();
+            let tell = Mutex::new(tell);
+            let permits = Arc::new((Mutex::new(0), Condvar::new()));
+            let held = Arc::clone(&permits);
+            let factory: ProcessorFactory = Arc::new(move || -> Processor {
+                let tell = tell.lock().unwrap().clone();
+                let held = Arc::clone(&held);
+                Box::new(
+                    move |frame: &Frame, _: &Params, _: &ModelMemory, _: &dyn Fn() -> bool| {
+                        let _ = tell.send(frame.seq);
+                        let (count, opened) = &*held;
+                        let mut count = count.lock().unwrap();
+                        let deadline = Instant::now() + DEADLINE;
+                        while *count == 0 {
+                            let left = deadline.saturating_duration_since(Instant::now());
+                            assert!(!left.is_zero(), "frame {} was never released", frame.seq);
+                            count = opened.wait_timeout(count, left).unwrap().0;
+                        }
+                        *count -= 1;
+                        // Not poisoned by the injected panic.
+                        drop(count);
+                        if frame.seq == 666 {
+                            panic!("injected panic");
+                        }
+                        Ok(echo(frame))
+                    },
+                )
+            });
+            let gate = Gate {
+                started: Mutex::new(started),
+                permits,
+            };
+            (gate, factory)
+        }
+
+        /// Waits for a worker to take a frame; its `seq`.
+        fn started(&self) -> u64 {
+            self.started
+                .lock()
+                .unwrap()
+                .recv_timeout(DEADLINE)
+                .expect("a worker takes a frame")
+        }
+
+        /// Lets `n` more frames finish.
+        fn release(&self, n: usize) {
+            let (count, opened) = &*self.permits;
+            *count.lock().unwrap() += n;
+            opened.notify_all();
+        }
+    }
+
+    fn pool_with(
+        workers: usize,
+        capacity: usize,
+        factory: ProcessorFactory,
+    ) -> (WorkerPool, Arc<Metrics>) {
+        let metrics = Arc::new(Metrics::default());
+        let pool = WorkerPool::new(
             workers,
             capacity,
             Params::default(),
             Arc::default(),
-            fake(delay),
-            Arc::new(Metrics::default()),
+            factory,
+            Arc::clone(&metrics),
         )
-        .unwrap()
+        .unwrap();
+        (pool, metrics)
     }
 
-    fn wait(rx: oneshot::Receiver<Outcome>) -> Option<Outcome> {
-        rx.blocking_recv().ok()
+    /// The answer on `rx`, `None` when its sender went without answering; fails the
+    /// test past [`DEADLINE`].
+    fn wait(mut rx: oneshot::Receiver<Outcome>) -> Option<Outcome> {
+        let deadline = Instant::now() + DEADLINE;
+        loop {
+            match rx.try_recv() {
+                Ok(outcome) => return Some(outcome),
+                Err(oneshot::error::TryRecvError::Closed) => return None,
+                Err(oneshot::error::TryRecvError::Empty) => {
+                    assert!(Instant::now() < deadline, "no answer within {DEADLINE:?}");
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+            }
+        }
     }
 
     #[test]
     fn full_queue_refuses_and_accepted_frames_are_answered() {
-        let pool = pool(1, 1, Duration::from_millis(100));
+        let (gate, factory) = Gate::new();
+        let (pool, _) = pool_with(1, 1, factory);
         let first = pool.submit(tiny_frame("a", 1)).unwrap();
-        // Let the worker take the first frame so the queue is empty again.
-        while pool.in_flight() == 0 {
-            std::thread::sleep(Duration::from_millis(1));
-        }
+        // The worker holds the first frame, so the queue is empty again.
+        assert_eq!(gate.started(), 1);
         let second = pool.submit(tiny_frame("a", 2)).unwrap();
         assert_eq!(
             pool.submit(tiny_frame("a", 3)).unwrap_err(),
             Refused::QueueFull
         );
+        gate.release(2);
         assert_eq!(wait(first).unwrap().unwrap().result.seq, 1);
         assert_eq!(wait(second).unwrap().unwrap().result.seq, 2);
     }
 
     #[test]
     fn skipped_counts_stay_bounded_over_100000_vehicle_names() {
-        let pool = pool(1, 1, Duration::from_millis(500));
+        let (gate, factory) = Gate::new();
+        let (pool, _) = pool_with(1, 1, factory);
         let busy = pool.submit(tiny_frame("other", 0)).unwrap();
-        while pool.in_flight() == 0 {
-            std::thread::sleep(Duration::from_millis(1));
-        }
+        assert_eq!(gate.started(), 0);
         let queued = pool.submit(tiny_frame("other", 1)).unwrap();
         for i in 0..100_000 {
             let refused = pool.submit_latest(tiny_frame(&format!("v{i}"), 1));
             assert_eq!(refused.unwrap_err(), Refused::QueueFull);
         }
         assert_eq!(pool.shared.lock().skipped.len(), MAX_SKIPPED_VEHICLES);
+        gate.release(2);
         assert!(wait(busy).is_some() && wait(queued).is_some());
     }
 
     #[test]
     fn latest_frame_wins_per_vehicle_and_counts_the_skipped() {
-        let metrics = Arc::new(Metrics::default());
-        let pool = WorkerPool::new(
-            1,
-            4,
-            Params::default(),
-            Arc::default(),
-            fake(Duration::from_millis(100)),
-            Arc::clone(&metrics),
-        )
-        .unwrap();
+        let (gate, factory) = Gate::new();
+        let (pool, metrics) = pool_with(1, 4, factory);
         let busy = pool.submit(tiny_frame("other", 0)).unwrap();
-        while pool.in_flight() == 0 {
-            std::thread::sleep(Duration::from_millis(1));
-        }
+        assert_eq!(gate.started(), 0);
         let receivers: Vec<_> = (1..=4)
             .map(|seq| pool.submit_latest(tiny_frame("ugv", seq)).unwrap())
             .collect();
         assert_eq!(pool.queue_depth(), 1);
+        gate.release(2);
         let outcomes: Vec<_> = receivers.into_iter().map(wait).collect();
         assert!(
             outcomes[..3].iter().all(Option::is_none),
@@ -567,12 +627,15 @@ pub(crate) mod tests {
         let last = outcomes[3].clone().unwrap().unwrap().result;
         assert_eq!((last.seq, last.skipped_frames), (4, 3));
         assert!(wait(busy).is_some());
+        assert_eq!(gate.started(), 4, "the newest frame of the vehicle ran");
         assert!(metrics.render(0, 0, 1).contains("reason=\"superseded\"} 3"));
     }
 
     #[test]
     fn a_panicking_frame_is_reported_and_the_pool_keeps_serving() {
-        let pool = pool(1, 4, Duration::ZERO);
+        let (gate, factory) = Gate::new();
+        let (pool, _) = pool_with(1, 4, factory);
+        gate.release(2);
         let bad = pool.submit(tiny_frame("a", 666)).unwrap();
         let good = pool.submit(tiny_frame("a", 7)).unwrap();
         assert!(
@@ -583,11 +646,27 @@ pub(crate) mod tests {
 
     #[test]
     fn shutdown_finishes_queued_frames_then_refuses() {
-        let pool = pool(2, 8, Duration::from_millis(20));
+        let (gate, factory) = Gate::new();
+        let (pool, _) = pool_with(2, 8, factory);
         let receivers: Vec<_> = (0..6)
             .map(|i| pool.submit(tiny_frame("a", i)).unwrap())
             .collect();
-        pool.shutdown();
+        // Two frames run and four wait in the queue when the shutdown begins; they are
+        // let through only once it has.
+        gate.started();
+        gate.started();
+        std::thread::scope(|scope| {
+            scope.spawn(|| {
+                let deadline = Instant::now() + DEADLINE;
+                while pool.is_accepting() {
+                    assert!(Instant::now() < deadline, "the shutdown never began");
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+                assert_eq!(pool.queue_depth(), 4, "the queued frames are still there");
+                gate.release(6);
+            });
+            pool.shutdown();
+        });
         assert!(
             receivers
                 .into_iter()
@@ -601,61 +680,75 @@ pub(crate) mod tests {
 
     #[test]
     fn a_frame_nobody_waits_for_stops_and_frees_its_worker() {
-        // Works for up to 10 s in 5 ms steps, asking between steps as the pipeline does
-        // between stages.
-        let factory: ProcessorFactory = Arc::new(|| -> Processor {
+        // Frame 0 works until it is abandoned (asking between steps, as the pipeline
+        // does between stages), then says so; without an abandonment it would end only
+        // after the deadline, with a result.
+        let (stopped, abandonment) = std::sync::mpsc::channel();
+        let (tell, started) = std::sync::mpsc::channel();
+        let (stopped, tell) = (Mutex::new(stopped), Mutex::new(tell));
+        let factory: ProcessorFactory = Arc::new(move || -> Processor {
+            let stopped = stopped.lock().unwrap().clone();
+            let tell = tell.lock().unwrap().clone();
             Box::new(
-                |frame: &Frame, _: &Params, _: &ModelMemory, abandoned: &dyn Fn() -> bool| {
-                    for _ in 0..2000 {
-                        if frame.seq == 0 && abandoned() {
+                move |frame: &Frame, _: &Params, _: &ModelMemory, abandoned: &dyn Fn() -> bool| {
+                    let _ = tell.send(frame.seq);
+                    let deadline = Instant::now() + DEADLINE;
+                    while frame.seq == 0 && Instant::now() < deadline {
+                        if abandoned() {
+                            let _ = stopped.send(frame.seq);
                             return Err(FrameError::Abandoned { stage: "svm" });
                         }
-                        if frame.seq != 0 {
-                            break;
-                        }
-                        std::thread::sleep(Duration::from_millis(5));
+                        std::thread::sleep(Duration::from_millis(1));
                     }
                     Ok(echo(frame))
                 },
             )
         });
-        let metrics = Arc::new(Metrics::default());
-        let pool = WorkerPool::new(
-            1,
-            4,
-            Params::default(),
-            Arc::default(),
-            factory,
-            Arc::clone(&metrics),
-        )
-        .unwrap();
+        let (pool, metrics) = pool_with(1, 4, factory);
         let slow = pool.submit(tiny_frame("a", 0)).unwrap();
-        while pool.in_flight() == 0 {
-            std::thread::sleep(Duration::from_millis(1));
-        }
+        assert_eq!(started.recv_timeout(DEADLINE), Ok(0));
         // The request times out: its receiver goes.
         drop(slow);
-        let started = Instant::now();
         let next = pool.submit(tiny_frame("a", 1)).unwrap();
-        assert_eq!(wait(next).unwrap().unwrap().result.seq, 1);
-        assert!(
-            started.elapsed() < Duration::from_secs(2),
-            "the worker was busy for {:?} more",
-            started.elapsed()
+        assert_eq!(
+            abandonment.recv_timeout(DEADLINE),
+            Ok(0),
+            "the running frame saw that nobody waits for it"
         );
+        assert_eq!(wait(next).unwrap().unwrap().result.seq, 1);
         assert!(metrics.render(0, 0, 1).contains("reason=\"abandoned\"} 1"));
     }
 
     #[test]
+    fn a_queued_frame_nobody_waits_for_is_skipped() {
+        let (gate, factory) = Gate::new();
+        let (pool, _) = pool_with(1, 4, factory);
+        let busy = pool.submit(tiny_frame("a", 0)).unwrap();
+        assert_eq!(gate.started(), 0);
+        drop(pool.submit(tiny_frame("a", 1)).unwrap());
+        let after = pool.submit(tiny_frame("a", 2)).unwrap();
+        gate.release(2);
+        assert!(wait(busy).is_some());
+        assert_eq!(wait(after).unwrap().unwrap().result.seq, 2);
+        assert_eq!(gate.started(), 2, "frame 1 was skipped, never started");
+    }
+
+    #[test]
     fn dropping_the_pool_does_not_wait_for_its_workers() {
-        let pool = pool(1, 2, Duration::from_millis(500));
+        let (gate, factory) = Gate::new();
+        let (pool, _) = pool_with(1, 2, factory);
         let running = pool.submit(tiny_frame("a", 1)).unwrap();
-        while pool.in_flight() == 0 {
-            std::thread::sleep(Duration::from_millis(1));
-        }
-        let started = Instant::now();
-        drop(pool);
-        assert!(started.elapsed() < Duration::from_millis(100));
+        assert_eq!(gate.started(), 1);
+        // The frame is held until the drop has returned: a drop that joined the worker
+        // would never return.
+        let (dropped, returned) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            drop(pool);
+            let _ = dropped.send(());
+        });
+        let outcome = returned.recv_timeout(DEADLINE);
+        gate.release(1);
+        assert_eq!(outcome, Ok(()), "dropping the pool waited for its worker");
         // The frame in flight is still answered.
         assert_eq!(wait(running).unwrap().unwrap().result.seq, 1);
     }
