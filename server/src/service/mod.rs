@@ -5,10 +5,12 @@
 //! - [`http`]: the axum router, served by [`listener`] (connection limit, header and idle
 //!   timeouts); [`codec`]: multipart/CBOR bodies in, JSON/CBOR results out.
 //! - [`zenoh`]: subscriber, publisher and queryable; [`fleet`]: which server of many
-//!   owns a vehicle (liveliness tokens, rendezvous hashing); [`ros2`]: the ROS 2 node
+//!   owns a vehicle (liveliness tokens, rendezvous hashing; the keys are
+//!   `farsight_proto::keys`', the `zenoh_vehicles` filter [`vehicles`]'); [`ros2`]: the ROS 2 node
 //!   over rmw_zenoh on the same session (camera topics in, cost grid and mask out).
 //! - [`workers`]: the bounded queue and the worker threads (latest-wins per vehicle for
-//!   pub/sub, panics caught per frame).
+//!   pub/sub, panics caught per frame); [`finish`]: what happens when a frame is done,
+//!   for every transport (metrics, answer or publication, the log of unanswered ones).
 //! - [`viewer`]: the live page `GET /` and its push channel (a tap of the pool; see
 //!   also [`crate::record`], the other tap, for `record = FILE.mcap`).
 //! - [`state`]: what the front ends share; [`error`]: every refusal, written once;
@@ -37,6 +39,7 @@ pub mod auth;
 pub mod codec;
 pub mod config;
 pub mod error;
+pub mod finish;
 pub mod fleet;
 pub mod http;
 pub mod listener;

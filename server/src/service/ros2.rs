@@ -25,6 +25,10 @@
 //!   all (the oldest go first). Refused messages (unsupported encodings, bad calibration,
 //!   bad CDR) are logged and counted in `farsight_errors_total{transport="ros2"}`.
 //! - In a fleet only the vehicle's owner (`super::fleet`) processes and publishes.
+//! - The async runtime only moves bytes: CDR decoding, pixel copies and the outputs'
+//!   drawing and encoding run on blocking threads, while the loop pairs messages and
+//!   queues frames in the order the samples arrived. A finished frame takes the path of
+//!   every transport, [`super::finish`].
 
 use std::collections::{HashMap, VecDeque};
 use std::sync::Arc;
@@ -33,12 +37,12 @@ use std::time::{Duration, Instant};
 
 use farsight_proto::ros2::convert;
 use farsight_proto::ros2::msg::{
-    CameraInfo, CompressedImage, DisparityImage, Header, Image, Message, from_cdr, to_cdr,
+    CameraInfo, CompressedImage, DisparityImage, Header, Image, from_cdr, to_cdr,
 };
 use farsight_proto::ros2::names::{self, Durability, Input, Output, Reliability, Ros2Names};
 use farsight_proto::{Frame, FrameImages, FrameResult, ImageData};
 use tokio::sync::watch;
-use tokio::task::JoinSet;
+use tokio::task::{JoinHandle, JoinSet};
 use zenoh::Session;
 use zenoh::handlers::RingChannel;
 use zenoh::liveliness::LivelinessToken;
@@ -47,12 +51,13 @@ use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
 use zenoh_ext::{AdvancedPublisher, AdvancedPublisherBuilderExt, CacheConfig, MissDetectionConfig};
 
-use super::codec::check_payload;
+use super::codec::{check_payload, off_runtime};
 use super::config::Ros2Config;
 use super::error::{ApiError, ErrorCode};
+use super::finish::{Latency, Recipient, finish_latest, unanswered};
 use super::fleet::Fleet;
 use super::metrics::{DropReason, Transport};
-use super::state::{ServiceState, log_unanswered, processing_error, refused};
+use super::state::{ServiceState, refused};
 
 /// Most vehicles the node serves at once (their publishers and tokens stay declared).
 pub const MAX_VEHICLES: usize = 256;
@@ -309,14 +314,15 @@ struct Publisher {
 }
 
 impl Publisher {
-    async fn publish<M: Message>(&self, message: &M) {
+    /// Publishes one message, already CDR-encoded.
+    async fn publish(&self, cdr: Vec<u8>) {
         let sequence = self.sequence.fetch_add(1, Ordering::Relaxed) + 1;
         let now = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_nanos() as i64);
         let put = self
             .inner
-            .put(to_cdr(message))
+            .put(cdr)
             .attachment(names::attachment(sequence, now, self.gid))
             .await;
         if let Err(e) = put {
@@ -344,44 +350,87 @@ struct Outputs {
 
 impl Outputs {
     /// Publishes a result on every output with the left image's `header`; the overlay
-    /// only when `left` is given (somebody subscribes to it), encoded off the runtime.
+    /// only when `left` is given (somebody subscribes to it). The messages are drawn and
+    /// encoded off the runtime, then published in order: grid, mask, overlay, stats.
     async fn publish(
         &self,
-        header: &Header,
-        result: &FrameResult,
+        header: Header,
+        result: FrameResult,
         left: Option<ImageData>,
         jpeg_quality: u8,
         max_pixels: u64,
     ) {
-        if let Some(costmap) = &result.costmap {
-            self.costmap
-                .publish(&convert::occupancy_grid(costmap, header))
-                .await;
+        let encoded = off_runtime(move || {
+            let costmap = result
+                .costmap
+                .as_ref()
+                .map(|costmap| to_cdr(&convert::occupancy_grid(costmap, &header)));
+            let mask = to_cdr(&convert::mask_image(&result, &header));
+            let overlay = left.map(|image| {
+                crate::render::image_overlay(&image, &result.mask, jpeg_quality, max_pixels).map(
+                    |overlay| {
+                        to_cdr(&CompressedImage {
+                            header: header.clone(),
+                            format: "jpeg".to_owned(),
+                            data: overlay.jpeg,
+                        })
+                    },
+                )
+            });
+            let stats = to_cdr(&convert::stats(&result, &header));
+            (costmap, mask, overlay, stats)
+        })
+        .await;
+        let Ok((costmap, mask, overlay, stats)) = encoded else {
+            return;
+        };
+        if let Some(costmap) = costmap {
+            self.costmap.publish(costmap).await;
         }
-        self.mask
-            .publish(&convert::mask_image(result, header))
-            .await;
-        if let Some(image) = left {
-            let mask = result.mask.clone();
-            let drawn = tokio::task::spawn_blocking(move || {
-                crate::render::image_overlay(&image, &mask, jpeg_quality, max_pixels)
-            })
-            .await;
-            match drawn {
-                Ok(Ok(overlay)) => {
-                    let message = CompressedImage {
-                        header: header.clone(),
-                        format: "jpeg".to_owned(),
-                        data: overlay.jpeg,
-                    };
-                    self.overlay.publish(&message).await;
-                }
-                Ok(Err(e)) => tracing::warn!("drawing an overlay failed: {e}"),
-                Err(e) => tracing::error!("the overlay task failed: {e}"),
-            }
+        self.mask.publish(mask).await;
+        match overlay {
+            Some(Ok(overlay)) => self.overlay.publish(overlay).await,
+            Some(Err(e)) => tracing::warn!("drawing an overlay failed: {e}"),
+            None => {}
         }
         // Last, so that a client that sees the stats has had the frame's other outputs.
-        self.stats.publish(&convert::stats(result, header)).await;
+        self.stats.publish(stats).await;
+    }
+}
+
+/// A frame's recipients over ROS 2: the subscribers of its vehicle's outputs.
+struct Topics {
+    outputs: Arc<Outputs>,
+    vehicle: String,
+    /// The left image's header, which every output carries.
+    header: Header,
+    /// The left image, when somebody subscribes to the overlay.
+    left: Option<ImageData>,
+    jpeg_quality: u8,
+    max_pixels: u64,
+}
+
+impl Recipient for Topics {
+    type Answer = ();
+
+    fn unanswered_key(&self) -> Option<&str> {
+        Some(&self.vehicle)
+    }
+
+    /// Publishes on every output; the answer is out with the stats, the last of them.
+    async fn deliver(self, result: FrameResult, latency: Latency<'_>) {
+        let Topics {
+            outputs,
+            header,
+            left,
+            jpeg_quality,
+            max_pixels,
+            ..
+        } = self;
+        outputs
+            .publish(header, result, left, jpeg_quality, max_pixels)
+            .await;
+        latency.delivered();
     }
 }
 
@@ -542,6 +591,38 @@ async fn next_sample(subscribers: &[(Input, RingSubscriber)]) -> Option<(Input, 
     futures_util::future::select_all(receives).await.0
 }
 
+/// Samples decoded at once, ahead of the oldest one not yet paired; and pairs made
+/// into frames at once, ahead of the oldest one not yet queued.
+pub const DECODE_AHEAD: usize = 4;
+
+/// A sample decoded off the runtime (or why not), with its key, vehicle and arrival.
+struct DecodedSample {
+    key: String,
+    vehicle: String,
+    arrived: Instant,
+    message: Result<Incoming, ApiError>,
+}
+
+/// What the node's loop waits for.
+enum Event {
+    Decoded(Result<DecodedSample, tokio::task::JoinError>),
+    Built(Result<BuiltFrame, tokio::task::JoinError>),
+    Sample((Input, Sample)),
+}
+
+/// A pair made into a frame and admitted off the runtime (or why not), with where its
+/// result goes.
+struct BuiltFrame {
+    key: String,
+    arrived: Instant,
+    frame: Result<Frame, ApiError>,
+    topics: Topics,
+}
+
+/// The node's loop. Decoding CDR and copying pixels run on blocking threads, a few
+/// messages at a time ([`DECODE_AHEAD`]); the loop itself pairs the decoded messages and
+/// queues the frames in the order the samples arrived, so stamp pairing and latest-wins
+/// see them in order.
 async fn run(
     node: Arc<Node>,
     config: Ros2Config,
@@ -553,120 +634,185 @@ async fn run(
     let mut pairing = Pairing::new(config.stamp_tolerance);
     let mut served: HashMap<String, Served> = HashMap::new();
     let mut publishing = JoinSet::new();
+    // Both in arrival order, the oldest first.
+    let mut decoding: VecDeque<JoinHandle<DecodedSample>> = VecDeque::new();
+    let mut building: VecDeque<JoinHandle<BuiltFrame>> = VecDeque::new();
     loop {
-        let (input, sample) = tokio::select! {
+        // What happened, handled after the `select!` (whose state, which borrows `stop`,
+        // must not be held across the awaits below).
+        let event = tokio::select! {
             _ = stop.wait_for(|s| *s) => break,
-            next = next_sample(&subscribers) => match next {
-                Some(next) => next,
-                None => break,
-            },
-        };
-        let arrived = Instant::now();
-        // Reap finished publications so the set holds only pending ones.
-        while publishing.try_join_next().is_some() {}
-        let key = sample.key_expr().as_str();
-        let Some(vehicle) = node.names.vehicle_of(key).map(str::to_owned) else {
-            continue;
-        };
-        if !fleet.owns(&vehicle) {
-            state.metrics.dropped(DropReason::NotOwned);
-            continue;
-        }
-        let message = match decode(input, &sample, state.config.max_body_bytes) {
-            Ok(message) => message,
-            Err(e) => {
-                refuse(&state, key, &e);
-                continue;
+            decoded = async {
+                decoding.front_mut().expect("guarded: not empty").await
+            }, if !decoding.is_empty() => {
+                decoding.pop_front();
+                Event::Decoded(decoded)
             }
-        };
-        if !served.contains_key(&vehicle) {
-            if let Err(e) = farsight_proto::validate_vehicle(&vehicle) {
-                refuse(
-                    &state,
-                    key,
-                    &ApiError::new(ErrorCode::Unprocessable, e.to_string()),
-                );
-                continue;
+            built = async {
+                building.front_mut().expect("guarded: not empty").await
+            }, if !building.is_empty() => {
+                building.pop_front();
+                Event::Built(built)
             }
-            if served.len() >= MAX_VEHICLES {
-                let message = format!("the node serves {MAX_VEHICLES} vehicles already");
-                refuse(&state, key, &ApiError::new(ErrorCode::Overloaded, message));
-                continue;
-            }
-            match node.vehicle(&vehicle).await {
-                Ok(outputs) => {
-                    let outputs = Arc::new(outputs);
-                    served.insert(vehicle.clone(), Served { seq: 0, outputs });
+            next = next_sample(&subscribers),
+                if decoding.len() < DECODE_AHEAD && building.len() < DECODE_AHEAD =>
+            {
+                match next {
+                    Some(next) => Event::Sample(next),
+                    None => break,
                 }
-                Err(e) => {
-                    tracing::error!(
-                        vehicle,
-                        "declaring the vehicle's ROS 2 endpoints failed: {e}"
-                    );
+            }
+        };
+        match event {
+            Event::Decoded(Ok(decoded)) => {
+                let task = pair(&node, &state, &mut pairing, &mut served, decoded).await;
+                building.extend(task);
+            }
+            Event::Decoded(Err(e)) => tracing::error!("decoding a ROS 2 message failed: {e}"),
+            Event::Built(Ok(built)) => queue(&state, built, &mut publishing),
+            Event::Built(Err(e)) => tracing::error!("making a ROS 2 frame failed: {e}"),
+            Event::Sample((input, sample)) => {
+                let arrived = Instant::now();
+                let key = sample.key_expr().as_str();
+                let Some(vehicle) = node.names.vehicle_of(key).map(str::to_owned) else {
+                    continue;
+                };
+                if !fleet.owns(&vehicle) {
+                    state.metrics.dropped(DropReason::NotOwned);
                     continue;
                 }
+                let max_bytes = state.config.max_body_bytes;
+                decoding.push_back(tokio::task::spawn_blocking(move || DecodedSample {
+                    key: sample.key_expr().as_str().to_owned(),
+                    vehicle,
+                    arrived,
+                    message: decode(input, &sample, max_bytes),
+                }));
             }
         }
-        let Some(pair) = pairing.add(&vehicle, message) else {
-            continue;
-        };
-        let entry = served.get_mut(&vehicle).expect("declared above");
-        entry.seq += 1;
-        let frame = match frame_of(&vehicle, entry.seq, &pair, state.config.max_pixels)
-            .and_then(|frame| state.admit(&frame).map(|()| frame))
-        {
-            Ok(frame) => frame,
-            Err(e) => {
-                refuse(&state, key, &e);
-                continue;
-            }
-        };
-        let outputs = Arc::clone(&entry.outputs);
-        let left = if outputs.overlay.has_subscribers().await {
-            Some(crate::render::left_image(&frame).clone())
-        } else {
-            None
-        };
-        let receiver = match state.pool.submit_latest(frame) {
-            Ok(receiver) => receiver,
-            Err(e) => {
-                refuse(&state, key, &refused(e));
-                continue;
-            }
-        };
-        let state = Arc::clone(&state);
-        let header = pair.left.header;
-        publishing.spawn(async move {
-            // A closed channel means a newer pair of the vehicle replaced this one.
-            let Ok(outcome) = receiver.await else { return };
-            match outcome {
-                Ok(processed) => {
-                    let result = &processed.result;
-                    state
-                        .metrics
-                        .frame_done(Transport::Ros2, result, processed.queue_seconds);
-                    let config = &state.config;
-                    outputs
-                        .publish(
-                            &header,
-                            result,
-                            left,
-                            config.viewer_jpeg_quality,
-                            config.max_pixels,
-                        )
-                        .await;
-                    let seconds = arrived.elapsed().as_secs_f64();
-                    state.metrics.request_seconds(Transport::Ros2, seconds);
-                }
-                Err(e) => {
-                    let e = processing_error(e);
-                    log_unanswered(&state, Transport::Ros2, &vehicle, "frame failed", &e);
-                }
-            }
-        });
+        // Reap finished publications so the set holds only pending ones.
+        while publishing.try_join_next().is_some() {}
     }
-    // Pairs already queued are still processed and published.
+    // Messages already received are still decoded and paired, and pairs already made
+    // processed and published.
+    while let Some(decoded) = decoding.pop_front() {
+        match decoded.await {
+            Ok(decoded) => {
+                let task = pair(&node, &state, &mut pairing, &mut served, decoded).await;
+                building.extend(task);
+            }
+            Err(e) => tracing::error!("decoding a ROS 2 message failed: {e}"),
+        }
+    }
+    while let Some(built) = building.pop_front() {
+        match built.await {
+            Ok(built) => queue(&state, built, &mut publishing),
+            Err(e) => tracing::error!("making a ROS 2 frame failed: {e}"),
+        }
+    }
     while publishing.join_next().await.is_some() {}
+}
+
+/// Takes a decoded message of `decoded.vehicle` (declaring the vehicle's endpoints when
+/// it is new) into the stamp pairing; for the pair it completes, starts making its frame
+/// off the runtime.
+async fn pair(
+    node: &Node,
+    state: &Arc<ServiceState>,
+    pairing: &mut Pairing,
+    served: &mut HashMap<String, Served>,
+    decoded: DecodedSample,
+) -> Option<JoinHandle<BuiltFrame>> {
+    let DecodedSample {
+        key,
+        vehicle,
+        arrived,
+        message,
+    } = decoded;
+    let message = match message {
+        Ok(message) => message,
+        Err(e) => {
+            refuse(state, &key, &e);
+            return None;
+        }
+    };
+    if !served.contains_key(&vehicle) {
+        if let Err(e) = farsight_proto::validate_vehicle(&vehicle) {
+            let e = ApiError::new(ErrorCode::Unprocessable, e.to_string());
+            refuse(state, &key, &e);
+            return None;
+        }
+        if served.len() >= MAX_VEHICLES {
+            let message = format!("the node serves {MAX_VEHICLES} vehicles already");
+            refuse(state, &key, &ApiError::new(ErrorCode::Overloaded, message));
+            return None;
+        }
+        match node.vehicle(&vehicle).await {
+            Ok(outputs) => {
+                let outputs = Arc::new(outputs);
+                served.insert(vehicle.clone(), Served { seq: 0, outputs });
+            }
+            Err(e) => {
+                tracing::error!(
+                    vehicle,
+                    "declaring the vehicle's ROS 2 endpoints failed: {e}"
+                );
+                return None;
+            }
+        }
+    }
+    let pair = pairing.add(&vehicle, message)?;
+    let entry = served.get_mut(&vehicle).expect("declared above");
+    entry.seq += 1;
+    let seq = entry.seq;
+    let outputs = Arc::clone(&entry.outputs);
+    let overlay = outputs.overlay.has_subscribers().await;
+    let state = Arc::clone(state);
+    Some(tokio::task::spawn_blocking(move || {
+        let config = &state.config;
+        let frame = frame_of(&vehicle, seq, &pair, config.max_pixels)
+            .and_then(|frame| state.admit(&frame).map(|()| frame));
+        let left = match &frame {
+            Ok(frame) if overlay => Some(crate::render::left_image(frame).clone()),
+            _ => None,
+        };
+        BuiltFrame {
+            key,
+            arrived,
+            frame,
+            topics: Topics {
+                outputs,
+                vehicle,
+                header: pair.left.header,
+                left,
+                jpeg_quality: config.viewer_jpeg_quality,
+                max_pixels: config.max_pixels,
+            },
+        }
+    }))
+}
+
+/// Queues a frame latest-wins; its outputs are published when it comes ([`finish_latest`]
+/// with a [`Topics`] recipient).
+fn queue(state: &Arc<ServiceState>, built: BuiltFrame, publishing: &mut JoinSet<()>) {
+    let BuiltFrame {
+        key,
+        arrived,
+        frame,
+        topics,
+    } = built;
+    let receiver = match frame.and_then(|frame| state.pool.submit_latest(frame).map_err(refused)) {
+        Ok(receiver) => receiver,
+        Err(e) => {
+            refuse(state, &key, &e);
+            return;
+        }
+    };
+    let state = Arc::clone(state);
+    publishing.spawn(async move {
+        let metrics = &state.metrics;
+        finish_latest(metrics, Transport::Ros2, arrived, receiver, topics).await;
+    });
 }
 
 /// Decodes a sample of `input`, refusing payloads over `max_bytes` unread.
@@ -687,7 +833,13 @@ fn decode(input: Input, sample: &Sample, max_bytes: usize) -> Result<Incoming, A
 }
 
 fn refuse(state: &ServiceState, key: &str, e: &ApiError) {
-    log_unanswered(state, Transport::Ros2, key, "ROS 2 message refused", e);
+    unanswered(
+        &state.metrics,
+        Transport::Ros2,
+        key,
+        "ROS 2 message refused",
+        e,
+    );
 }
 
 #[cfg(test)]

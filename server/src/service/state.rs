@@ -1,5 +1,6 @@
 //! [`ServiceState`]: what the HTTP and Zenoh front ends share — the worker pool, the
-//! metrics, the limits — and the one path a request/reply frame takes through them.
+//! metrics, the limits — and the way a request/reply frame takes through them (the
+//! end of which, for every transport, is [`super::finish`]).
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -11,9 +12,10 @@ use super::ServiceError;
 use super::codec::check_pixels;
 use super::config::ServiceConfig;
 use super::error::{ApiError, ErrorCode};
+use super::finish::{Caller, finish, processing_error};
 use super::metrics::{Metrics, Transport};
 use super::viewer::{Viewer, ViewerConfig};
-use super::workers::{ProcessError, ProcessorFactory, Refused, Tap, WorkerPool};
+use super::workers::{Processed, ProcessorFactory, Refused, Tap, WorkerPool};
 use crate::memory::ModelMemory;
 use crate::record::{RecordError, RecordOptions, RecordSummary, Recorder};
 
@@ -143,30 +145,19 @@ impl ServiceState {
     }
 
     /// Runs one request/reply frame: [`Self::admit`], queue (or 503), worker, time limit
-    /// (504);
-    /// counts the outcome in the metrics.
+    /// (504); the outcome is counted and handed back by [`finish`](super::finish::finish),
+    /// the path every finished frame takes.
     pub async fn process(
         &self,
         frame: Frame,
         transport: Transport,
         arrived: Instant,
     ) -> Result<FrameResult, ApiError> {
-        let outcome = self.process_inner(frame, transport, arrived).await;
-        match &outcome {
-            Ok(_) => self
-                .metrics
-                .request_seconds(transport, arrived.elapsed().as_secs_f64()),
-            Err(e) => self.metrics.error(transport, e.code),
-        }
-        outcome
+        let outcome = self.process_inner(frame, arrived).await;
+        finish(&self.metrics, transport, arrived, outcome, Caller).await
     }
 
-    async fn process_inner(
-        &self,
-        frame: Frame,
-        transport: Transport,
-        arrived: Instant,
-    ) -> Result<FrameResult, ApiError> {
+    async fn process_inner(&self, frame: Frame, arrived: Instant) -> Result<Processed, ApiError> {
         self.admit(&frame)?;
         let receiver = self.pool.submit(frame).map_err(refused)?;
         let remaining = self
@@ -185,24 +176,8 @@ impl ServiceState {
                 )
             })?
             .map_err(|_| ApiError::new(ErrorCode::Internal, "the worker pool stopped"))?;
-        let processed = outcome.map_err(processing_error)?;
-        self.metrics
-            .frame_done(transport, &processed.result, processed.queue_seconds);
-        Ok(processed.result)
+        outcome.map_err(processing_error)
     }
-}
-
-/// Counts `error` of `transport` in the metrics and logs it with `what` happened and
-/// `key` (a key expression or vehicle): for pub/sub frames, which have nobody to answer.
-pub fn log_unanswered(
-    state: &ServiceState,
-    transport: Transport,
-    key: &str,
-    what: &str,
-    error: &ApiError,
-) {
-    state.metrics.error(transport, error.code);
-    tracing::warn!(key, code = error.code.as_str(), "{what}: {}", error.message);
 }
 
 /// A queue refusal as an API error.
@@ -213,19 +188,5 @@ pub fn refused(refused: Refused) -> ApiError {
             retry_after: Some(RETRY_AFTER),
             ..ApiError::new(ErrorCode::Overloaded, "the service is shutting down")
         },
-    }
-}
-
-/// A worker's failure as an API error (a panic is a 500 that names no internals).
-pub fn processing_error(error: ProcessError) -> ApiError {
-    match error {
-        ProcessError::Frame(e) => ApiError::from(e),
-        ProcessError::Panicked(message) => {
-            tracing::error!("panic while processing a frame: {message}");
-            ApiError::new(
-                ErrorCode::Internal,
-                "internal error while processing the frame",
-            )
-        }
     }
 }

@@ -26,8 +26,8 @@ use std::collections::VecDeque;
 use std::sync::Arc;
 use std::time::Instant;
 
-use farsight_proto::Frame;
 use farsight_proto::keys::{Channel, vehicle_of};
+use farsight_proto::{Frame, FrameResult};
 use tokio::sync::watch;
 use tokio::task::JoinSet;
 use zenoh::Session;
@@ -37,9 +37,10 @@ use zenoh::sample::Sample;
 
 use super::codec::{check_payload, costmap_to_cbor, frame_from_cbor, off_runtime, result_to_cbor};
 use super::error::{ApiError, ErrorCode};
+use super::finish::{Latency, Recipient, finish_latest, unanswered};
 use super::fleet::{self, Fleet, Member};
 use super::metrics::Transport;
-use super::state::{ServiceState, log_unanswered, processing_error, refused};
+use super::state::{ServiceState, refused};
 
 /// Pub/sub frames decoded at once, ahead of the oldest one not yet queued.
 pub const DECODE_AHEAD: usize = 4;
@@ -242,7 +243,8 @@ fn decode_frame(state: &ServiceState, sample: &Sample) -> Decoded {
     }
 }
 
-/// Queues a decoded pub/sub frame latest-wins and publishes its result when it comes.
+/// Queues a decoded pub/sub frame latest-wins; its result is published when it comes
+/// ([`finish_latest`] with a [`Published`] recipient).
 fn on_decoded(
     state: &Arc<ServiceState>,
     session: &Session,
@@ -263,7 +265,13 @@ fn on_decoded(
     let frame = match frame {
         Ok(frame) => frame,
         Err(e) => {
-            log_unanswered(state, Transport::ZenohPubSub, &key, "frame refused", &e);
+            unanswered(
+                &state.metrics,
+                Transport::ZenohPubSub,
+                &key,
+                "frame refused",
+                &e,
+            );
             return;
         }
     };
@@ -272,59 +280,80 @@ fn on_decoded(
         Ok(receiver) => receiver,
         Err(e) => {
             let e = refused(e);
-            log_unanswered(state, Transport::ZenohPubSub, &key, "frame dropped", &e);
+            unanswered(
+                &state.metrics,
+                Transport::ZenohPubSub,
+                &key,
+                "frame dropped",
+                &e,
+            );
             return;
         }
     };
     let state = Arc::clone(state);
-    let session = session.clone();
+    let published = Published {
+        session: session.clone(),
+        vehicle,
+    };
     publishing.spawn(async move {
-        // A closed channel means a newer frame of the vehicle replaced this one.
-        let Ok(outcome) = receiver.await else { return };
-        match outcome {
-            Ok(processed) => {
-                state.metrics.frame_done(
-                    Transport::ZenohPubSub,
-                    &processed.result,
-                    processed.queue_seconds,
-                );
-                let encoded = off_runtime(move || {
-                    let result = &processed.result;
-                    (
-                        result_to_cbor(result),
-                        result.costmap.as_ref().map(costmap_to_cbor),
-                    )
-                })
+        let metrics = &state.metrics;
+        finish_latest(
+            metrics,
+            Transport::ZenohPubSub,
+            arrived,
+            receiver,
+            published,
+        )
+        .await;
+    });
+}
+
+/// A pub/sub frame's recipients: the subscribers of its vehicle's results and grids.
+struct Published {
+    session: Session,
+    vehicle: String,
+}
+
+impl Recipient for Published {
+    type Answer = ();
+
+    fn unanswered_key(&self) -> Option<&str> {
+        Some(&self.vehicle)
+    }
+
+    /// Publishes the result on `farsight/<vehicle>/traversability` and its grid, when it
+    /// has one, on `farsight/<vehicle>/costmap`, both encoded off the runtime; the answer
+    /// is out once the result is.
+    async fn deliver(self, result: FrameResult, latency: Latency<'_>) {
+        let Published { session, vehicle } = self;
+        let encoded = off_runtime(move || {
+            (
+                result_to_cbor(&result),
+                result.costmap.as_ref().map(costmap_to_cbor),
+            )
+        })
+        .await;
+        let Ok((result, costmap)) = encoded else {
+            return;
+        };
+        let put = session
+            .put(Channel::Traversability.key(&vehicle), result)
+            .encoding(Encoding::APPLICATION_CBOR)
+            .await;
+        match put {
+            Ok(()) => latency.delivered(),
+            Err(e) => tracing::error!(vehicle, "publishing a result failed: {e}"),
+        }
+        if let Some(costmap) = costmap {
+            let put = session
+                .put(Channel::Costmap.key(&vehicle), costmap)
+                .encoding(Encoding::APPLICATION_CBOR)
                 .await;
-                let Ok((result, costmap)) = encoded else {
-                    return;
-                };
-                let put = session
-                    .put(Channel::Traversability.key(&vehicle), result)
-                    .encoding(Encoding::APPLICATION_CBOR)
-                    .await;
-                match put {
-                    Ok(()) => state
-                        .metrics
-                        .request_seconds(Transport::ZenohPubSub, arrived.elapsed().as_secs_f64()),
-                    Err(e) => tracing::error!(vehicle, "publishing a result failed: {e}"),
-                }
-                if let Some(costmap) = costmap {
-                    let put = session
-                        .put(Channel::Costmap.key(&vehicle), costmap)
-                        .encoding(Encoding::APPLICATION_CBOR)
-                        .await;
-                    if let Err(e) = put {
-                        tracing::error!(vehicle, "publishing a cost grid failed: {e}");
-                    }
-                }
-            }
-            Err(e) => {
-                let e = processing_error(e);
-                log_unanswered(&state, Transport::ZenohPubSub, &vehicle, "frame failed", &e);
+            if let Err(e) = put {
+                tracing::error!(vehicle, "publishing a cost grid failed: {e}");
             }
         }
-    });
+    }
 }
 
 async fn on_query(state: Arc<ServiceState>, query: Query) {
