@@ -1,5 +1,6 @@
 //! [`ApiError`]: every refusal of the service, with its code and HTTP status, written once
-//! as the `{"error": {"code", "message"}}` body (JSON over HTTP, CBOR over Zenoh).
+//! as the `{"error": {"code", "message"}}` body (JSON over HTTP, CBOR over Zenoh); and
+//! [`ServiceError`], why the service itself could not start or stop.
 
 use std::time::Duration;
 
@@ -8,7 +9,44 @@ use axum::response::{IntoResponse, Response};
 use farsight_proto::ErrorBody;
 use farsight_proto::pixels::PixelError;
 
+use farsight_zenoh_config::ZenohConfigError;
+
+use super::config::ConfigError;
 use crate::pipeline::FrameError;
+
+/// How long a refused client should wait before retrying.
+pub const RETRY_AFTER: Duration = Duration::from_secs(1);
+
+/// Why the service could not start or stop cleanly.
+#[derive(Debug, thiserror::Error)]
+pub enum ServiceError {
+    /// The configuration is unusable.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The shutdown took longer than its deadline (`shutdown_timeout_ms`).
+    #[error("shutdown did not finish within {0:?}")]
+    ShutdownTimeout(std::time::Duration),
+    /// The HTTP address could not be bound.
+    #[error("cannot listen on {addr}: {source}")]
+    Bind {
+        /// The address.
+        addr: std::net::SocketAddr,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The Zenoh configuration is unusable.
+    #[error(transparent)]
+    ZenohConfig(#[from] ZenohConfigError),
+    /// The Zenoh session failed to open, declare or close.
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+    /// The worker threads could not be started, or serving failed.
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+    /// The recording could not be created or finished.
+    #[error(transparent)]
+    Record(#[from] crate::record::RecordError),
+}
 
 /// What kind of refusal; decides the status code and the `code` word of the body.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

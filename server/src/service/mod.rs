@@ -55,48 +55,17 @@ pub mod zenoh;
 use std::net::SocketAddr;
 use std::sync::Arc;
 
-use farsight_zenoh_config::{ZenohConfigError, ZenohMode, build_config};
+use farsight_zenoh_config::{ZenohMode, build_config};
 use tokio::sync::watch;
 use tokio::task::JoinHandle;
 
 pub use config::{ConfigError, ConfigLayer, ServiceConfig};
-pub use error::{ApiError, ErrorCode};
+pub use error::{ApiError, ErrorCode, ServiceError};
 pub use state::ServiceState;
 
 use self::ros2::Ros2FrontEnd;
 use self::zenoh::ZenohFrontEnd;
 use workers::ProcessorFactory;
-
-/// Why the service could not start or stop cleanly.
-#[derive(Debug, thiserror::Error)]
-pub enum ServiceError {
-    /// The configuration is unusable.
-    #[error(transparent)]
-    Config(#[from] ConfigError),
-    /// The shutdown took longer than its deadline (`shutdown_timeout_ms`).
-    #[error("shutdown did not finish within {0:?}")]
-    ShutdownTimeout(std::time::Duration),
-    /// The HTTP address could not be bound.
-    #[error("cannot listen on {addr}: {source}")]
-    Bind {
-        /// The address.
-        addr: SocketAddr,
-        /// The cause.
-        source: std::io::Error,
-    },
-    /// The Zenoh configuration is unusable.
-    #[error(transparent)]
-    ZenohConfig(#[from] ZenohConfigError),
-    /// The Zenoh session failed to open, declare or close.
-    #[error("zenoh: {0}")]
-    Zenoh(String),
-    /// The worker threads could not be started, or serving failed.
-    #[error("{0}")]
-    Io(#[from] std::io::Error),
-    /// The recording could not be created or finished.
-    #[error(transparent)]
-    Record(#[from] crate::record::RecordError),
-}
 
 /// A started service.
 #[derive(Debug)]

@@ -4,23 +4,20 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use farsight_proto::{Frame, FrameResult, Params};
 
-use super::ServiceError;
 use super::codec::check_pixels;
 use super::config::ServiceConfig;
-use super::error::{ApiError, ErrorCode};
+pub use super::error::RETRY_AFTER;
+use super::error::{ApiError, ErrorCode, ServiceError};
 use super::finish::{Caller, finish, processing_error};
 use super::metrics::{Metrics, Transport};
-use super::viewer::{Viewer, ViewerConfig};
+use super::viewer::{Streams, Viewer, ViewerConfig};
 use super::workers::{Processed, ProcessorFactory, Refused, Tap, WorkerPool};
 use crate::memory::ModelMemory;
 use crate::record::{RecordError, RecordOptions, RecordSummary, Recorder};
-
-/// How long a refused client should wait before retrying.
-pub const RETRY_AFTER: Duration = Duration::from_secs(1);
 
 /// The shared core of the service.
 #[derive(Debug)]
@@ -188,5 +185,13 @@ pub fn refused(refused: Refused) -> ApiError {
             retry_after: Some(RETRY_AFTER),
             ..ApiError::new(ErrorCode::Overloaded, "the service is shutting down")
         },
+    }
+}
+
+/// The live page's handlers ([`super::viewer::stream`]) take the viewer's streams out of
+/// the router's state.
+impl axum::extract::FromRef<Arc<ServiceState>> for Streams {
+    fn from_ref(state: &Arc<ServiceState>) -> Streams {
+        state.viewer.streams()
     }
 }

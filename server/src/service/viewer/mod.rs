@@ -369,6 +369,75 @@ impl Viewer {
         Arc::clone(&self.hub) as Arc<dyn Tap>
     }
 
+    /// The stream side, for the HTTP handlers.
+    pub fn streams(&self) -> Streams {
+        Streams {
+            hub: Arc::clone(&self.hub),
+        }
+    }
+
+    /// The limits.
+    pub fn config(&self) -> ViewerConfig {
+        self.hub.config
+    }
+
+    /// Streams open now.
+    pub fn viewers(&self) -> usize {
+        self.streams().viewers()
+    }
+
+    /// Opens a stream of `vehicle`'s updates (the name is checked by the caller), or
+    /// refuses when `viewer_max` are open.
+    pub fn watch(&self, vehicle: &str) -> Result<Watch, WatchRefused> {
+        self.streams().watch(vehicle)
+    }
+
+    /// The vehicles seen, by name.
+    pub fn vehicles(&self) -> Vec<VehicleEntry> {
+        self.streams().vehicles()
+    }
+
+    /// Stops the render thread and ends every stream (the graceful shutdown calls it
+    /// before it waits for HTTP connections to close).
+    pub fn close(&self) {
+        {
+            let mut inner = self.hub.lock();
+            inner.closed = true;
+            // Dropping the senders ends the streams.
+            inner.watched.clear();
+            inner.pending.clear();
+        }
+        self.hub.work.notify_all();
+        let thread = self.thread.lock().unwrap_or_else(|e| e.into_inner()).take();
+        if let Some(thread) = thread {
+            // The render loop does not panic; nothing to report.
+            let _ = thread.join();
+        }
+    }
+}
+
+impl Drop for Viewer {
+    fn drop(&mut self) {
+        self.close();
+    }
+}
+
+/// The viewer's stream side (a cheap handle; the HTTP handlers of [`stream`] take it out
+/// of the router's state): its limits, the vehicles seen and new streams.
+#[derive(Clone)]
+pub struct Streams {
+    hub: Arc<Hub>,
+}
+
+impl std::fmt::Debug for Streams {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Streams")
+            .field("config", &self.hub.config)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Streams {
     /// The limits.
     pub fn config(&self) -> ViewerConfig {
         self.hub.config
@@ -420,30 +489,6 @@ impl Viewer {
             .collect();
         list.sort_by(|a, b| a.vehicle.cmp(&b.vehicle));
         list
-    }
-
-    /// Stops the render thread and ends every stream (the graceful shutdown calls it
-    /// before it waits for HTTP connections to close).
-    pub fn close(&self) {
-        {
-            let mut inner = self.hub.lock();
-            inner.closed = true;
-            // Dropping the senders ends the streams.
-            inner.watched.clear();
-            inner.pending.clear();
-        }
-        self.hub.work.notify_all();
-        let thread = self.thread.lock().unwrap_or_else(|e| e.into_inner()).take();
-        if let Some(thread) = thread {
-            // The render loop does not panic; nothing to report.
-            let _ = thread.join();
-        }
-    }
-}
-
-impl Drop for Viewer {
-    fn drop(&mut self) {
-        self.close();
     }
 }
 

@@ -4,7 +4,6 @@
 //! configured; the page sends them in an `Authorization` header, never in the URL.
 
 use std::convert::Infallible;
-use std::sync::Arc;
 
 use axum::Json;
 use axum::extract::{Query, State, rejection::QueryRejection};
@@ -12,9 +11,8 @@ use axum::response::sse::{Event, KeepAlive, Sse};
 use futures_util::Stream;
 use serde::Deserialize;
 
-use super::{VehicleEntry, Watch, WatchRefused};
-use crate::service::error::{ApiError, ErrorCode};
-use crate::service::state::{RETRY_AFTER, ServiceState};
+use super::{Streams, VehicleEntry, Watch, WatchRefused};
+use crate::service::error::{ApiError, ErrorCode, RETRY_AFTER};
 
 /// The answer of `GET /v1/viewer/vehicles`.
 #[derive(Debug, serde::Serialize)]
@@ -28,8 +26,7 @@ pub struct VehicleList {
 }
 
 /// `GET /v1/viewer/vehicles`.
-pub async fn vehicles(State(state): State<Arc<ServiceState>>) -> Json<VehicleList> {
-    let viewer = &state.viewer;
+pub async fn vehicles(State(viewer): State<Streams>) -> Json<VehicleList> {
     Json(VehicleList {
         viewers: viewer.viewers(),
         viewer_max: viewer.config().viewer_max,
@@ -47,7 +44,7 @@ pub struct StreamQuery {
 /// `GET /v1/viewer/stream?vehicle=V`: 422 for a bad or missing vehicle name, 503 at
 /// the viewer limit.
 pub async fn stream(
-    State(state): State<Arc<ServiceState>>,
+    State(viewer): State<Streams>,
     query: Result<Query<StreamQuery>, QueryRejection>,
 ) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ApiError> {
     let Query(query) = query.map_err(|e| {
@@ -58,8 +55,7 @@ pub async fn stream(
     })?;
     farsight_proto::validate_vehicle(&query.vehicle)
         .map_err(|e| ApiError::new(ErrorCode::Unprocessable, e.to_string()))?;
-    let watch = state
-        .viewer
+    let watch = viewer
         .watch(&query.vehicle)
         .map_err(|e @ WatchRefused::Full(_)| ApiError {
             retry_after: Some(RETRY_AFTER),
