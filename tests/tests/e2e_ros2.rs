@@ -9,8 +9,8 @@ use std::time::Duration;
 
 use farsight_proto::ros2::convert;
 use farsight_proto::ros2::msg::{
-    CameraInfo, CompressedImage, DisparityImage, Header, Image, Message, OccupancyGrid,
-    RegionOfInterest, StringMsg, Time, from_cdr, to_cdr,
+    CameraInfo, CompressedImage, DisparityImage, Header, Image, MapMetaData, Message,
+    OccupancyGrid, Point, Pose, Quaternion, RegionOfInterest, StringMsg, Time, from_cdr, to_cdr,
 };
 use farsight_proto::{Camera, Frame, FrameImages, ImageData, pixels};
 use farsight_server::pipeline::FrameLimits;
@@ -299,15 +299,44 @@ async fn a_stereo_robot_gets_the_in_process_grid_mask_and_stats() {
         from_cdr::<OccupancyGrid>(&sample.payload().to_bytes()).unwrap()
     })
     .await;
+    // The grid message expected, written out here field by field from the in-process
+    // cost grid (not through `convert`): a wrong origin, resolution, size, frame or cell
+    // fails the test.
     let expected_grid = expected.costmap.clone().expect("the frame has a grid");
-    assert_eq!(grid.header.frame_id, "ugv1/ground");
-    assert_eq!(grid.header.stamp, Time::from_nanos(stamp));
-    assert_eq!(grid.data, expected_grid.data);
+    assert_eq!(expected_grid.frame_id, "ugv1/ground");
+    let want = OccupancyGrid {
+        header: Header {
+            stamp: Time::from_nanos(stamp),
+            frame_id: "ugv1/ground".into(),
+        },
+        info: MapMetaData {
+            map_load_time: Time::from_nanos(stamp),
+            resolution: expected_grid.resolution_m as f32,
+            width: expected_grid.width,
+            height: expected_grid.height,
+            origin: Pose {
+                position: Point {
+                    x: expected_grid.origin_x_m,
+                    y: expected_grid.origin_y_m,
+                    z: 0.0,
+                },
+                orientation: Quaternion {
+                    x: 0.0,
+                    y: 0.0,
+                    z: 0.0,
+                    w: 1.0,
+                },
+            },
+        },
+        data: expected_grid.data.clone(),
+    };
+    assert_eq!(grid.header, want.header, "the grid's header");
+    assert_eq!(grid.info, want.info, "the grid's metadata, origin included");
     assert_eq!(
-        (grid.info.width, grid.info.height),
-        (expected_grid.width, expected_grid.height)
+        grid.data.len(),
+        (expected_grid.width * expected_grid.height) as usize
     );
-    assert_eq!(grid.info.resolution, expected_grid.resolution_m as f32);
+    assert!(grid.data == want.data, "the grid's cells differ");
 
     let stats = convert::read_stats(&summary).unwrap();
     assert_eq!(
@@ -319,6 +348,16 @@ async fn a_stereo_robot_gets_the_in_process_grid_mask_and_stats() {
     assert!(got.seq >= 1);
     got.seq = 1;
     got.skipped_frames = 0;
+    // The grid read back as a cost grid is the in-process one, but for the resolution,
+    // which the message carries as an f32.
+    let read_back = farsight_proto::Costmap {
+        resolution_m: f64::from(expected_grid.resolution_m as f32),
+        ..expected_grid
+    };
+    assert!(
+        got.costmap.as_ref() == Some(&read_back),
+        "the grid read back differs from the in-process one"
+    );
     got.costmap = expected.costmap.clone();
     got.decision_values = expected.decision_values.clone();
     assert_same(&got, &expected);
