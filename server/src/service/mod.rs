@@ -5,10 +5,12 @@
 //! - [`http`]: the axum router, served by [`listener`] (connection limit, header and idle
 //!   timeouts); [`codec`]: multipart/CBOR bodies in, JSON/CBOR results out.
 //! - [`zenoh`]: subscriber, publisher and queryable; [`fleet`]: which server of many
-//!   owns a vehicle (liveliness tokens, rendezvous hashing); [`ros2`]: the ROS 2 node
+//!   owns a vehicle (liveliness tokens, rendezvous hashing; the keys are
+//!   `farsight_proto::keys`', the `zenoh_vehicles` filter [`vehicles`]'); [`ros2`]: the ROS 2 node
 //!   over rmw_zenoh on the same session (camera topics in, cost grid and mask out).
 //! - [`workers`]: the bounded queue and the worker threads (latest-wins per vehicle for
-//!   pub/sub, panics caught per frame).
+//!   pub/sub, panics caught per frame); [`finish`]: what happens when a frame is done,
+//!   for every transport (metrics, answer or publication, the log of unanswered ones).
 //! - [`viewer`]: the live page `GET /` and its push channel (a tap of the pool; see
 //!   also [`farsight_record`], the other tap, for `record = FILE.mcap`).
 //! - [`state`]: what the front ends share; [`error`]: every refusal, written once;
@@ -37,6 +39,7 @@ pub mod auth;
 pub mod codec;
 pub mod config;
 pub mod error;
+pub mod finish;
 pub mod fleet;
 pub mod http;
 pub mod listener;
@@ -44,6 +47,7 @@ pub mod metrics;
 pub mod openapi;
 pub mod ros2;
 pub mod state;
+pub mod vehicles;
 pub mod viewer;
 pub mod workers;
 pub mod zenoh;
@@ -51,48 +55,17 @@ pub mod zenoh;
 use std::net::SocketAddr;
 use std::sync::Arc;
 
-use farsight_zenoh_config::{ZenohConfigError, ZenohMode, build_config};
+use farsight_zenoh_config::{ZenohMode, build_config};
 use tokio::sync::watch;
 use tokio::task::JoinHandle;
 
 pub use config::{ConfigError, ConfigLayer, ServiceConfig};
-pub use error::{ApiError, ErrorCode};
+pub use error::{ApiError, ErrorCode, ServiceError};
 pub use state::ServiceState;
 
 use self::ros2::Ros2FrontEnd;
 use self::zenoh::ZenohFrontEnd;
 use workers::ProcessorFactory;
-
-/// Why the service could not start or stop cleanly.
-#[derive(Debug, thiserror::Error)]
-pub enum ServiceError {
-    /// The configuration is unusable.
-    #[error(transparent)]
-    Config(#[from] ConfigError),
-    /// The shutdown took longer than its deadline (`shutdown_timeout_ms`).
-    #[error("shutdown did not finish within {0:?}")]
-    ShutdownTimeout(std::time::Duration),
-    /// The HTTP address could not be bound.
-    #[error("cannot listen on {addr}: {source}")]
-    Bind {
-        /// The address.
-        addr: SocketAddr,
-        /// The cause.
-        source: std::io::Error,
-    },
-    /// The Zenoh configuration is unusable.
-    #[error(transparent)]
-    ZenohConfig(#[from] ZenohConfigError),
-    /// The Zenoh session failed to open, declare or close.
-    #[error("zenoh: {0}")]
-    Zenoh(String),
-    /// The worker threads could not be started, or serving failed.
-    #[error("{0}")]
-    Io(#[from] std::io::Error),
-    /// The recording could not be created or finished.
-    #[error(transparent)]
-    Record(#[from] farsight_record::RecordError),
-}
 
 /// A started service.
 #[derive(Debug)]
