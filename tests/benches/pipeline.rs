@@ -163,10 +163,7 @@ fn memory_cost(dataset: &mut LagrDataset, frame: &farsight_proto::Frame, runs: u
     );
 }
 
-const KITTI: &str = concat!(
-    env!("CARGO_MANIFEST_DIR"),
-    "/fixtures/stereo/kitti2015"
-);
+const KITTI: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/stereo/kitti2015");
 
 /// The KITTI crop of `--compare`: columns `0..1240`, rows `15..375` (both sizes multiples
 /// of 40, so that 10x10 patches and the pyramid's three halvings divide exactly).

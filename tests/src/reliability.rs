@@ -21,10 +21,7 @@ use reqwest::header::{ACCEPT, RETRY_AFTER};
 use reqwest::multipart::{Form, Part};
 
 /// The KITTI 2015 fixtures: `image_2` (left), `image_3` (right), `disp_occ_0`.
-pub const KITTI: &str = concat!(
-    env!("CARGO_MANIFEST_DIR"),
-    "/fixtures/stereo/kitti2015"
-);
+pub const KITTI: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/stereo/kitti2015");
 
 /// The KITTI 2015 camera (README's curl example).
 pub const KITTI_CAMERA: Camera = Camera::new(721.5377, 0.5327);

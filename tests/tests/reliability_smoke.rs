@@ -15,8 +15,8 @@
 use std::time::{Duration, Instant};
 
 use farsight_client::http::HttpClient;
-use farsight_proto::keys::Channel;
 use farsight_core::pipeline::FrameLimits;
+use farsight_proto::keys::Channel;
 use farsight_server::service::workers::pipeline_factory;
 use farsight_tests::reliability::{
     ServerProcess, Upload, binary, check_answer, metric, metrics, mib, run_load,

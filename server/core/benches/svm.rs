@@ -16,8 +16,7 @@ const CSV: &str = concat!(
 );
 
 fn load() -> (Vec<f32>, Vec<f64>, usize) {
-    let text =
-        std::fs::read_to_string(CSV).expect("fixture csv (see tests/fixtures/README.md)");
+    let text = std::fs::read_to_string(CSV).expect("fixture csv (see tests/fixtures/README.md)");
     let mut lines = text.lines();
     let dim = lines.next().expect("header").split(',').count() - 1;
     let (mut x, mut y) = (Vec::new(), Vec::new());

@@ -10,10 +10,7 @@
 use farsight_core::stereo::{SgmMatcher, SgmParams, rgb_to_grey};
 use farsight_proto::Params;
 
-const FIXTURES: &str = concat!(
-    env!("CARGO_MANIFEST_DIR"),
-    "/../../tests/fixtures/stereo/"
-);
+const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/fixtures/stereo/");
 
 /// Ground-truth encodings.
 #[derive(Clone, Copy)]

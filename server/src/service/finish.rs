@@ -168,8 +168,8 @@ mod tests {
     use std::sync::Mutex;
 
     use super::*;
-    use farsight_core::pipeline::FrameError;
     use crate::service::workers::tests::{echo, tiny_frame};
+    use farsight_core::pipeline::FrameError;
 
     /// A published recipient that records what it got, and says so only when `deliver`.
     struct Published<'a> {

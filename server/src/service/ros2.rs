@@ -367,15 +367,14 @@ impl Outputs {
                 .map(|costmap| to_cdr(&convert::occupancy_grid(costmap, &header)));
             let mask = to_cdr(&convert::mask_image(&result, &header));
             let overlay = left.map(|image| {
-                farsight_core::render::image_overlay(&image, &result.mask, jpeg_quality, max_pixels).map(
-                    |overlay| {
+                farsight_core::render::image_overlay(&image, &result.mask, jpeg_quality, max_pixels)
+                    .map(|overlay| {
                         to_cdr(&CompressedImage {
                             header: header.clone(),
                             format: "jpeg".to_owned(),
                             data: overlay.jpeg,
                         })
-                    },
-                )
+                    })
             });
             let stats = to_cdr(&convert::stats(&result, &header));
             (costmap, mask, overlay, stats)
