@@ -1,16 +1,16 @@
 //! `farsight-server serve` (also the default command): HTTP and Zenoh in one process.
 //!
-//! Every flag has a `FARSIGHT_*` environment twin and a TOML key of the same name in the
-//! `--config` file; the table is in `farsight_server::service::config`.
+//! Every setting has a flag, a `FARSIGHT_*` environment twin and a TOML key of the same
+//! name in the `--config` file; all of them come from the one table,
+//! `farsight_server::service::settings` (`--print-settings-table` prints it).
 
-use std::net::SocketAddr;
 use std::path::PathBuf;
 
 use anyhow::Context as _;
 use clap::Args;
+use farsight_server::service::settings::{SettingArgs, markdown_table};
 use farsight_server::service::workers::pipeline_factory;
 use farsight_server::service::{ConfigLayer, RunningService, ServiceConfig, shutdown_signal};
-use farsight_zenoh_config::ZenohArgs;
 
 use super::ParamArgs;
 
@@ -20,107 +20,18 @@ pub struct ServeArgs {
     /// TOML configuration file (same names as the flags, snake_case; `[params]` table).
     #[arg(long, env = "FARSIGHT_CONFIG", value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// HTTP listen address [default: 127.0.0.1:8080].
-    #[arg(long, env = "FARSIGHT_HTTP_ADDR", value_name = "ADDR")]
-    pub http_addr: Option<SocketAddr>,
-    /// Worker threads [default: number of cores].
-    #[arg(long, env = "FARSIGHT_WORKERS", value_name = "N")]
-    pub workers: Option<usize>,
-    /// Frames that may wait for a worker; beyond, HTTP gets 503 [default: 4 x workers].
-    #[arg(long, env = "FARSIGHT_QUEUE_CAPACITY", value_name = "N")]
-    pub queue_capacity: Option<usize>,
-    /// Largest request body in bytes [default: 33554432].
-    #[arg(long, env = "FARSIGHT_MAX_BODY_BYTES", value_name = "BYTES")]
-    pub max_body_bytes: Option<usize>,
-    /// Largest image in pixels [default: 16777216].
-    #[arg(long, env = "FARSIGHT_MAX_PIXELS", value_name = "PIXELS")]
-    pub max_pixels: Option<u64>,
-    /// Most working memory one frame may need, in MiB [default: 2048].
-    #[arg(long, env = "FARSIGHT_FRAME_MEMORY_MIB", value_name = "MIB")]
-    pub frame_memory_mib: Option<u64>,
-    /// Time limit of one request in milliseconds [default: 30000].
-    #[arg(long, env = "FARSIGHT_REQUEST_TIMEOUT_MS", value_name = "MS")]
-    pub request_timeout_ms: Option<u64>,
-    /// File of accepted bearer tokens, one a line; without it there is no authentication.
-    #[arg(long, env = "FARSIGHT_API_TOKEN_FILE", value_name = "FILE")]
-    pub api_token_file: Option<PathBuf>,
-    /// Serve a non-loopback address without a token.
-    #[arg(long, env = "FARSIGHT_ALLOW_UNAUTHENTICATED")]
-    pub allow_unauthenticated: bool,
-    /// Parameters a frame's overrides may set, comma-separated; `''` allows none
-    /// [default: every parameter].
-    #[arg(
-        long,
-        env = "FARSIGHT_CLIENT_OVERRIDES",
-        value_name = "NAMES",
-        value_delimiter = ','
-    )]
-    pub client_overrides: Option<Vec<String>>,
-    /// Open the embedded Zenoh session [default: true].
-    #[arg(long, env = "FARSIGHT_ZENOH_ENABLED", value_name = "BOOL")]
-    pub zenoh_enabled: Option<bool>,
-    /// Zenoh session flags.
+    /// The settings (one flag each, from the settings table).
     #[command(flatten)]
-    pub zenoh: ZenohArgs,
-    /// Take only these vehicles over Zenoh: a key-expression chunk matched against the
-    /// vehicle name, e.g. `ugv-north-*` [default: every vehicle].
-    #[arg(long, env = "FARSIGHT_ZENOH_VEHICLES", value_name = "KEYEXPR")]
-    pub zenoh_vehicles: Option<String>,
-    /// Most bytes of past models one vehicle keeps (parameter `memory`) [default:
-    /// 16777216].
-    #[arg(long, env = "FARSIGHT_MEMORY_VEHICLE_BYTES", value_name = "BYTES")]
-    pub memory_vehicle_bytes: Option<usize>,
-    /// Most bytes of past models all vehicles keep [default: 536870912].
-    #[arg(long, env = "FARSIGHT_MEMORY_TOTAL_BYTES", value_name = "BYTES")]
-    pub memory_total_bytes: Option<usize>,
-    /// Seconds a past model, or a quiet vehicle's bank, is kept [default: 300].
-    #[arg(long, env = "FARSIGHT_MEMORY_TTL_S", value_name = "S")]
-    pub memory_ttl_s: Option<u64>,
-    /// Most live-page (`GET /`) streams open at once, at most 64 [default: 8].
-    #[arg(long, env = "FARSIGHT_VIEWER_MAX", value_name = "N")]
-    pub viewer_max: Option<usize>,
-    /// JPEG quality of the live page's and recordings' overlays, 1..=100 [default: 75].
-    #[arg(long, env = "FARSIGHT_VIEWER_JPEG_QUALITY", value_name = "Q")]
-    pub viewer_jpeg_quality: Option<u8>,
-    /// Record every processed frame (image, overlay, cost grid, figures) to this MCAP
-    /// file, finished on SIGINT/SIGTERM.
-    #[arg(long, env = "FARSIGHT_RECORD", value_name = "FILE.mcap")]
-    pub record: Option<PathBuf>,
-    /// Most HTTP connections open at once, at most 65536 [default: 512].
-    #[arg(long, env = "FARSIGHT_MAX_CONNECTIONS", value_name = "N")]
-    pub max_connections: Option<usize>,
-    /// Longest wait for a request's head, and for an idle keep-alive connection's next
-    /// request, in 100..=300000 [default: 10000].
-    #[arg(long, env = "FARSIGHT_HEADER_TIMEOUT_MS", value_name = "MS")]
-    pub header_timeout_ms: Option<u64>,
-    /// After SIGTERM/SIGINT, how long `/readyz` answers 503 while serving goes on, so
-    /// that load balancers see it, at most 60000 [default: 1000].
-    #[arg(long, env = "FARSIGHT_SHUTDOWN_DRAIN_MS", value_name = "MS")]
-    pub shutdown_drain_ms: Option<u64>,
-    /// The longest a shutdown may take; then the process exits with status 1, frames
-    /// unfinished, in 1..=600000 [default: 30000].
-    #[arg(long, env = "FARSIGHT_SHUTDOWN_TIMEOUT_MS", value_name = "MS")]
-    pub shutdown_timeout_ms: Option<u64>,
-    /// Run farsight as a ROS 2 node over rmw_zenoh on the Zenoh session (README "ROS 2")
-    /// [default: false].
-    #[arg(long, env = "FARSIGHT_ROS2_ENABLED", value_name = "BOOL")]
-    pub ros2_enabled: Option<bool>,
-    /// ROS 2 domain id, at most 232 [default: 0].
-    #[arg(long, env = "FARSIGHT_ROS2_DOMAIN_ID", value_name = "ID")]
-    pub ros2_domain_id: Option<u32>,
-    /// ROS 2 namespace in front of each vehicle's, e.g. `/fleet` [default: none].
-    #[arg(long, env = "FARSIGHT_ROS2_NAMESPACE", value_name = "NS")]
-    pub ros2_namespace: Option<String>,
-    /// Largest header-stamp difference of a left and right image taken as one pair,
-    /// at most 1000 [default: 0, stamps equal].
-    #[arg(long, env = "FARSIGHT_ROS2_STAMP_TOLERANCE_MS", value_name = "MS")]
-    pub ros2_stamp_tolerance_ms: Option<u64>,
+    pub settings: SettingArgs,
     /// Pipeline parameters.
     #[command(flatten)]
     pub params: ParamArgs,
     /// Print the resolved configuration as TOML and exit.
     #[arg(long)]
     pub print_config: bool,
+    /// Print the table of settings (Markdown, as in README) and exit.
+    #[arg(long)]
+    pub print_settings_table: bool,
 }
 
 impl ServeArgs {
@@ -130,43 +41,7 @@ impl ServeArgs {
             Some(path) => ConfigLayer::from_file(path)?,
             None => ConfigLayer::default(),
         };
-        let non_empty = |v: &Vec<String>| (!v.is_empty()).then(|| v.clone());
-        let flags = ConfigLayer {
-            http_addr: self.http_addr,
-            workers: self.workers,
-            queue_capacity: self.queue_capacity,
-            max_body_bytes: self.max_body_bytes,
-            max_pixels: self.max_pixels,
-            frame_memory_mib: self.frame_memory_mib,
-            request_timeout_ms: self.request_timeout_ms,
-            api_token_file: self.api_token_file.clone(),
-            allow_unauthenticated: self.allow_unauthenticated.then_some(true),
-            zenoh_enabled: self.zenoh_enabled,
-            zenoh_mode: self.zenoh.mode.map(|m| m.as_str().to_owned()),
-            zenoh_connect: non_empty(&self.zenoh.connect),
-            zenoh_listen: non_empty(&self.zenoh.listen),
-            zenoh_config: self.zenoh.config_file.clone(),
-            zenoh_scouting: self.zenoh.scouting.then_some(true),
-            zenoh_set: non_empty(&self.zenoh.overrides),
-            client_overrides: self.client_overrides.clone(),
-            zenoh_vehicles: self.zenoh_vehicles.clone(),
-            memory_vehicle_bytes: self.memory_vehicle_bytes,
-            memory_total_bytes: self.memory_total_bytes,
-            memory_ttl_s: self.memory_ttl_s,
-            viewer_max: self.viewer_max,
-            viewer_jpeg_quality: self.viewer_jpeg_quality,
-            record: self.record.clone(),
-            max_connections: self.max_connections,
-            header_timeout_ms: self.header_timeout_ms,
-            shutdown_drain_ms: self.shutdown_drain_ms,
-            shutdown_timeout_ms: self.shutdown_timeout_ms,
-            ros2_enabled: self.ros2_enabled,
-            ros2_domain_id: self.ros2_domain_id,
-            ros2_namespace: self.ros2_namespace.clone(),
-            ros2_stamp_tolerance_ms: self.ros2_stamp_tolerance_ms,
-            params: None,
-        };
-        let mut layer = flags.over(file);
+        let mut layer = self.settings.0.clone().over(file);
         let params = match layer.params.take() {
             Some(mut from_file) => {
                 from_file
@@ -183,10 +58,12 @@ impl ServeArgs {
 
 /// Runs the service until SIGINT or SIGTERM, then shuts down gracefully.
 pub fn run(args: ServeArgs) -> anyhow::Result<()> {
+    if args.print_settings_table {
+        return Ok(super::print_stdout(&markdown_table())?);
+    }
     let config = args.resolve()?;
     if args.print_config {
-        print!("{}", config.to_toml());
-        return Ok(());
+        return Ok(super::print_stdout(&config.to_toml()?)?);
     }
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"));
@@ -261,6 +138,55 @@ mod tests {
         assert_eq!((config.workers, config.queue_capacity), (2, 1));
         assert_eq!(config.params.labeling, farsight_proto::Labeling::Basic);
         assert_eq!(config.zenoh.unwrap().connect, ["tcp/127.0.0.1:17447"]);
+    }
+
+    #[test]
+    fn out_of_range_flags_are_refused_naming_the_flag() {
+        for (args, named) in [
+            (&["--workers", "20000"][..], "flag --workers"),
+            (&["--workers", "18446744073709551615"], "flag --workers"),
+            (&["--workers", "4611686018427387904"], "flag --workers"),
+            (&["--max-body-bytes", "0"], "flag --max-body-bytes"),
+            (&["--request-timeout-ms", "0"], "flag --request-timeout-ms"),
+        ] {
+            let e = resolve(args).unwrap_err().to_string();
+            assert!(
+                e.contains(named) && !e.contains("queue_capacity"),
+                "{args:?}: {e}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_flags_keep_their_names() {
+        let config = resolve(&[
+            "--zenoh-mode",
+            "client",
+            "--zenoh-connect",
+            "tcp/127.0.0.1:17447",
+            "--zenoh-set",
+            "transport/unicast/max_links=2",
+            "--zenoh-scouting",
+            "--max-body-bytes",
+            "4096",
+            "--request-timeout-ms",
+            "1000",
+            "--memory-ttl-s",
+            "5",
+            "--ros2-enabled",
+            "true",
+            "--ros2-domain-id",
+            "7",
+        ])
+        .unwrap();
+        let zenoh = config.zenoh.unwrap();
+        assert_eq!(zenoh.mode, Some(farsight_zenoh_config::ZenohMode::Client));
+        assert!(zenoh.scouting);
+        assert_eq!(zenoh.overrides, ["transport/unicast/max_links=2"]);
+        assert_eq!(config.max_body_bytes, 4096);
+        assert_eq!(config.request_timeout.as_millis(), 1000);
+        assert_eq!(config.memory.ttl.as_secs(), 5);
+        assert_eq!(config.ros2.unwrap().names.domain_id(), 7);
     }
 
     #[test]

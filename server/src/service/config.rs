@@ -1,45 +1,13 @@
-//! Service configuration: one set of names for flags, `FARSIGHT_*` environment variables
-//! and the TOML file.
+//! Service configuration: what the settings of `farsight-server serve` mean.
 //!
-//! | TOML key | flag | environment | default |
-//! |---|---|---|---|
-//! | `http_addr` | `--http-addr` | `FARSIGHT_HTTP_ADDR` | `127.0.0.1:8080` |
-//! | `workers` | `--workers` | `FARSIGHT_WORKERS` | number of cores |
-//! | `queue_capacity` | `--queue-capacity` | `FARSIGHT_QUEUE_CAPACITY` | `4 x workers` |
-//! | `max_body_bytes` | `--max-body-bytes` | `FARSIGHT_MAX_BODY_BYTES` | `33554432` (32 MiB) |
-//! | `max_pixels` | `--max-pixels` | `FARSIGHT_MAX_PIXELS` | `16777216` (4096 x 4096) per image; at most `67108864` |
-//! | `frame_memory_mib` | `--frame-memory-mib` | `FARSIGHT_FRAME_MEMORY_MIB` | `2048`: working memory one frame may need (413 above, before decoding); in `16..=65536` |
-//! | `request_timeout_ms` | `--request-timeout-ms` | `FARSIGHT_REQUEST_TIMEOUT_MS` | `30000` |
-//! | `api_token_file` | `--api-token-file` | `FARSIGHT_API_TOKEN_FILE` | none (no auth) |
-//! | `allow_unauthenticated` | `--allow-unauthenticated` | `FARSIGHT_ALLOW_UNAUTHENTICATED` | `false` |
-//! | `zenoh_enabled` | `--zenoh-enabled` | `FARSIGHT_ZENOH_ENABLED` | `true` |
-//! | `zenoh_mode` | `--zenoh-mode` | `FARSIGHT_ZENOH_MODE` | `peer` |
-//! | `zenoh_connect` | `--zenoh-connect` | `FARSIGHT_ZENOH_CONNECT` | none |
-//! | `zenoh_listen` | `--zenoh-listen` | `FARSIGHT_ZENOH_LISTEN` | `tcp/127.0.0.1:7447` without `zenoh_connect`, else none |
-//! | `zenoh_config` | `--zenoh-config` | `FARSIGHT_ZENOH_CONFIG` | none |
-//! | `zenoh_scouting` | `--zenoh-scouting` | `FARSIGHT_ZENOH_SCOUTING` | `false` |
-//! | `zenoh_set` | `--zenoh-set` | — | none |
-//! | `client_overrides` | `--client-overrides` | `FARSIGHT_CLIENT_OVERRIDES` | every parameter |
-//! | `zenoh_vehicles` | `--zenoh-vehicles` | `FARSIGHT_ZENOH_VEHICLES` | none: every vehicle |
-//! | `memory_vehicle_bytes` | `--memory-vehicle-bytes` | `FARSIGHT_MEMORY_VEHICLE_BYTES` | `16777216` (16 MiB); at most `1073741824` |
-//! | `memory_total_bytes` | `--memory-total-bytes` | `FARSIGHT_MEMORY_TOTAL_BYTES` | `536870912` (512 MiB); at most `68719476736` |
-//! | `memory_ttl_s` | `--memory-ttl-s` | `FARSIGHT_MEMORY_TTL_S` | `300`; in `1..=86400` |
-//! | `viewer_max` | `--viewer-max` | `FARSIGHT_VIEWER_MAX` | `8` live-page streams at once; at most `64` |
-//! | `viewer_jpeg_quality` | `--viewer-jpeg-quality` | `FARSIGHT_VIEWER_JPEG_QUALITY` | `75`, in `1..=100` (the page's and recordings' overlays) |
-//! | `record` | `--record` | `FARSIGHT_RECORD` | none; an MCAP file to write every frame to |
-//! | `max_connections` | `--max-connections` | `FARSIGHT_MAX_CONNECTIONS` | `512` HTTP connections open at once; at most `65536` |
-//! | `header_timeout_ms` | `--header-timeout-ms` | `FARSIGHT_HEADER_TIMEOUT_MS` | `10000`: a request's head, and an idle keep-alive connection's next one, must come within it; in `100..=300000` |
-//! | `shutdown_drain_ms` | `--shutdown-drain-ms` | `FARSIGHT_SHUTDOWN_DRAIN_MS` | `1000`: after SIGTERM, `/readyz` answers 503 while serving goes on; at most `60000` |
-//! | `shutdown_timeout_ms` | `--shutdown-timeout-ms` | `FARSIGHT_SHUTDOWN_TIMEOUT_MS` | `30000`: then the process exits (status 1) with frames unfinished; in `1..=600000` |
-//! | `ros2_enabled` | `--ros2-enabled` | `FARSIGHT_ROS2_ENABLED` | `false`; the ROS 2 node (needs Zenoh) |
-//! | `ros2_domain_id` | `--ros2-domain-id` | `FARSIGHT_ROS2_DOMAIN_ID` | `0`; at most `232` |
-//! | `ros2_namespace` | `--ros2-namespace` | `FARSIGHT_ROS2_NAMESPACE` | none: vehicles at the root, `/<vehicle>/...` |
-//! | `ros2_stamp_tolerance_ms` | `--ros2-stamp-tolerance-ms` | `FARSIGHT_ROS2_STAMP_TOLERANCE_MS` | `0` (stamps equal); at most `1000` |
-//! | `[params]` table | `--set KEY=VALUE` | — | `Params` defaults |
-//!
-//! The file is named by `--config FILE` (`FARSIGHT_CONFIG`). Precedence: flag, then
-//! environment, then file, then default. List-valued environment variables are
-//! comma-separated.
+//! The settings themselves — names, flags, `FARSIGHT_*` environment variables, TOML keys,
+//! defaults, ranges — are one table, [`super::settings`] (README's "Service
+//! configuration" table is generated from it). A [`ConfigLayer`] is one layer of them:
+//! the `--config FILE` (`FARSIGHT_CONFIG`), or the flags with their environment
+//! variables. Precedence: flag, then environment, then file, then default. List-valued
+//! environment variables are comma-separated. [`ConfigLayer::resolve`] checks every
+//! numeric setting against its range (naming the setting and where the value came from),
+//! fills the defaults, and builds the [`ServiceConfig`] the service runs with.
 //!
 //! **Client overrides:** `client_overrides` lists the parameters a frame's `overrides` may
 //! set (by name, as in `[params]`); a frame overriding any other is refused with 422
@@ -74,12 +42,12 @@ use farsight_zenoh_config::{
     ZenohArgs, ZenohConfigError, ZenohMode, build_config, dictionary_file, dictionary_users,
     unauthenticated_listeners,
 };
-use serde::{Deserialize, Serialize};
 
 use crate::memory::MemoryLimits;
 use farsight_proto::ros2::names::Ros2Names;
 
 use super::listener::ConnectionLimits;
+pub use super::settings::{ConfigLayer, Origin};
 
 /// The server's default HTTP address.
 pub const DEFAULT_HTTP_ADDR: &str = "127.0.0.1:8080";
@@ -89,197 +57,37 @@ pub const DEFAULT_ZENOH_LISTEN: &str = "tcp/127.0.0.1:7447";
 pub const DEFAULT_MAX_BODY_BYTES: usize = 32 << 20;
 /// Default request time limit, milliseconds.
 pub const DEFAULT_REQUEST_TIMEOUT_MS: u64 = 30_000;
-/// Ceiling of `max_pixels` (8192 x 8192): per-pixel buffers of a frame this large already
-/// take gigabytes.
-pub const MAX_PIXELS_CEILING: u64 = 1 << 26;
 /// Default `frame_memory_mib` ([`crate::pipeline::budget::DEFAULT_MAX_FRAME_BYTES`]).
 pub const DEFAULT_FRAME_MEMORY_MIB: u64 = crate::pipeline::budget::DEFAULT_MAX_FRAME_BYTES >> 20;
-/// Ceiling of `frame_memory_mib` (64 GiB): each worker may need this much at once.
-pub const FRAME_MEMORY_MIB_CEILING: u64 = 65_536;
 /// Default `viewer_max`.
 pub const DEFAULT_VIEWER_MAX: usize = 8;
-/// Ceiling of `viewer_max`: each stream costs a connection and, per watched vehicle, one
-/// overlay encoding per frame on the viewer's render thread.
-pub const VIEWER_MAX_CEILING: usize = 64;
-
 /// Default `max_connections`.
 pub const DEFAULT_MAX_CONNECTIONS: usize = 512;
-/// Ceiling of `max_connections` (each costs a task, buffers and a file descriptor).
-pub const MAX_CONNECTIONS_CEILING: usize = 65_536;
 /// Default `header_timeout_ms`.
 pub const DEFAULT_HEADER_TIMEOUT_MS: u64 = 10_000;
-/// Ceiling of `header_timeout_ms` (five minutes).
-pub const HEADER_TIMEOUT_MS_CEILING: u64 = 300_000;
 /// Default `shutdown_drain_ms`.
 pub const DEFAULT_SHUTDOWN_DRAIN_MS: u64 = 1000;
-/// Ceiling of `shutdown_drain_ms` (a minute).
-pub const SHUTDOWN_DRAIN_MS_CEILING: u64 = 60_000;
 /// Default `shutdown_timeout_ms`.
 pub const DEFAULT_SHUTDOWN_TIMEOUT_MS: u64 = 30_000;
-/// Ceiling of `shutdown_timeout_ms` (ten minutes).
-pub const SHUTDOWN_TIMEOUT_MS_CEILING: u64 = 600_000;
-/// Ceiling of `ros2_domain_id` (ROS 2's largest domain id).
-pub const ROS2_DOMAIN_ID_CEILING: u32 = 232;
-/// Ceiling of `ros2_stamp_tolerance_ms`: pairs further apart are not one exposure.
-pub const ROS2_STAMP_TOLERANCE_MS_CEILING: u64 = 1000;
 
-/// Ceiling of `memory_vehicle_bytes` (1 GiB).
-pub const MEMORY_VEHICLE_BYTES_CEILING: usize = 1 << 30;
-/// Ceiling of `memory_total_bytes` (64 GiB).
-pub const MEMORY_TOTAL_BYTES_CEILING: usize = 1 << 36;
-/// Ceiling of `memory_ttl_s` (a day).
-pub const MEMORY_TTL_S_CEILING: u64 = 86_400;
-
-/// One layer of configuration (file, or flags and environment); every field optional.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct ConfigLayer {
-    /// HTTP listen address.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub http_addr: Option<SocketAddr>,
-    /// Worker threads.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub workers: Option<usize>,
-    /// Frames that may wait for a worker.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub queue_capacity: Option<usize>,
-    /// Largest request body, bytes.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub max_body_bytes: Option<usize>,
-    /// Largest image, pixels.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub max_pixels: Option<u64>,
-    /// Most working memory of one frame, MiB.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub frame_memory_mib: Option<u64>,
-    /// Request time limit, milliseconds.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub request_timeout_ms: Option<u64>,
-    /// File of bearer tokens, one a line (`#` comments).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub api_token_file: Option<PathBuf>,
-    /// Allow a non-loopback HTTP address without tokens.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub allow_unauthenticated: Option<bool>,
-    /// Open the Zenoh session.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub zenoh_enabled: Option<bool>,
-    /// Zenoh session mode.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub zenoh_mode: Option<String>,
-    /// Zenoh endpoints to connect to.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub zenoh_connect: Option<Vec<String>>,
-    /// Zenoh endpoints to listen on.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub zenoh_listen: Option<Vec<String>>,
-    /// Zenoh configuration file.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub zenoh_config: Option<PathBuf>,
-    /// Multicast and gossip scouting.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub zenoh_scouting: Option<bool>,
-    /// Zenoh `KEY=JSON5` settings.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub zenoh_set: Option<Vec<String>>,
-    /// Parameters a frame's overrides may set (default: all).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub client_overrides: Option<Vec<String>>,
-    /// The vehicles this server takes (a key-expression chunk); all when unset.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub zenoh_vehicles: Option<String>,
-    /// Most bytes of past models one vehicle keeps.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub memory_vehicle_bytes: Option<usize>,
-    /// Most bytes of past models all vehicles keep.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub memory_total_bytes: Option<usize>,
-    /// Seconds a past model, or a quiet vehicle's bank, is kept.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub memory_ttl_s: Option<u64>,
-    /// Most live-page streams at once.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub viewer_max: Option<usize>,
-    /// JPEG quality of overlays (live page and recordings).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub viewer_jpeg_quality: Option<u8>,
-    /// MCAP file every processed frame is recorded to.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub record: Option<PathBuf>,
-    /// Most HTTP connections open at once.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub max_connections: Option<usize>,
-    /// Longest wait for a request's head (and an idle connection's next), ms.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub header_timeout_ms: Option<u64>,
-    /// After SIGTERM: how long `/readyz` answers 503 while serving goes on, ms.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub shutdown_drain_ms: Option<u64>,
-    /// The longest a shutdown may take, ms.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub shutdown_timeout_ms: Option<u64>,
-    /// Whether the ROS 2 node runs.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub ros2_enabled: Option<bool>,
-    /// ROS 2 domain.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub ros2_domain_id: Option<u32>,
-    /// ROS 2 namespace in front of every vehicle's.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub ros2_namespace: Option<String>,
-    /// Largest stamp difference of a left and right image taken as one pair, ms.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub ros2_stamp_tolerance_ms: Option<u64>,
-    /// Pipeline parameters.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub params: Option<Params>,
-}
-
-macro_rules! merge_fields {
-    ($high:ident, $low:ident; $($field:ident),*) => {
-        ConfigLayer { $( $field: $high.$field.or($low.$field), )* }
-    };
+/// The default `workers`: the machine's cores, within the setting's range (1..=256).
+fn default_workers() -> usize {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let (lo, hi) = super::settings::setting("workers")
+        .and_then(|s| s.range)
+        .expect("workers has a range");
+    cores.clamp(lo as usize, hi as usize)
 }
 
 impl ConfigLayer {
-    /// Reads a TOML file.
-    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::File {
-            path: path.to_owned(),
-            reason: e.to_string(),
-        })?;
-        toml::from_str(&text).map_err(|e| ConfigError::File {
-            path: path.to_owned(),
-            reason: e.to_string(),
-        })
-    }
-
-    /// This layer over `lower`: each field from `self` when set, else from `lower`.
-    pub fn over(self, lower: ConfigLayer) -> ConfigLayer {
-        let high = self;
-        merge_fields!(high, lower; http_addr, workers, queue_capacity, max_body_bytes,
-            max_pixels, frame_memory_mib, request_timeout_ms, api_token_file, allow_unauthenticated,
-            zenoh_enabled, zenoh_mode, zenoh_connect, zenoh_listen, zenoh_config,
-            zenoh_scouting, zenoh_set, client_overrides, zenoh_vehicles, memory_vehicle_bytes,
-            memory_total_bytes, memory_ttl_s, viewer_max, viewer_jpeg_quality, record, max_connections,
-            header_timeout_ms, shutdown_drain_ms,
-            shutdown_timeout_ms, ros2_enabled, ros2_domain_id, ros2_namespace, ros2_stamp_tolerance_ms, params)
-    }
-
-    /// Fills the defaults, reads the token file and checks the security rule.
+    /// Checks every setting's range, fills the defaults, reads the token file and checks
+    /// the security rule.
     pub fn resolve(self) -> Result<ServiceConfig, ConfigError> {
-        let workers = self
-            .workers
-            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-        if workers == 0 {
-            return Err(ConfigError::Invalid("workers must be at least 1".into()));
-        }
+        // Before any default is computed from them (`queue_capacity` is 4 x `workers`).
+        self.check_ranges()?;
+        let workers = self.workers.unwrap_or_else(default_workers);
+        // In range: workers is at most 256, queue_capacity's ceiling 65536.
         let queue_capacity = self.queue_capacity.unwrap_or(4 * workers);
-        if queue_capacity == 0 {
-            return Err(ConfigError::Invalid(
-                "queue_capacity must be at least 1".into(),
-            ));
-        }
         let http_addr = match self.http_addr {
             Some(addr) => addr,
             None => DEFAULT_HTTP_ADDR.parse().expect("valid default address"),
@@ -292,15 +100,15 @@ impl ConfigLayer {
         if !http_addr.ip().is_loopback() && api_tokens.is_empty() && !allow_unauthenticated {
             return Err(ConfigError::Unauthenticated(http_addr));
         }
-        let params = self.params.unwrap_or_default();
+        let params = self.params.clone().unwrap_or_default();
         params.validate()?;
-        let client_overrides = match self.client_overrides {
+        let client_overrides = match &self.client_overrides {
             Some(names) => {
-                let names: Vec<String> = names.into_iter().filter(|n| !n.is_empty()).collect();
+                let names: Vec<String> = names.iter().filter(|n| !n.is_empty()).cloned().collect();
                 if let Some(unknown) = names.iter().find(|n| !Params::NAMES.contains(&n.as_str())) {
-                    return Err(ConfigError::Invalid(format!(
-                        "client_overrides names `{unknown}`, which is no parameter"
-                    )));
+                    return Err(
+                        self.invalid("client_overrides", format!("`{unknown}` is no parameter"))
+                    );
                 }
                 names
             }
@@ -309,92 +117,43 @@ impl ConfigLayer {
         let max_pixels = self
             .max_pixels
             .unwrap_or(farsight_proto::pixels::DEFAULT_MAX_PIXELS);
-        if !(1..=MAX_PIXELS_CEILING).contains(&max_pixels) {
-            return Err(ConfigError::Invalid(format!(
-                "max_pixels {max_pixels} is not in 1..={MAX_PIXELS_CEILING}"
-            )));
-        }
         let frame_memory_mib = self.frame_memory_mib.unwrap_or(DEFAULT_FRAME_MEMORY_MIB);
-        if !(16..=FRAME_MEMORY_MIB_CEILING).contains(&frame_memory_mib) {
-            return Err(ConfigError::Invalid(format!(
-                "frame_memory_mib {frame_memory_mib} is not in 16..={FRAME_MEMORY_MIB_CEILING}"
-            )));
-        }
+        let defaults = MemoryLimits::default();
         let memory = MemoryLimits {
-            vehicle_bytes: self
-                .memory_vehicle_bytes
-                .unwrap_or(MemoryLimits::default().vehicle_bytes),
-            total_bytes: self
-                .memory_total_bytes
-                .unwrap_or(MemoryLimits::default().total_bytes),
-            ttl: self
-                .memory_ttl_s
-                .map_or(MemoryLimits::default().ttl, Duration::from_secs),
+            vehicle_bytes: self.memory_vehicle_bytes.unwrap_or(defaults.vehicle_bytes),
+            total_bytes: self.memory_total_bytes.unwrap_or(defaults.total_bytes),
+            ttl: self.memory_ttl_s.map_or(defaults.ttl, Duration::from_secs),
         };
-        let ceiling = |key: &str, value: u64, hi: u64| {
-            if (1..=hi).contains(&value) {
-                Ok(())
-            } else {
-                Err(ConfigError::Invalid(format!(
-                    "{key} {value} is not in 1..={hi}"
-                )))
-            }
-        };
-        ceiling(
-            "memory_vehicle_bytes",
-            memory.vehicle_bytes as u64,
-            MEMORY_VEHICLE_BYTES_CEILING as u64,
-        )?;
-        ceiling(
-            "memory_total_bytes",
-            memory.total_bytes as u64,
-            MEMORY_TOTAL_BYTES_CEILING as u64,
-        )?;
-        ceiling("memory_ttl_s", memory.ttl.as_secs(), MEMORY_TTL_S_CEILING)?;
-        let viewer_max = self.viewer_max.unwrap_or(DEFAULT_VIEWER_MAX);
-        if viewer_max > VIEWER_MAX_CEILING {
-            return Err(ConfigError::Invalid(format!(
-                "viewer_max {viewer_max} is over the ceiling of {VIEWER_MAX_CEILING}"
-            )));
-        }
-        let viewer_jpeg_quality = self
-            .viewer_jpeg_quality
-            .unwrap_or(crate::render::DEFAULT_JPEG_QUALITY);
-        if !(1..=100).contains(&viewer_jpeg_quality) {
-            return Err(ConfigError::Invalid(format!(
-                "viewer_jpeg_quality {viewer_jpeg_quality} is not in 1..=100"
-            )));
-        }
         let zenoh_vehicles = self
             .zenoh_vehicles
             .as_deref()
             .map(super::fleet::vehicles_filter)
             .transpose()
-            .map_err(ConfigError::Invalid)?;
+            .map_err(|e| self.invalid("zenoh_vehicles", e))?;
         let zenoh = if self.zenoh_enabled.unwrap_or(true) {
             let mode = self
                 .zenoh_mode
                 .as_deref()
                 .map(str::parse::<ZenohMode>)
                 .transpose()
-                .map_err(ConfigError::Invalid)?
+                .map_err(|e| self.invalid("zenoh_mode", e))?
                 // A zenoh config file keeps its own mode unless one is named.
                 .or((self.zenoh_config.is_none()).then_some(ZenohMode::Peer));
-            let connect = self.zenoh_connect.unwrap_or_default();
-            let listen = match self.zenoh_listen {
-                Some(listen) => listen,
+            let connect = self.zenoh_connect.clone().unwrap_or_default();
+            let listen = match &self.zenoh_listen {
+                Some(listen) => listen.clone(),
                 None if connect.is_empty() && self.zenoh_config.is_none() => {
                     vec![DEFAULT_ZENOH_LISTEN.to_owned()]
                 }
                 None => Vec::new(),
             };
             let args = ZenohArgs {
-                config_file: self.zenoh_config,
+                config_file: self.zenoh_config.clone(),
                 mode,
                 connect,
                 listen,
                 scouting: self.zenoh_scouting.unwrap_or(false),
-                overrides: self.zenoh_set.unwrap_or_default(),
+                overrides: self.zenoh_set.clone().unwrap_or_default(),
             };
             let zenoh = build_config(&args, ZenohMode::Peer, &[])?;
             // Read here, as zenoh will: a dictionary without users turns its
@@ -419,54 +178,17 @@ impl ConfigLayer {
         } else {
             None
         };
-        let max_connections = self.max_connections.unwrap_or(DEFAULT_MAX_CONNECTIONS);
-        ceiling(
-            "max_connections",
-            max_connections as u64,
-            MAX_CONNECTIONS_CEILING as u64,
-        )?;
-        let header_timeout_ms = self.header_timeout_ms.unwrap_or(DEFAULT_HEADER_TIMEOUT_MS);
-        if !(100..=HEADER_TIMEOUT_MS_CEILING).contains(&header_timeout_ms) {
-            return Err(ConfigError::Invalid(format!(
-                "header_timeout_ms {header_timeout_ms} is not in 100..={HEADER_TIMEOUT_MS_CEILING}"
-            )));
-        }
-        let shutdown_drain_ms = self.shutdown_drain_ms.unwrap_or(DEFAULT_SHUTDOWN_DRAIN_MS);
-        if shutdown_drain_ms > SHUTDOWN_DRAIN_MS_CEILING {
-            return Err(ConfigError::Invalid(format!(
-                "shutdown_drain_ms {shutdown_drain_ms} is over the ceiling of \
-                 {SHUTDOWN_DRAIN_MS_CEILING}"
-            )));
-        }
-        let shutdown_timeout_ms = self
-            .shutdown_timeout_ms
-            .unwrap_or(DEFAULT_SHUTDOWN_TIMEOUT_MS);
-        ceiling(
-            "shutdown_timeout_ms",
-            shutdown_timeout_ms,
-            SHUTDOWN_TIMEOUT_MS_CEILING,
-        )?;
         let ros2 = if self.ros2_enabled.unwrap_or(false) {
             if zenoh.is_none() {
-                return Err(ConfigError::Invalid(
-                    "ros2_enabled needs Zenoh (zenoh_enabled = true)".into(),
+                return Err(self.invalid(
+                    "ros2_enabled",
+                    "the ROS 2 node needs Zenoh (zenoh_enabled = true)",
                 ));
             }
             let domain_id = self.ros2_domain_id.unwrap_or(0);
-            if domain_id > ROS2_DOMAIN_ID_CEILING {
-                return Err(ConfigError::Invalid(format!(
-                    "ros2_domain_id {domain_id} is over the ceiling of {ROS2_DOMAIN_ID_CEILING}"
-                )));
-            }
             let tolerance_ms = self.ros2_stamp_tolerance_ms.unwrap_or(0);
-            if tolerance_ms > ROS2_STAMP_TOLERANCE_MS_CEILING {
-                return Err(ConfigError::Invalid(format!(
-                    "ros2_stamp_tolerance_ms {tolerance_ms} is over the ceiling of \
-                     {ROS2_STAMP_TOLERANCE_MS_CEILING}"
-                )));
-            }
             let names = Ros2Names::new(domain_id, self.ros2_namespace.as_deref().unwrap_or(""))
-                .map_err(|e| ConfigError::Invalid(e.to_string()))?;
+                .map_err(|e| self.invalid("ros2_namespace", e.to_string()))?;
             Some(Ros2Config {
                 names,
                 stamp_tolerance: Duration::from_millis(tolerance_ms),
@@ -492,15 +214,24 @@ impl ConfigLayer {
             client_overrides,
             zenoh_vehicles,
             memory,
-            viewer_max,
-            viewer_jpeg_quality,
+            viewer_max: self.viewer_max.unwrap_or(DEFAULT_VIEWER_MAX),
+            viewer_jpeg_quality: self
+                .viewer_jpeg_quality
+                .unwrap_or(crate::render::DEFAULT_JPEG_QUALITY),
             record: self.record,
             connections: ConnectionLimits {
-                max_connections,
-                header_timeout: Duration::from_millis(header_timeout_ms),
+                max_connections: self.max_connections.unwrap_or(DEFAULT_MAX_CONNECTIONS),
+                header_timeout: Duration::from_millis(
+                    self.header_timeout_ms.unwrap_or(DEFAULT_HEADER_TIMEOUT_MS),
+                ),
             },
-            shutdown_drain: Duration::from_millis(shutdown_drain_ms),
-            shutdown_timeout: Duration::from_millis(shutdown_timeout_ms),
+            shutdown_drain: Duration::from_millis(
+                self.shutdown_drain_ms.unwrap_or(DEFAULT_SHUTDOWN_DRAIN_MS),
+            ),
+            shutdown_timeout: Duration::from_millis(
+                self.shutdown_timeout_ms
+                    .unwrap_or(DEFAULT_SHUTDOWN_TIMEOUT_MS),
+            ),
             ros2,
             params,
         })
@@ -623,8 +354,9 @@ impl ServiceConfig {
     }
 
     /// The configuration as a complete TOML file (`--print-config`); tokens are not
-    /// printed, only their file.
-    pub fn to_toml(&self) -> String {
+    /// printed, only their file. A path that is not UTF-8 cannot be written in TOML: it
+    /// is refused, naming its setting.
+    pub fn to_toml(&self) -> Result<String, ConfigError> {
         let zenoh = self.zenoh.as_ref();
         let layer = ConfigLayer {
             http_addr: Some(self.http_addr),
@@ -666,8 +398,21 @@ impl ServiceConfig {
                 .as_ref()
                 .map(|r| r.stamp_tolerance.as_millis() as u64),
             params: Some(self.params.clone()),
+            origins: Default::default(),
         };
-        toml::to_string(&layer).expect("the configuration serialises to TOML")
+        for (setting, path) in [
+            ("api_token_file", &layer.api_token_file),
+            ("zenoh_config", &layer.zenoh_config),
+            ("record", &layer.record),
+        ] {
+            if let Some(path) = path.as_ref().filter(|p| p.to_str().is_none()) {
+                return Err(ConfigError::NotUtf8 {
+                    setting,
+                    path: path.clone(),
+                });
+            }
+        }
+        Ok(toml::to_string(&layer).expect("a configuration of UTF-8 paths serialises to TOML"))
     }
 }
 
@@ -682,9 +427,27 @@ pub enum ConfigError {
         /// What went wrong.
         reason: String,
     },
-    /// A value out of its range.
-    #[error("invalid configuration: {0}")]
-    Invalid(String),
+    /// A setting's value out of its range, or otherwise unusable.
+    #[error("invalid {setting} (from {origin}): {reason}")]
+    Setting {
+        /// The setting's name (its TOML key).
+        setting: &'static str,
+        /// Where the value came from.
+        origin: Origin,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A path that TOML cannot hold (`--print-config`).
+    #[error(
+        "cannot print {setting} = {}: the path is not UTF-8, which a TOML file cannot hold",
+        path.display()
+    )]
+    NotUtf8 {
+        /// The setting's name.
+        setting: &'static str,
+        /// The path.
+        path: PathBuf,
+    },
     /// A bad pipeline parameter.
     #[error(transparent)]
     Params(#[from] ParamError),
@@ -772,7 +535,7 @@ mod tests {
     #[test]
     fn print_config_round_trips() {
         let config = ConfigLayer::default().resolve().unwrap();
-        let again = ConfigLayer::from_file(&temp_file("print.toml", &config.to_toml()))
+        let again = ConfigLayer::from_file(&temp_file("print.toml", &config.to_toml().unwrap()))
             .unwrap()
             .resolve()
             .unwrap();
@@ -791,7 +554,149 @@ mod tests {
             workers: Some(0),
             ..ConfigLayer::default()
         };
-        assert!(matches!(zero.resolve(), Err(ConfigError::Invalid(_))));
+        assert!(matches!(zero.resolve(), Err(ConfigError::Setting { .. })));
+    }
+
+    /// The setting a resolution refused, or a panic naming what it did instead.
+    fn refused(layer: ConfigLayer) -> &'static str {
+        match layer.resolve() {
+            Err(ConfigError::Setting { setting, .. }) => setting,
+            other => panic!("expected a setting refused, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn max_body_bytes_and_request_timeout_ms_have_ranges() {
+        for n in [0, 1023, (1 << 30) + 1, 1_000_000_000_000_000_000] {
+            let layer = ConfigLayer {
+                max_body_bytes: Some(n),
+                ..ConfigLayer::default()
+            };
+            assert_eq!(refused(layer), "max_body_bytes", "{n}");
+        }
+        // 0 used to mean a timeout at once, every frame a 504.
+        for n in [0, 99, 600_001, 1_000_000_000_000_000_000] {
+            let layer = ConfigLayer {
+                request_timeout_ms: Some(n),
+                ..ConfigLayer::default()
+            };
+            assert_eq!(refused(layer), "request_timeout_ms", "{n}");
+        }
+        let edges = ConfigLayer {
+            max_body_bytes: Some(1024),
+            request_timeout_ms: Some(600_000),
+            ..ConfigLayer::default()
+        }
+        .resolve()
+        .unwrap();
+        assert_eq!(edges.max_body_bytes, 1024);
+        assert_eq!(edges.request_timeout, Duration::from_secs(600));
+    }
+
+    #[test]
+    fn workers_have_a_ceiling_checked_before_the_queue_default() {
+        // 4 x 4611686018427387904 wraps to 0: once refused as a bad queue_capacity.
+        for n in [0, 257, 20_000, 1 << 62, usize::MAX] {
+            let layer = ConfigLayer {
+                workers: Some(n),
+                ..ConfigLayer::default()
+            };
+            assert_eq!(refused(layer), "workers", "{n}");
+        }
+        let most = ConfigLayer {
+            workers: Some(256),
+            ..ConfigLayer::default()
+        }
+        .resolve()
+        .unwrap();
+        assert_eq!((most.workers, most.queue_capacity), (256, 1024));
+        assert!((1..=256).contains(&ConfigLayer::default().resolve().unwrap().workers));
+        let queue = ConfigLayer {
+            queue_capacity: Some(65_537),
+            ..ConfigLayer::default()
+        };
+        assert_eq!(refused(queue), "queue_capacity");
+    }
+
+    #[test]
+    fn ros2_ranges_are_checked_with_the_node_off_too() {
+        let layer = ConfigLayer {
+            ros2_domain_id: Some(233),
+            ..ConfigLayer::default()
+        };
+        assert_eq!(refused(layer), "ros2_domain_id");
+    }
+
+    #[test]
+    fn a_bad_file_value_names_the_file_and_its_key() {
+        let file = temp_file("range.toml", "request_timeout_ms = 0\n");
+        let layer = ConfigLayer::from_file(&file).unwrap();
+        std::fs::remove_file(&file).unwrap();
+        let message = layer.resolve().unwrap_err().to_string();
+        assert_eq!(
+            message,
+            format!(
+                "invalid request_timeout_ms (from key `request_timeout_ms` of {}): 0 is not \
+                 in 100..=600000",
+                file.display()
+            )
+        );
+    }
+
+    #[test]
+    fn print_config_refuses_a_path_that_is_not_utf8_without_panicking() {
+        use std::os::unix::ffi::OsStrExt as _;
+        let record = PathBuf::from(std::ffi::OsStr::from_bytes(b"rec-\xff.mcap"));
+        let config = ConfigLayer {
+            record: Some(record.clone()),
+            ..ConfigLayer::default()
+        }
+        .resolve()
+        .unwrap();
+        assert_eq!(config.record.as_ref(), Some(&record), "served as given");
+        match config.to_toml() {
+            Err(
+                e @ ConfigError::NotUtf8 {
+                    setting: "record", ..
+                },
+            ) => assert!(e.to_string().contains("not UTF-8"), "{e}"),
+            other => panic!("expected the record path refused, got {other:?}"),
+        }
+    }
+
+    /// The defaults the table documents are the ones the resolver fills in.
+    #[test]
+    fn the_tables_defaults_are_the_resolved_defaults() {
+        let layer = ConfigLayer {
+            ros2_enabled: Some(true),
+            ..ConfigLayer::default()
+        };
+        let printed: toml::Table =
+            toml::from_str(&layer.resolve().unwrap().to_toml().unwrap()).unwrap();
+        let mut compared = 0;
+        for s in super::super::settings::SETTINGS {
+            // The value, before any remark in parentheses.
+            let documented = s.default.split(" (").next().unwrap();
+            let matches = match printed.get(s.name) {
+                Some(toml::Value::Integer(n)) => match documented.parse::<i64>() {
+                    Ok(d) => d == *n,
+                    // Computed: "number of cores", "4 x workers".
+                    Err(_) => continue,
+                },
+                // Turned on above, to print the other ros2_* settings.
+                Some(toml::Value::Boolean(_)) if s.name == "ros2_enabled" => continue,
+                Some(toml::Value::Boolean(b)) => documented == b.to_string(),
+                Some(toml::Value::String(text)) if s.name != "ros2_namespace" => documented == text,
+                _ => continue,
+            };
+            assert!(
+                matches,
+                "{}: documented {:?}, resolved {:?}",
+                s.name, s.default, printed[s.name]
+            );
+            compared += 1;
+        }
+        assert!(compared >= 20, "{compared} defaults compared");
     }
 
     #[test]
@@ -818,7 +723,7 @@ mod tests {
             client_overrides: Some(vec!["svm_cost".into()]),
             ..ConfigLayer::default()
         };
-        assert!(matches!(bogus.resolve(), Err(ConfigError::Invalid(_))));
+        assert!(matches!(bogus.resolve(), Err(ConfigError::Setting { .. })));
     }
 
     #[test]
@@ -827,12 +732,15 @@ mod tests {
             max_pixels: Some(n),
             ..ConfigLayer::default()
         };
-        assert!(layer(MAX_PIXELS_CEILING).resolve().is_ok());
+        assert!(layer(1 << 26).resolve().is_ok());
         assert!(matches!(
-            layer(MAX_PIXELS_CEILING + 1).resolve(),
-            Err(ConfigError::Invalid(_))
+            layer((1 << 26) + 1).resolve(),
+            Err(ConfigError::Setting { .. })
         ));
-        assert!(matches!(layer(0).resolve(), Err(ConfigError::Invalid(_))));
+        assert!(matches!(
+            layer(0).resolve(),
+            Err(ConfigError::Setting { .. })
+        ));
     }
 
     #[test]
@@ -841,10 +749,13 @@ mod tests {
             frame_memory_mib: Some(n),
             ..ConfigLayer::default()
         };
-        let config = layer(FRAME_MEMORY_MIB_CEILING).resolve().unwrap();
+        let config = layer(65_536).resolve().unwrap();
         assert_eq!(config.frame_limits().max_frame_bytes, 1 << 36);
-        for bad in [15, FRAME_MEMORY_MIB_CEILING + 1] {
-            assert!(matches!(layer(bad).resolve(), Err(ConfigError::Invalid(_))));
+        for bad in [15, 65_537] {
+            assert!(matches!(
+                layer(bad).resolve(),
+                Err(ConfigError::Setting { .. })
+            ));
         }
     }
 
@@ -854,13 +765,10 @@ mod tests {
             viewer_max: Some(n),
             ..ConfigLayer::default()
         };
-        assert_eq!(
-            viewers(VIEWER_MAX_CEILING).resolve().unwrap().viewer_max,
-            64
-        );
+        assert_eq!(viewers(64).resolve().unwrap().viewer_max, 64);
         assert!(matches!(
-            viewers(VIEWER_MAX_CEILING + 1).resolve(),
-            Err(ConfigError::Invalid(_))
+            viewers(65).resolve(),
+            Err(ConfigError::Setting { .. })
         ));
         let quality = |q| ConfigLayer {
             viewer_jpeg_quality: Some(q),
@@ -870,7 +778,7 @@ mod tests {
         for bad in [0, 101, 255] {
             assert!(matches!(
                 quality(bad).resolve(),
-                Err(ConfigError::Invalid(_))
+                Err(ConfigError::Setting { .. })
             ));
         }
         let defaults = ConfigLayer::default().resolve().unwrap();

@@ -1,7 +1,9 @@
 //! The farsight service: HTTP (axum) and Zenoh front ends over one worker pool.
 //!
 //! One module per idea:
-//! - [`config`]: flags, `FARSIGHT_*` environment and TOML file, one set of names.
+//! - [`settings`]: the one table of `serve`'s settings (flags, `FARSIGHT_*` environment,
+//!   TOML keys, defaults, ranges); [`config`]: what they mean, resolved into a
+//!   [`ServiceConfig`].
 //! - [`http`]: the axum router, served by [`listener`] (connection limit, header and idle
 //!   timeouts); [`codec`]: multipart/CBOR bodies in, JSON/CBOR results out.
 //! - [`zenoh`]: subscriber, publisher and queryable; [`fleet`]: which server of many
@@ -43,6 +45,7 @@ pub mod listener;
 pub mod metrics;
 pub mod openapi;
 pub mod ros2;
+pub mod settings;
 pub mod state;
 pub mod viewer;
 pub mod workers;
