@@ -869,33 +869,64 @@ mod slow_clients {
         server.shutdown().await;
     }
 
+    /// Asks for `/healthz` on a kept-alive connection and reads the whole answer: once it
+    /// is in, the server holds this connection (and one of its connection permits).
+    async fn healthz_kept_alive(stream: &mut TcpStream) -> String {
+        stream
+            .write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
+            .await
+            .unwrap();
+        let mut seen = Vec::new();
+        let mut chunk = [0; 1024];
+        while !seen.ends_with(b"{\"status\":\"ok\"}") {
+            let n = stream.read(&mut chunk).await.unwrap();
+            assert!(n > 0, "closed after {:?}", String::from_utf8_lossy(&seen));
+            seen.extend_from_slice(&chunk[..n]);
+        }
+        String::from_utf8_lossy(&seen).into_owned()
+    }
+
     #[tokio::test(flavor = "multi_thread")]
     async fn past_the_connection_limit_clients_wait_for_a_free_one() {
         let server = server(4, Duration::from_secs(30)).await;
         let addr = addr(&server);
-        let mut silent = Vec::new();
+        // Until the server holds all four: each has had an answer, and stays open.
+        let mut held = Vec::new();
         for _ in 0..4 {
-            silent.push(TcpStream::connect(&addr).await.unwrap());
+            let mut stream = TcpStream::connect(&addr).await.unwrap();
+            let answer = within("a held connection served", healthz_kept_alive(&mut stream)).await;
+            assert!(answer.starts_with("HTTP/1.1 200"), "{answer}");
+            held.push(stream);
         }
-        // Give the server a moment to take all four.
-        tokio::time::sleep(Duration::from_millis(200)).await;
-        let fifth = tokio::spawn({
+        let mut fifth = tokio::spawn({
             let addr = addr.clone();
             async move { healthz_answers(&addr).await }
         });
-        tokio::time::sleep(Duration::from_millis(500)).await;
-        assert!(
-            !fifth.is_finished(),
-            "a fifth connection was served past the limit"
-        );
-        silent.pop();
+        // The one wait that cannot be a condition: that nothing happens. Meanwhile the
+        // server goes on answering the connections it holds, so it is not merely slow.
+        let window = Instant::now();
+        while window.elapsed() < Duration::from_millis(500) {
+            let answer = within(
+                "a held connection still served",
+                healthz_kept_alive(&mut held[0]),
+            )
+            .await;
+            assert!(answer.starts_with("HTTP/1.1 200"), "{answer}");
+            assert!(
+                tokio::time::timeout(Duration::from_millis(50), &mut fifth)
+                    .await
+                    .is_err(),
+                "a fifth connection was served past the limit"
+            );
+        }
+        held.pop();
         assert!(
             within("the fifth served once one closed", fifth)
                 .await
                 .unwrap(),
             "the fifth connection is answered"
         );
-        drop(silent);
+        drop(held);
         server.shutdown().await;
     }
 
