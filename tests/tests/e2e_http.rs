@@ -563,6 +563,86 @@ async fn probes_params_openapi_and_metrics() {
     server.shutdown().await;
 }
 
+/// `Accept` is negotiated with its qualities (`q=0`: not acceptable), and the frame
+/// route's refusals are counted once each, whether the extractor or the processing
+/// refused them.
+#[tokio::test(flavor = "multi_thread")]
+async fn accept_q_zero_refuses_cbor_and_each_refusal_is_counted_once() {
+    let server = start_with(test_config(1), fake_processor(Duration::ZERO), None).await;
+    let http = reqwest::Client::new();
+    let url = format!("{}/v1/frames", server.url());
+    let body = cbor(&raw_frame("ugv1", 1, 4, 4));
+    for (accept, content_type) in [
+        ("application/cbor;q=0, application/json", "application/json"),
+        ("application/cbor", "application/cbor"),
+        ("application/json, application/cbor", "application/cbor"),
+        (
+            "application/cbor;q=0.5, application/json",
+            "application/json",
+        ),
+    ] {
+        let answer = within(
+            accept,
+            http.post(&url)
+                .header("content-type", "application/cbor")
+                .header("accept", accept)
+                .body(body.clone())
+                .send(),
+        )
+        .await
+        .unwrap();
+        assert_eq!(answer.status(), 200, "{accept}");
+        assert_eq!(answer.headers()["content-type"], content_type, "{accept}");
+        let bytes = answer.bytes().await.unwrap();
+        let seq = if content_type == "application/json" {
+            from_json(serde_json::from_slice(&bytes).unwrap()).seq
+        } else {
+            ciborium::from_reader::<FrameResult, _>(&bytes[..])
+                .unwrap()
+                .seq
+        };
+        assert_eq!(seq, 1, "{accept}");
+    }
+    // One refused by the extractor (415), one by the processing (422).
+    let wrong = within(
+        "415",
+        http.post(&url)
+            .header("content-type", "text/plain")
+            .body("x")
+            .send(),
+    )
+    .await
+    .unwrap();
+    assert_eq!(wrong.status(), 415);
+    let mut unknown = raw_frame("ugv1", 2, 4, 4);
+    unknown
+        .overrides
+        .insert("no_such_parameter".into(), ParamValue::Float(1.0));
+    let refused = within(
+        "422",
+        http.post(&url)
+            .header("content-type", "application/cbor")
+            .body(cbor(&unknown))
+            .send(),
+    )
+    .await
+    .unwrap();
+    assert_eq!(refused.status(), 422);
+    let metrics = server.service.state().metrics.render(0, 0, 1);
+    for line in [
+        "farsight_errors_total{transport=\"http\",code=\"unsupported_media_type\"} 1",
+        "farsight_errors_total{transport=\"http\",code=\"unprocessable\"} 1",
+        "farsight_frames_total{transport=\"http\"} 4",
+        "farsight_request_duration_seconds_count{transport=\"http\"} 4",
+    ] {
+        assert!(
+            metrics.lines().any(|l| l == line),
+            "missing `{line}` in\n{metrics}"
+        );
+    }
+    server.shutdown().await;
+}
+
 #[tokio::test(flavor = "multi_thread")]
 async fn graceful_shutdown_finishes_frames_in_flight() {
     let server = start_with(

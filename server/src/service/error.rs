@@ -149,6 +149,8 @@ impl From<FrameError> for ApiError {
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         let mut response = (self.code.status(), axum::Json(self.body())).into_response();
+        // For the layers that count refusals (`http::count_refusals`).
+        response.extensions_mut().insert(self.code);
         if let Some(after) = self.retry_after {
             let secs = after.as_secs().max(1);
             response.headers_mut().insert(
