@@ -1,6 +1,6 @@
 //! The one table of `farsight-server serve`'s settings.
 //!
-//! Each row of the [`settings!`] invocation below names a setting once: its TOML key
+//! Each row of the `settings!` invocation below names a setting once: its TOML key
 //! (also the field of [`ConfigLayer`]), type, command-line flag, `FARSIGHT_*` environment
 //! variable, documented default, range and one-line doc. Everything else is derived from
 //! it:
