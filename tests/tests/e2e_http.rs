@@ -563,6 +563,86 @@ async fn probes_params_openapi_and_metrics() {
     server.shutdown().await;
 }
 
+/// `Accept` is negotiated with its qualities (`q=0`: not acceptable), and the frame
+/// route's refusals are counted once each, whether the extractor or the processing
+/// refused them.
+#[tokio::test(flavor = "multi_thread")]
+async fn accept_q_zero_refuses_cbor_and_each_refusal_is_counted_once() {
+    let server = start_with(test_config(1), fake_processor(Duration::ZERO), None).await;
+    let http = reqwest::Client::new();
+    let url = format!("{}/v1/frames", server.url());
+    let body = cbor(&raw_frame("ugv1", 1, 4, 4));
+    for (accept, content_type) in [
+        ("application/cbor;q=0, application/json", "application/json"),
+        ("application/cbor", "application/cbor"),
+        ("application/json, application/cbor", "application/cbor"),
+        (
+            "application/cbor;q=0.5, application/json",
+            "application/json",
+        ),
+    ] {
+        let answer = within(
+            accept,
+            http.post(&url)
+                .header("content-type", "application/cbor")
+                .header("accept", accept)
+                .body(body.clone())
+                .send(),
+        )
+        .await
+        .unwrap();
+        assert_eq!(answer.status(), 200, "{accept}");
+        assert_eq!(answer.headers()["content-type"], content_type, "{accept}");
+        let bytes = answer.bytes().await.unwrap();
+        let seq = if content_type == "application/json" {
+            from_json(serde_json::from_slice(&bytes).unwrap()).seq
+        } else {
+            ciborium::from_reader::<FrameResult, _>(&bytes[..])
+                .unwrap()
+                .seq
+        };
+        assert_eq!(seq, 1, "{accept}");
+    }
+    // One refused by the extractor (415), one by the processing (422).
+    let wrong = within(
+        "415",
+        http.post(&url)
+            .header("content-type", "text/plain")
+            .body("x")
+            .send(),
+    )
+    .await
+    .unwrap();
+    assert_eq!(wrong.status(), 415);
+    let mut unknown = raw_frame("ugv1", 2, 4, 4);
+    unknown
+        .overrides
+        .insert("no_such_parameter".into(), ParamValue::Float(1.0));
+    let refused = within(
+        "422",
+        http.post(&url)
+            .header("content-type", "application/cbor")
+            .body(cbor(&unknown))
+            .send(),
+    )
+    .await
+    .unwrap();
+    assert_eq!(refused.status(), 422);
+    let metrics = server.service.state().metrics.render(0, 0, 1);
+    for line in [
+        "farsight_errors_total{transport=\"http\",code=\"unsupported_media_type\"} 1",
+        "farsight_errors_total{transport=\"http\",code=\"unprocessable\"} 1",
+        "farsight_frames_total{transport=\"http\"} 4",
+        "farsight_request_duration_seconds_count{transport=\"http\"} 4",
+    ] {
+        assert!(
+            metrics.lines().any(|l| l == line),
+            "missing `{line}` in\n{metrics}"
+        );
+    }
+    server.shutdown().await;
+}
+
 #[tokio::test(flavor = "multi_thread")]
 async fn graceful_shutdown_finishes_frames_in_flight() {
     let server = start_with(
@@ -869,33 +949,64 @@ mod slow_clients {
         server.shutdown().await;
     }
 
+    /// Asks for `/healthz` on a kept-alive connection and reads the whole answer: once it
+    /// is in, the server holds this connection (and one of its connection permits).
+    async fn healthz_kept_alive(stream: &mut TcpStream) -> String {
+        stream
+            .write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
+            .await
+            .unwrap();
+        let mut seen = Vec::new();
+        let mut chunk = [0; 1024];
+        while !seen.ends_with(b"{\"status\":\"ok\"}") {
+            let n = stream.read(&mut chunk).await.unwrap();
+            assert!(n > 0, "closed after {:?}", String::from_utf8_lossy(&seen));
+            seen.extend_from_slice(&chunk[..n]);
+        }
+        String::from_utf8_lossy(&seen).into_owned()
+    }
+
     #[tokio::test(flavor = "multi_thread")]
     async fn past_the_connection_limit_clients_wait_for_a_free_one() {
         let server = server(4, Duration::from_secs(30)).await;
         let addr = addr(&server);
-        let mut silent = Vec::new();
+        // Until the server holds all four: each has had an answer, and stays open.
+        let mut held = Vec::new();
         for _ in 0..4 {
-            silent.push(TcpStream::connect(&addr).await.unwrap());
+            let mut stream = TcpStream::connect(&addr).await.unwrap();
+            let answer = within("a held connection served", healthz_kept_alive(&mut stream)).await;
+            assert!(answer.starts_with("HTTP/1.1 200"), "{answer}");
+            held.push(stream);
         }
-        // Give the server a moment to take all four.
-        tokio::time::sleep(Duration::from_millis(200)).await;
-        let fifth = tokio::spawn({
+        let mut fifth = tokio::spawn({
             let addr = addr.clone();
             async move { healthz_answers(&addr).await }
         });
-        tokio::time::sleep(Duration::from_millis(500)).await;
-        assert!(
-            !fifth.is_finished(),
-            "a fifth connection was served past the limit"
-        );
-        silent.pop();
+        // The one wait that cannot be a condition: that nothing happens. Meanwhile the
+        // server goes on answering the connections it holds, so it is not merely slow.
+        let window = Instant::now();
+        while window.elapsed() < Duration::from_millis(500) {
+            let answer = within(
+                "a held connection still served",
+                healthz_kept_alive(&mut held[0]),
+            )
+            .await;
+            assert!(answer.starts_with("HTTP/1.1 200"), "{answer}");
+            assert!(
+                tokio::time::timeout(Duration::from_millis(50), &mut fifth)
+                    .await
+                    .is_err(),
+                "a fifth connection was served past the limit"
+            );
+        }
+        held.pop();
         assert!(
             within("the fifth served once one closed", fifth)
                 .await
                 .unwrap(),
             "the fifth connection is answered"
         );
-        drop(silent);
+        drop(held);
         server.shutdown().await;
     }
 
