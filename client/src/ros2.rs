@@ -4,8 +4,10 @@
 //! answer read back from `/<vehicle>/farsight/{stats,mask,costmap}`.
 //!
 //! ROS 2 topics carry no parameter overrides: the node runs every frame with the
-//! server's parameters. A frame's answer is the stats message with the frame's stamp;
-//! the mask and grid with the same stamp join it (the server publishes them first).
+//! server's parameters. A frame's answer is the stats message and the mask with the
+//! frame's stamp, and the grid with that stamp when there is one (the server publishes
+//! it first, reliably). The mask is best effort: it can be lost while the stats arrive,
+//! so the frame is sent again until both have come.
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicI64, AtomicU64, AtomicUsize, Ordering};
@@ -29,7 +31,7 @@ pub const NODE_NAME: &str = "farsight_replay";
 /// The camera frame of the images sent.
 const CAMERA_FRAME: &str = "camera";
 /// How long one publication of a frame waits for its answer before it is sent again
-/// (routes to a fresh subscription take a moment).
+/// (routes to a fresh subscription take a moment, and a best-effort mask can be lost).
 const ATTEMPT_WAIT: Duration = Duration::from_secs(3);
 
 type Fifo = Subscriber<FifoChannelHandler<Sample>>;
@@ -205,48 +207,49 @@ impl Ros2Client {
         let messages = convert::frame_messages(frame, stamp, CAMERA_FRAME, u64::MAX)
             .map_err(|e| ZenohError::Decode(e.to_string()))?;
         let deadline = Instant::now() + self.timeout;
-        let stats = loop {
+        // The stats and the mask of this stamp, kept across attempts: the mask is best
+        // effort and can be lost (dropped under congestion) even when the stats arrive.
+        let mut stats = None;
+        let mut mask = None;
+        let (stats, mask) = loop {
             self.send(&frame.vehicle, &messages).await?;
             let wait = ATTEMPT_WAIT.min(deadline.saturating_duration_since(Instant::now()));
             let answer = async {
-                loop {
-                    let sample = vehicle
-                        .stats
-                        .recv_async()
-                        .await
-                        .map_err(|e| ZenohError::Session(e.to_string()))?;
-                    let message = from_cdr::<StringMsg>(&sample.payload().to_bytes())
-                        .map_err(|e| ZenohError::Decode(e.to_string()))?;
-                    let stats = convert::read_stats(&message)
-                        .map_err(|e| ZenohError::Decode(e.to_string()))?;
-                    if stats.stamp.as_nanos() == stamp {
-                        return Ok::<_, ZenohError>(stats);
+                while stats.is_none() || mask.is_none() {
+                    tokio::select! {
+                        sample = vehicle.stats.recv_async(), if stats.is_none() => {
+                            let sample = sample.map_err(|e| ZenohError::Session(e.to_string()))?;
+                            let message = from_cdr::<StringMsg>(&sample.payload().to_bytes())
+                                .map_err(|e| ZenohError::Decode(e.to_string()))?;
+                            let got = convert::read_stats(&message)
+                                .map_err(|e| ZenohError::Decode(e.to_string()))?;
+                            if got.stamp.as_nanos() == stamp {
+                                stats = Some(got);
+                            }
+                        }
+                        sample = vehicle.masks.recv_async(), if mask.is_none() => {
+                            let sample = sample.map_err(|e| ZenohError::Session(e.to_string()))?;
+                            if let Ok(got) = from_cdr::<Image>(&sample.payload().to_bytes())
+                                && got.header.stamp.as_nanos() == stamp
+                            {
+                                mask = Some(got);
+                            }
+                        }
                     }
                 }
+                Ok::<_, ZenohError>(())
             };
-            if let Ok(stats) = tokio::time::timeout(wait, answer).await {
-                break stats?;
+            if let Ok(answered) = tokio::time::timeout(wait, answer).await {
+                answered?;
+            }
+            match (stats, mask) {
+                (Some(stats), Some(mask)) => break (stats, mask),
+                (got_stats, got_mask) => (stats, mask) = (got_stats, got_mask),
             }
             if Instant::now() >= deadline {
                 return Err(ZenohError::Timeout(self.timeout));
             }
         };
-        let mask = tokio::time::timeout(self.timeout, async {
-            loop {
-                let sample = vehicle
-                    .masks
-                    .recv_async()
-                    .await
-                    .map_err(|e| ZenohError::Session(e.to_string()))?;
-                if let Ok(mask) = from_cdr::<Image>(&sample.payload().to_bytes())
-                    && mask.header.stamp.as_nanos() == stamp
-                {
-                    return Ok::<_, ZenohError>(mask);
-                }
-            }
-        })
-        .await
-        .map_err(|_| ZenohError::Timeout(self.timeout))??;
         // The grid went out before the mask and the stats: it is here if it exists.
         let mut grid = None;
         while let Ok(Some(sample)) = vehicle.grids.try_recv() {
