@@ -6,7 +6,7 @@
 //! | `GET /v1/params` | the base `Params` (defaults with the server's `[params]` and `--set`) |
 //! | `GET /v1/openapi.json` | the OpenAPI 3.1 description |
 //! | `GET /metrics` | Prometheus text |
-//! | `GET /` | the live page for teleoperators ([`viewer`](super::viewer)) |
+//! | `GET /` | the live page for teleoperators ([`viewer`]) |
 //! | `GET /v1/viewer/vehicles` | the vehicles seen, with their counters (JSON) |
 //! | `GET /v1/viewer/stream?vehicle=V` | Server-Sent Events: `V`'s live updates |
 //! | `GET /healthz` | 200 while the process serves |

@@ -142,7 +142,7 @@ impl ServiceState {
     }
 
     /// Runs one request/reply frame: [`Self::admit`], queue (or 503), worker, time limit
-    /// (504); the outcome is counted and handed back by [`finish`](super::finish::finish),
+    /// (504); the outcome is counted and handed back by [`finish`],
     /// the path every finished frame takes.
     pub async fn process(
         &self,

@@ -20,7 +20,7 @@
 //!   on their own, and nothing blocks the thread (an async runtime's) that drops it.
 //!
 //! The pool knows nothing of the algorithm: it runs whatever [`ProcessorFactory`] makes,
-//! the real [`Pipeline`](farsight_core::pipeline::Pipeline) in service ([`pipeline_factory`]), slow
+//! the real [`Pipeline`] in service ([`pipeline_factory`]), slow
 //! or panicking fakes in tests.
 
 use std::collections::{HashMap, VecDeque};

@@ -17,7 +17,7 @@
 //! - Decoding and encoding run on blocking threads, off the async runtime. Pub/sub frames
 //!   are decoded up to [`DECODE_AHEAD`] at a time but queued in the order they arrived,
 //!   so a vehicle's latest frame still wins.
-//! - In a fleet of servers ([`fleet`](super::fleet)) a frame or query of a vehicle this
+//! - In a fleet of servers ([`fleet`]) a frame or query of a vehicle this
 //!   server does not own is dropped unanswered before it is decoded: its owner answers.
 //!
 //! [`WorkerPool::submit_latest`]: super::workers::WorkerPool::submit_latest
