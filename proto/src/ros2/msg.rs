@@ -103,6 +103,14 @@ impl Time {
         }
     }
 
+    /// Nanoseconds since the Unix epoch, or `None` for a time that is no valid stamp:
+    /// before the epoch (`sec < 0`) or with `nanosec >= 1e9`. Stamps that should never
+    /// pair (-5 s and -7 s, both read as 0 by [`Time::as_nanos`]) are told apart here.
+    pub fn checked_nanos(&self) -> Option<u64> {
+        let sec = u64::try_from(self.sec).ok()?;
+        (self.nanosec < 1_000_000_000).then(|| sec * 1_000_000_000 + u64::from(self.nanosec))
+    }
+
     /// Nanoseconds since the Unix epoch; 0 for a time before it.
     pub fn as_nanos(&self) -> u64 {
         u64::try_from(self.sec).map_or(0, |s| {

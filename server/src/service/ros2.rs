@@ -37,7 +37,7 @@ use std::time::{Duration, Instant};
 
 use farsight_proto::ros2::convert;
 use farsight_proto::ros2::msg::{
-    CameraInfo, CompressedImage, DisparityImage, Header, Image, from_cdr, to_cdr,
+    CameraInfo, CompressedImage, DisparityImage, Header, Image, Time, from_cdr, to_cdr,
 };
 use farsight_proto::ros2::names::{self, Durability, Input, Output, Reliability, Ros2Names};
 use farsight_proto::{Frame, FrameImages, FrameResult, ImageData};
@@ -822,13 +822,36 @@ fn decode(input: Input, sample: &Sample, max_bytes: usize) -> Result<Incoming, A
     let bad = |e: farsight_proto::ros2::msg::CdrError| {
         ApiError::new(ErrorCode::Undecodable, e.to_string())
     };
-    Ok(match input {
+    let message = match input {
         Input::LeftColor | Input::LeftMono => Incoming::Left(from_cdr(&bytes).map_err(bad)?),
         Input::Right => Incoming::Right(Right::Image(from_cdr(&bytes).map_err(bad)?)),
         Input::Disparity => Incoming::Right(Right::Disparity(from_cdr(&bytes).map_err(bad)?)),
         Input::LeftInfo => Incoming::LeftInfo(from_cdr(&bytes).map_err(bad)?),
         Input::RightInfo => Incoming::RightInfo(from_cdr(&bytes).map_err(bad)?),
-    })
+    };
+    check_stamp(&message)?;
+    Ok(message)
+}
+
+/// Refuses a message whose stamp is no time farsight can pair by: before the epoch
+/// (`sec < 0`) or with `nanosec >= 1e9` ([`Time::checked_nanos`]); such stamps used to
+/// be clamped, so that -5 s paired with -7 s.
+fn check_stamp(message: &Incoming) -> Result<(), ApiError> {
+    let header = match message {
+        Incoming::Left(image) => &image.header,
+        Incoming::Right(right) => right.header(),
+        Incoming::LeftInfo(info) | Incoming::RightInfo(info) => &info.header,
+    };
+    let Time { sec, nanosec } = header.stamp;
+    match header.stamp.checked_nanos() {
+        Some(_) => Ok(()),
+        None => Err(ApiError::new(
+            ErrorCode::Unprocessable,
+            format!(
+                "stamp sec {sec}, nanosec {nanosec} is out of range (sec >= 0, nanosec < 1000000000)"
+            ),
+        )),
+    }
 }
 
 fn refuse(state: &ServiceState, key: &str, e: &ApiError) {
@@ -844,7 +867,47 @@ fn refuse(state: &ServiceState, key: &str, e: &ApiError) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use farsight_proto::ros2::msg::Time;
+
+    /// Issue 24, item 3: a negative `sec` was read as 0 and an out-of-range `nanosec`
+    /// clamped, so (-5 s) paired with (-7 s) and (1 s, 1.5e9 ns) with (1 s, 999999999 ns).
+    #[test]
+    fn stamps_before_the_epoch_or_past_a_second_of_nanos_are_refused() {
+        let with_stamp = |sec, nanosec| {
+            let mut left = image(0, 4);
+            left.header.stamp = Time { sec, nanosec };
+            left
+        };
+        for (sec, nanosec) in [(-5, 0), (-7, 0), (1, 1_500_000_000), (0, 1_000_000_000)] {
+            let e = check_stamp(&Incoming::Left(with_stamp(sec, nanosec)))
+                .expect_err("an invalid stamp is refused");
+            assert_eq!(e.code, ErrorCode::Unprocessable, "{sec} {nanosec}");
+            let info = CameraInfo {
+                header: with_stamp(sec, nanosec).header,
+                ..CameraInfo::default()
+            };
+            assert!(check_stamp(&Incoming::RightInfo(info)).is_err());
+        }
+        for (sec, nanosec) in [(0, 0), (1, 999_999_999), (i32::MAX, 0)] {
+            check_stamp(&Incoming::Left(with_stamp(sec, nanosec))).expect("a valid stamp");
+        }
+        // Refused before pairing, the two negative stamps can no longer meet.
+        assert_eq!(
+            Time {
+                sec: -5,
+                nanosec: 0
+            }
+            .checked_nanos(),
+            None
+        );
+        assert_eq!(
+            Time {
+                sec: 1,
+                nanosec: 999_999_999
+            }
+            .checked_nanos(),
+            Some(1_999_999_999)
+        );
+    }
 
     fn image(stamp_ms: u64, bytes: usize) -> Image {
         Image {
