@@ -70,8 +70,14 @@ async fn sixteen_clients_get_answers_or_503s_and_the_server_answers_after() {
     .await
     .expect("the server answers after the load");
     assert_eq!((result.vehicle.as_str(), result.seq), ("after", 7));
+    // The worker counts a frame done just after it sends the answer: wait for that.
     let state = server.service.state();
-    assert_eq!(state.pool.in_flight() + state.pool.queue_depth(), 0);
+    within("an empty pool after the load", async {
+        while state.pool.in_flight() + state.pool.queue_depth() > 0 {
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+    })
+    .await;
     server.shutdown().await;
 }
 
