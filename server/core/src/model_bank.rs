@@ -34,10 +34,9 @@ pub fn run_remembering(
     abandoned: &dyn Fn() -> bool,
 ) -> Result<FrameResult, FrameError> {
     let recalled = bank.recall(&frame.vehicle, Instant::now());
-    let (result, model) = wire::run(pipeline, frame, params, &recalled, abandoned)?;
+    let effective = wire::effective_params(frame, params)?;
+    let (result, model) = wire::run_effective(pipeline, frame, &effective, &recalled, abandoned)?;
     if let Some(model) = model {
-        // The run applied the frame's overrides already; they are valid.
-        let effective = wire::effective_params(frame, params)?;
         bank.store(
             &frame.vehicle,
             model,

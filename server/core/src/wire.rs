@@ -50,10 +50,22 @@ pub fn run(
     bank: &[Recalled],
     abandoned: &dyn Fn() -> bool,
 ) -> Result<(FrameResult, Option<StoredModel>), FrameError> {
-    let params = effective_params(frame, params)?;
+    let effective = effective_params(frame, params)?;
+    run_effective(pipeline, frame, &effective, bank, abandoned)
+}
+
+/// [`run`] with `params` that already carry the frame's overrides
+/// ([`effective_params`]), for a caller that needs them too.
+pub fn run_effective(
+    pipeline: &mut Pipeline,
+    frame: &Frame,
+    params: &Params,
+    bank: &[Recalled],
+    abandoned: &dyn Fn() -> bool,
+) -> Result<(FrameResult, Option<StoredModel>), FrameError> {
     check_camera(&frame.camera)?;
     let limits = pipeline.limits();
-    check_limits(frame, &params, limits)?;
+    check_limits(frame, params, limits)?;
     let start = Instant::now();
     let decoded = Decoded::of(frame, limits.max_pixels)?;
     let decode_ms = start.elapsed().as_secs_f64() * 1e3;
@@ -61,7 +73,7 @@ pub fn run(
         images: decoded.images(),
         camera: frame.camera,
     };
-    let (mut result, model) = pipeline.run_with_memory(&input, &params, bank, abandoned)?;
+    let (mut result, model) = pipeline.run_with_memory(&input, params, bank, abandoned)?;
     result.vehicle = frame.vehicle.clone();
     result.seq = frame.seq;
     result.timings_ms.decode = decode_ms;
