@@ -6,8 +6,8 @@
 //! This module adds the far field: every frame is scored over all labelled pixels and
 //! over the **far field** only — pixels beyond the near-field range or without valid
 //! disparity, which stereo could not label and which near-to-far learning exists for. A
-//! pixel is near when its disparity `d >= focal_px * baseline_m / near_range_m`
-//! ([`near_disparity`]); NaN is never near.
+//! pixel is near when its disparity is at least the parameters' near-field disparity
+//! ([`farsight_proto::Params::near_disparity`]); NaN is never near.
 //!
 //! ```
 //! use farsight_client::metrics::{Confusion, score_pixels};
@@ -114,11 +114,6 @@ pub fn score_pixels(truth: &[u8], predicted: &[u8], far_field: &[bool]) -> Frame
     let mut far = Confusion::default();
     far.add(predicted, truth, |i| far_field[i]);
     FrameScore { all, far }
-}
-
-/// The disparity at the near-field limit: pixels with `d >=` it are near.
-pub fn near_disparity(camera: &Camera, near_range_m: f64) -> f32 {
-    camera.disparity_at(near_range_m) as f32
 }
 
 /// Fills `far_field` with one flag per pixel of `disparity`: true where the disparity is
@@ -291,7 +286,7 @@ mod tests {
     #[test]
     fn far_field_is_below_the_near_disparity_or_invalid() {
         let camera = Camera::new(700.0, 0.1);
-        let near = near_disparity(&camera, 7.0);
+        let near = camera.disparity_at(7.0) as f32;
         assert_eq!(near, 10.0);
         let mut far = vec![true; 9];
         far_field_mask(&[12.0, 10.0, 9.99, f32::NAN], near, &mut far);

@@ -21,7 +21,7 @@ use farsight_client::report::summary::summarize;
 use farsight_client::report::{table, write_reports};
 use farsight_proto::{
     FEATURE_NAMES, Frame, FrameImages, FrameResult, GROUND, LabelCounts, Labeling, OBSTACLE,
-    Params, Status, Timings, UNKNOWN, pixels,
+    ParamValue, Params, Status, Timings, UNKNOWN, pixels,
 };
 
 /// Classifies the tiny scene by its known ground plane `d = 0.1 * (v - 40)`: obstacle
@@ -115,10 +115,12 @@ impl FrameProcessor for PlaneProcessor {
 }
 
 fn write_tiny_dataset(dir: &Path, frames: u32) {
+    // The tiny camera (200 px, 0.1 m) puts the whole ground below the robust profile's
+    // 8 px near-field floor (2.5 m): a 7 m near field, as the paper's, for every row.
     let manifest = DirManifest {
         name: "tiny".into(),
         camera: TINY_CAMERA,
-        pipeline: BTreeMap::new(),
+        pipeline: BTreeMap::from([("near_range_m".into(), ParamValue::Float(7.0))]),
     };
     let mut writer = DirWriter::create(dir, &manifest).unwrap();
     for seed in 0..frames {
@@ -626,7 +628,7 @@ fn the_binary_replays_and_writes_reports() {
     let json: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
     assert_eq!(json["processor"], "embedded pipeline");
     assert_eq!(json["datasets"][0]["frames"], 1);
-    assert_eq!(json["datasets"][0]["rows"].as_array().unwrap().len(), 5);
+    assert_eq!(json["datasets"][0]["rows"].as_array().unwrap().len(), 6);
     for file in ["frames.csv", "summary.json", "report.html"] {
         assert!(out.join(file).is_file(), "{file}");
     }
@@ -636,9 +638,9 @@ fn the_binary_replays_and_writes_reports() {
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
     let grids = files.iter().filter(|f| f.ends_with("_grid.png")).count();
-    assert_eq!((files.len() - grids, grids), (1, 5), "{files:?}");
+    assert_eq!((files.len() - grids, grids), (1, 6), "{files:?}");
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
-    assert_eq!(html.matches(": cost grid</figcaption>").count(), 5);
+    assert_eq!(html.matches(": cost grid</figcaption>").count(), 6);
     std::fs::remove_dir_all(&data).unwrap();
     std::fs::remove_dir_all(&out).unwrap();
 }

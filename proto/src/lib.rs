@@ -41,8 +41,8 @@
 //!     overrides: Default::default(),
 //! };
 //! let mut params = Params::default();
-//! params.set("labeling", "basic").unwrap();
-//! assert_eq!(frame.camera.disparity_at(params.near_range_m), 500.0 * 0.12 / 7.0);
+//! params.set("profile", "paper").unwrap();
+//! assert_eq!(params.near_disparity(&frame.camera), (500.0 * 0.12 / 7.0) as f32);
 //! ```
 #![deny(missing_docs)]
 
@@ -69,8 +69,9 @@ pub use labels::{
     FEATURE_COUNT, FEATURE_NAMES, GABOR_ORIENTATIONS, GABOR_SCALES, GROUND, OBSTACLE, UNKNOWN,
 };
 pub use params::{
-    COSTMAP_MAX_CELLS, Kernel, Labeling, MAX_TRAINING_PATCHES_LIMIT, MEMORY_MODELS_MAX, Memory,
-    ParamError, ParamValue, Params, SGM_P2_MAX, Weighting,
+    COSTMAP_MAX_CELLS, Kernel, Labeling, MAX_TRAINING_PATCHES_LIMIT, MEMORY_MODELS_MAX,
+    MIN_LABELLED_PIXELS, Memory, PAPER_NEAR_RANGE_M, ParamError, ParamValue, Params, Profile,
+    SGM_P2_MAX, Weighting,
 };
 pub use result::{
     Degenerate, DegenerateReason, FrameResult, GroundPlane, LabelCounts, MemoryModel, ModelSource,

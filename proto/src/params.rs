@@ -10,6 +10,28 @@ use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 
+/// Which learning cycle runs: the paper's exactly, or the default one made to transfer
+/// near to far on real images (README, "Right on real scenes").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum Profile {
+    /// The paper's cycle, bit for bit: a fixed near range (7 m unless `near_range_m`
+    /// says otherwise), the label-fraction rule over all of a patch's pixels, no
+    /// training-set floor, no spatial coherence.
+    Paper,
+    /// The default: the near field follows the disparity given (`near_disparity_floor_px`),
+    /// the label fraction counts only pixels with disparity, a class the confidence
+    /// filter starves falls back to its basic labels (`min_class_patches`), and patch
+    /// decisions may be smoothed over their neighbours (`coherence_radius`, off by
+    /// default).
+    Robust,
+}
+
+/// The paper's near-field limit in metres (the LAGR stereo range), used by
+/// [`Profile::Paper`] when `near_range_m` is 0.
+pub const PAPER_NEAR_RANGE_M: f64 = 7.0;
+
 /// How near-field pixels are auto-labelled from the ground plane.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
@@ -84,6 +106,7 @@ macro_rules! text_enum {
         }
     };
 }
+text_enum!(Profile { Paper => "paper", Robust => "robust" });
 text_enum!(Labeling { Basic => "basic", Confidence => "confidence" });
 text_enum!(Weighting { None => "none", Saliency => "saliency" });
 text_enum!(Kernel { Linear => "linear", Rbf => "rbf" });
@@ -199,10 +222,22 @@ macro_rules! params {
 }
 
 params! {
-    /// Near-field limit in metres, in `(0, 1000]` (default 7.0, the paper's stereo range).
-    /// Pixels nearer than this, i.e. with disparity `>= focal_px * baseline_m /
-    /// near_range_m`, are labelled.
-    near_range_m: f64 = 7.0,
+    /// `robust` (default) or `paper` ([`Profile`]): `paper` runs the paper's cycle
+    /// exactly and ignores the robust profile's own parameters.
+    profile: Profile = Profile::Robust,
+    /// Near-field limit in metres, in `0..=1000`: pixels nearer than this, i.e. with
+    /// disparity `>= focal_px * baseline_m / near_range_m`, are labelled. `0` (default)
+    /// means derived: the paper profile's 7 m ([`PAPER_NEAR_RANGE_M`]), or under
+    /// `robust` every pixel with disparity `>= near_disparity_floor_px`
+    /// ([`Params::near_disparity`]).
+    near_range_m: f64 = 0.0,
+    /// Robust profile, with `near_range_m = 0`: the smallest disparity labelled, in
+    /// pixels, in `1..=256` (default 8). The near field is then all the disparity a frame
+    /// gives down to this floor: a sender whose stereo or lidar reaches 15 m gets a 15 m
+    /// near field, and a full stereo map is labelled where one pixel of disparity error
+    /// is at most 1/8 of the range. On the paper's camera (430 px, 0.12 m) 8 px is
+    /// 6.5 m, near its 7 m.
+    near_disparity_floor_px: f32 = 8.0,
     /// Eq. 1 threshold in disparity pixels, in `-256..=256` (default 0.5): a pixel whose measured
     /// disparity exceeds the ground plane's by at least this much is an obstacle. Chosen by
     /// validation, as the paper does: over synth:ds1 and synth:ds3 (20 frames each) and
@@ -215,7 +250,14 @@ params! {
     patch_size: u32 = 10,
     /// Fraction of a patch's pixels that must carry a kept label for the patch to be a
     /// training sample, in `(0, 1]` (default 0.5); its label is then their majority.
+    /// Under `robust` the fraction is of the patch's pixels with a valid disparity (at
+    /// least [`MIN_LABELLED_PIXELS`]), so a sparse sensor's patches train too.
     min_label_fraction: f32 = 0.5,
+    /// Robust profile: fewest training patches of each class, in `0..=5000` (default 30,
+    /// 0 = off). When the confidence filter (eq. 2-3) leaves a class fewer, that class's
+    /// patches come from its basic (eq. 1) labels instead, so a small near field does not
+    /// starve the classifier.
+    min_class_patches: u32 = 30,
     /// Fewest training patches for a model to be trained, at least 2 (default 10); fewer
     /// makes the frame degenerate.
     min_training_patches: u32 = 10,
@@ -287,6 +329,13 @@ params! {
     /// Cost-grid extent sideways: y from minus to plus this many metres (default 20), in
     /// 1..=100. The grid has at most `COSTMAP_MAX_CELLS` cells.
     costmap_half_width_m: f64 = 20.0,
+    /// Robust profile: each patch's decision value becomes the mean over the patches
+    /// within this many patches of it (a `(2r+1)^2` window), in `0..=8` (default 0 =
+    /// off). Terrain is coherent over neighbouring patches and single-patch errors are
+    /// not, but obstacles one patch wide vanish: radius 1 gained a point of far-field
+    /// G-means on the real KITTI frames and lost 2-6 on synth:ds3, synth:ds4 and the LAGR
+    /// fixture (README, "Right on real scenes").
+    coherence_radius: u32 = 0,
     /// Model memory: `none` (default, the paper's per-frame cycle), `last` (a degenerate
     /// frame uses the vehicle's last good model) or `ensemble` (the frame's model and the
     /// best past ones vote). The service keeps the past models per vehicle.
@@ -297,6 +346,10 @@ params! {
     /// while the bank holds fewer.
     memory_k: u32 = 10,
 }
+
+/// Fewest labelled pixels a patch needs to be a training sample under the robust
+/// profile, whatever `min_label_fraction` gives over its valid pixels.
+pub const MIN_LABELLED_PIXELS: u32 = 3;
 
 /// Most past models a vehicle's bank may keep.
 pub const MEMORY_MODELS_MAX: u32 = 32;
@@ -343,12 +396,40 @@ fn rule(ok: bool, key: &'static str, reason: &str) -> Result<(), ParamError> {
 }
 
 impl Params {
+    /// The disparity at the near-field limit for `camera`: pixels with disparity `>=` it
+    /// are the near field, labelled by the ground plane. `near_range_m` when it is set,
+    /// else the profile's rule (the field docs).
+    pub fn near_disparity(&self, camera: &crate::Camera) -> f32 {
+        match (self.near_range_m > 0.0, self.profile) {
+            (true, _) => camera.disparity_at(self.near_range_m) as f32,
+            (false, Profile::Paper) => camera.disparity_at(PAPER_NEAR_RANGE_M) as f32,
+            (false, Profile::Robust) => self.near_disparity_floor_px,
+        }
+    }
+
+    /// Whether the robust profile's stages run.
+    pub fn robust(&self) -> bool {
+        self.profile == Profile::Robust
+    }
+
     /// Checks every range rule of the whole set (the ranges are in the field docs and in
     /// the README's parameter table); returns the first violation. NaN is outside every
     /// range and infinities outside every bounded one, so non-finite numbers are refused.
     pub fn validate(&self) -> Result<(), ParamError> {
         in_range("near_range_m", self.near_range_m, 0.0, 1000.0)?;
-        rule(self.near_range_m > 0.0, "near_range_m", "must be > 0")?;
+        in_range(
+            "near_disparity_floor_px",
+            self.near_disparity_floor_px,
+            1.0,
+            256.0,
+        )?;
+        in_range(
+            "min_class_patches",
+            self.min_class_patches,
+            0,
+            MAX_TRAINING_PATCHES_LIMIT,
+        )?;
+        in_range("coherence_radius", self.coherence_radius, 0, 8)?;
         in_range("eps_px", self.eps_px, -256.0, 256.0)?;
         in_range("patch_size", self.patch_size, 4, 64)?;
         in_range("min_label_fraction", self.min_label_fraction, 0.0, 1.0)?;
@@ -500,7 +581,8 @@ mod tests {
     fn defaults_are_valid_and_named_as_in_design() {
         let p = Params::default();
         p.validate().unwrap();
-        assert_eq!(p.near_range_m, 7.0);
+        assert_eq!(p.near_range_m, 0.0);
+        assert_eq!(p.profile, Profile::Robust);
         assert_eq!(p.patch_size, 10);
         for name in [
             "near_range_m",

@@ -4,7 +4,10 @@
 //! `FARSIGHT_BENCH_RUNS` (default 31) runs per stage, for the linear and the RBF kernel.
 //! Then the cost of model memory: the RBF cycle with `memory = none` and with `ensemble`
 //! over a bank of 10 past models (trained on the fixture's next 10 frames), in
-//! alternating runs, and the bank's bytes.
+//! alternating runs, and the bank's bytes. Then the default profile (`robust`) against
+//! `profile=paper`, alternating, on the LAGR frame, on KITTI 2015 000000_10 as an image
+//! with lidar disparity to 15 m (the real near-to-far frame) and on the KITTI stereo pair:
+//! `profile <case> paper median_ms P robust median_ms R ratio R/P`.
 //!
 //! Run: `cargo bench -p farsight-tests --bench pipeline`.
 //!
@@ -26,7 +29,9 @@ use std::time::Instant;
 use farsight_core::model_bank::{ModelBank, run_remembering};
 use farsight_core::pipeline::Pipeline;
 use farsight_core::wire;
-use farsight_proto::{Camera, Frame, FrameImages, ImageData, Kernel, Memory, Params, pixels};
+use farsight_proto::{
+    Camera, Frame, FrameImages, ImageData, Kernel, Memory, Params, Profile, pixels,
+};
 
 const LAGR: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
@@ -87,6 +92,81 @@ fn main() {
     }
     costmap_cost(&frame, runs);
     memory_cost(&mut dataset, &frame, runs);
+    profile_cost(&frame, runs);
+}
+
+/// KITTI 2015 000000_10 as a real near-to-far frame: the left image and the lidar
+/// disparity kept to 15 m (`tests/realscenes/make_frames.py`'s `near15`).
+fn kitti_near_frame() -> Frame {
+    let read = |path: &str| std::fs::read(format!("{KITTI}/{path}")).expect("KITTI fixture");
+    let lidar = pixels::decode_disparity(
+        &ImageData::Png {
+            data: read("disp_occ_0/000000_10.png"),
+        },
+        pixels::DEFAULT_MAX_PIXELS,
+    )
+    .expect("KITTI disparity");
+    let camera = Camera::new(721.5377, 0.5327);
+    let near = camera.disparity_at(15.0) as f32;
+    let disparity: Vec<f32> = lidar
+        .data
+        .iter()
+        .map(|&d| if d >= near { d } else { f32::NAN })
+        .collect();
+    Frame {
+        vehicle: "kitti".into(),
+        seq: 0,
+        timestamp_ns: 0,
+        camera,
+        images: FrameImages::Disparity {
+            image: ImageData::Png {
+                data: read("image_2/000000_10.png"),
+            },
+            disparity: pixels::disparity_f32_le(lidar.width, lidar.height, &disparity),
+        },
+        overrides: Default::default(),
+    }
+}
+
+/// The default profile against `profile=paper`, alternating, wall-clock medians.
+fn profile_cost(lagr: &Frame, runs: usize) {
+    let paper = Params {
+        profile: Profile::Paper,
+        ..Params::default()
+    };
+    let robust = Params::default();
+    let stereo = Frame {
+        vehicle: "kitti".into(),
+        seq: 0,
+        timestamp_ns: 0,
+        camera: Camera::new(721.5377, 0.5327),
+        images: FrameImages::Stereo {
+            left: kitti_crop("image_2/000000_10.png"),
+            right: kitti_crop("image_3/000000_10.png"),
+        },
+        overrides: Default::default(),
+    };
+    let cases = [
+        ("lagr_frame001", lagr.clone()),
+        ("kitti_000000_near15", kitti_near_frame()),
+        ("kitti_000000_stereo", stereo),
+    ];
+    let mut pipeline = Pipeline::new();
+    for (name, frame) in &cases {
+        let (mut p_ms, mut r_ms) = (Vec::new(), Vec::new());
+        for _ in 0..runs {
+            for (params, times) in [(&paper, &mut p_ms), (&robust, &mut r_ms)] {
+                let t = Instant::now();
+                wire::run_frame(&mut pipeline, frame, params).expect("frame runs");
+                times.push(t.elapsed().as_secs_f64() * 1e3);
+            }
+        }
+        let (p, r) = (median(p_ms), median(r_ms));
+        println!(
+            "profile {name} paper median_ms {p:8.3} robust median_ms {r:8.3} ratio {:.2}",
+            r / p
+        );
+    }
 }
 
 /// The whole cycle with the cost grid on (its stage and the frame-wide ground refit it
@@ -220,8 +300,10 @@ fn compare(dir: &Path, dataset: &mut LagrDataset, runs: usize) {
     let mut pipeline = Pipeline::new();
     for (name, frame) in &cases {
         for grid in [false, true] {
+            // The paper's cycle, the one the Python side writes.
             let params = Params {
                 costmap_enabled: grid,
+                profile: Profile::Paper,
                 ..Params::default()
             };
             let warm = wire::run_frame(&mut pipeline, frame, &params).expect("frame runs");

@@ -262,6 +262,9 @@ impl ReplayArgs {
         // dataset's own.
         let mut explicit_keys: Vec<String> =
             vec!["labeling".into(), "weighting".into(), "memory".into()];
+        if self.ablation {
+            explicit_keys.push("profile".into());
+        }
         explicit_keys.extend(
             self.set
                 .iter()
@@ -373,7 +376,8 @@ mod tests {
                 "confidence",
                 "confidence+saliency",
                 "confidence+saliency+last",
-                "confidence+saliency+ensemble"
+                "confidence+saliency+ensemble",
+                "robust"
             ]
         );
         assert_eq!(config.params.eps_px, 2.0);

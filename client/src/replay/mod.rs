@@ -39,8 +39,8 @@ use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Instant;
 
 use farsight_proto::{
-    Frame, FrameImages, FrameResult, Labeling, Memory, ModelSource, Params, Status, Weighting,
-    pixels,
+    Frame, FrameImages, FrameResult, Labeling, Memory, ModelSource, Params, Profile, Status,
+    Weighting, pixels,
 };
 use serde::Serialize;
 
@@ -67,6 +67,9 @@ pub struct Row {
     pub weighting: Weighting,
     /// Model memory.
     pub memory: Memory,
+    /// The profile the row runs, when it sets one (the ablation's rows do); otherwise the
+    /// replay's parameters decide.
+    pub profile: Option<Profile>,
 }
 
 impl Row {
@@ -81,6 +84,23 @@ impl Row {
             labeling,
             weighting,
             memory: Memory::None,
+            profile: None,
+        }
+    }
+
+    /// The row under profile `profile`.
+    pub fn with_profile(mut self, profile: Profile) -> Row {
+        self.profile = Some(profile);
+        self
+    }
+
+    /// Sets what the row decides in `params`.
+    pub fn apply(&self, params: &mut Params) {
+        params.labeling = self.labeling;
+        params.weighting = self.weighting;
+        params.memory = self.memory;
+        if let Some(profile) = self.profile {
+            params.profile = profile;
         }
     }
 
@@ -93,16 +113,21 @@ impl Row {
         self
     }
 
-    /// The paper's ablation: basic, confidence, confidence + saliency (Tables I and II),
-    /// then the last with model memory, `last` and `ensemble` (ours).
+    /// The paper's ablation under profile `paper`: basic, confidence, confidence +
+    /// saliency (Tables I and II), then the last with model memory, `last` and `ensemble`
+    /// (ours); and last the default cycle, profile `robust`, as row `robust`.
     pub fn ablation() -> Vec<Row> {
+        let paper = Profile::Paper;
         let full = Row::new(Labeling::Confidence, Weighting::Saliency);
+        let mut robust = full.clone().with_profile(Profile::Robust);
+        robust.name = "robust".into();
         vec![
-            Row::new(Labeling::Basic, Weighting::None),
-            Row::new(Labeling::Confidence, Weighting::None),
-            full.clone(),
-            full.clone().with_memory(Memory::Last),
-            full.with_memory(Memory::Ensemble),
+            Row::new(Labeling::Basic, Weighting::None).with_profile(paper),
+            Row::new(Labeling::Confidence, Weighting::None).with_profile(paper),
+            full.clone().with_profile(paper),
+            full.clone().with_memory(Memory::Last).with_profile(paper),
+            full.with_memory(Memory::Ensemble).with_profile(paper),
+            robust,
         ]
     }
 }
@@ -546,9 +571,7 @@ impl<'a> Replay<'a> {
             let frame = self.read_frame(dataset, index)?;
             for (row_index, row) in config.rows.iter().enumerate() {
                 let mut params = config.params.clone();
-                params.labeling = row.labeling;
-                params.weighting = row.weighting;
-                params.memory = row.memory;
+                row.apply(&mut params);
                 let job = Job {
                     index,
                     row: row_index,
@@ -595,18 +618,24 @@ impl<'a> Replay<'a> {
                 FarFieldError::Dataset(e) => ReplayError::Dataset(e),
                 FarFieldError::Decode(m) => self.frame_error(&labeled.name, m),
             })?;
-        let near = metrics::near_disparity(&labeled.frame.camera, effective.near_range_m);
         let pixels_of_frame = labeled.labels.as_ref().map(Vec::len);
+        if let (Some(d), Some(n)) = (&disparity, pixels_of_frame)
+            && d.len() != n
+        {
+            return Err(self.frame_error(
+                &labeled.name,
+                format!("{} hand labels but a disparity of {} pixels", n, d.len()),
+            ));
+        }
+        // One far field for every row, from the replay's parameters: rows that label
+        // different near fields are scored on the same pixels.
         let mut far_field = Vec::new();
-        match (&disparity, pixels_of_frame) {
-            (Some(d), Some(n)) if d.len() != n => {
-                return Err(self.frame_error(
-                    &labeled.name,
-                    format!("{} hand labels but a disparity of {} pixels", n, d.len()),
-                ));
+        match &disparity {
+            Some(d) => {
+                let near = effective.near_disparity(&labeled.frame.camera);
+                metrics::far_field_mask(d, near, &mut far_field);
             }
-            (Some(d), _) => metrics::far_field_mask(d, near, &mut far_field),
-            (None, n) => far_field.resize(n.unwrap_or(0), false),
+            None => far_field.resize(pixels_of_frame.unwrap_or(0), false),
         }
         let reference = disparity.filter(|_| source == FarFieldSource::Reference);
         Ok(PendingFrame {

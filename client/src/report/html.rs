@@ -32,9 +32,9 @@ pub fn render(summary: &Summary) -> String {
         out,
         "<p>Processor: {}. Our numbers, the paper's in brackets. G-means from confusion counts \
          pooled over each dataset's frames (positive = obstacle); far field = pixels beyond the \
-         near-field range ({} m) or without valid disparity.</p>",
+         near field ({}) or without valid disparity.</p>",
         escape(&summary.processor),
-        summary.params.near_range_m
+        near_field_text(&summary.params)
     );
     let headers = column_headers(summary);
     for spec in table_specs(summary) {
@@ -116,4 +116,18 @@ pub fn render(summary: &Summary) -> String {
     }
     out.push_str("</body></html>\n");
     out
+}
+
+/// The near field the run's parameters give, in words.
+fn near_field_text(params: &farsight_proto::Params) -> String {
+    if params.near_range_m > 0.0 {
+        format!("{} m", params.near_range_m)
+    } else if params.robust() {
+        format!(
+            "disparity >= {} px, all the disparity a frame gives",
+            params.near_disparity_floor_px
+        )
+    } else {
+        format!("{} m, the paper's", farsight_proto::PAPER_NEAR_RANGE_M)
+    }
 }

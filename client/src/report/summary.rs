@@ -11,7 +11,7 @@ use serde::Serialize;
 use super::overlay::OverlayRef;
 use super::paper::{PAPER_COLUMNS, paper_column, paper_row};
 use crate::metrics::FrameScore;
-use crate::replay::{DatasetRun, FarFieldSource, Outcome, Row};
+use crate::replay::{DatasetRun, FarFieldSource, FrameRecord, Outcome, Row};
 
 /// The whole replay.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -105,6 +105,9 @@ pub struct RowSummary {
     pub mean_frame_g_mean_all: Option<f64>,
     /// Mean of per-frame G-means (far field) where defined.
     pub mean_frame_g_mean_far: Option<f64>,
+    /// The frame with the lowest far-field G-means, among those where it is defined: a
+    /// planner is as good as its worst frame, which a pooled mean hides.
+    pub worst_frame_far: Option<WorstFrame>,
     /// Mean support-vector count.
     pub mean_support_vectors: Option<f64>,
     /// Mean service time per frame, ms.
@@ -115,6 +118,29 @@ pub struct RowSummary {
     pub paper_g_mean: Option<f64>,
     /// The paper's support-vector count for this row and dataset.
     pub paper_support_vectors: Option<u32>,
+}
+
+/// A row's worst frame on one measure.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct WorstFrame {
+    /// The frame's name.
+    pub frame: String,
+    /// Its G-means.
+    pub g_mean: f64,
+}
+
+/// The record with the lowest far-field G-means, where any is defined.
+fn worst_far(records: &[&FrameRecord]) -> Option<WorstFrame> {
+    records
+        .iter()
+        .filter_map(|r| {
+            let g_mean = r.score?.far.gmeans()?;
+            Some(WorstFrame {
+                frame: r.frame.clone(),
+                g_mean,
+            })
+        })
+        .min_by(|a, b| a.g_mean.total_cmp(&b.g_mean))
 }
 
 fn mean(values: impl Iterator<Item = f64>) -> Option<f64> {
@@ -195,6 +221,7 @@ pub fn summarize(processor: &str, params: &Params, rows: &[Row], runs: &[Dataset
                         grid_score,
                         mean_frame_g_mean_all: mean(scores.iter().filter_map(|s| s.all.gmeans())),
                         mean_frame_g_mean_far: mean(scores.iter().filter_map(|s| s.far.gmeans())),
+                        worst_frame_far: worst_far(&records),
                         mean_support_vectors: mean(
                             answered.iter().map(|r| r.support_vectors as f64),
                         ),

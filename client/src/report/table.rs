@@ -79,6 +79,21 @@ pub fn table_specs(summary: &Summary) -> Vec<TableSpec<'_>> {
             rows,
         });
     }
+    if has("confidence+saliency") && has("robust") {
+        specs.push(TableSpec {
+            title: "The default cycle (ours; not in the paper)".into(),
+            rows: vec![
+                TableRow {
+                    caption: "the paper's cycle (profile paper)",
+                    row: "confidence+saliency",
+                },
+                TableRow {
+                    caption: "the default cycle (profile robust)",
+                    row: "robust",
+                },
+            ],
+        });
+    }
     if specs.is_empty() {
         specs.push(TableSpec {
             title: "Results".into(),
@@ -128,6 +143,14 @@ pub fn block_lines(summary: &Summary, row: &str) -> Vec<(&'static str, Vec<Strin
             }),
         ),
         ("G-means, far field", cells(&|r| percent(r.g_mean_far))),
+        (
+            "worst frame, far field",
+            cells(&|r| {
+                r.worst_frame_far.as_ref().map_or("-".into(), |w| {
+                    format!("{} ({})", percent(Some(w.g_mean)), w.frame)
+                })
+            }),
+        ),
         ("G-means, ground grid", cells(&|r| percent(r.g_mean_grid))),
         ("grid coverage", cells(&|r| percent(r.coverage_grid))),
         (

@@ -46,6 +46,34 @@ pub fn patch_codes(decisions: &[f32], grid: PatchGrid, plane: Option<&Plane>, co
     }
 }
 
+/// Spatial coherence (robust profile): `out[i]` is the mean of the finite decision values
+/// of the patches within `radius` patches of patch `i` (a `(2r+1)^2` window cut at the
+/// grid's edges), NaN where none is finite. Neighbouring patches mostly see the same
+/// terrain, so a lone patch against its neighbours is more often an error than a find;
+/// an obstacle several patches wide keeps its sign. `out` is refilled.
+pub fn smooth_decisions(decisions: &[f32], grid: PatchGrid, radius: usize, out: &mut Vec<f32>) {
+    assert_eq!(decisions.len(), grid.len(), "one decision per patch");
+    let (nx, ny) = (grid.patches_x, grid.patches_y);
+    out.clear();
+    out.reserve(decisions.len());
+    for py in 0..ny {
+        let rows = py.saturating_sub(radius)..(py + radius + 1).min(ny);
+        for px in 0..nx {
+            let cols = px.saturating_sub(radius)..(px + radius + 1).min(nx);
+            let (mut sum, mut n) = (0f32, 0u32);
+            for y in rows.clone() {
+                for &d in &decisions[y * nx + cols.start..y * nx + cols.end] {
+                    if d.is_finite() {
+                        sum += d;
+                        n += 1;
+                    }
+                }
+            }
+            out.push(if n == 0 { f32::NAN } else { sum / n as f32 });
+        }
+    }
+}
+
 /// Paints every pixel of each patch with its patch's code. `codes` holds one code per
 /// patch, row-major ([`patch_codes`]); `mask` is refilled with `width * height` codes.
 pub fn paint_mask(codes: &[u8], grid: PatchGrid, mask: &mut Vec<u8>) {
@@ -79,6 +107,28 @@ mod tests {
             1, 1, 0,
             2, 2, 0,
         ]);
+    }
+
+    #[test]
+    fn smoothing_averages_the_window_and_skips_non_finite_values() {
+        // 3x2 patches; radius 1 covers the whole grid from the middle column.
+        let grid = PatchGrid::new(3, 2, 1);
+        let decisions = [1.0, -1.0, -1.0, f32::NAN, -1.0, 4.0];
+        let mut out = Vec::new();
+        smooth_decisions(&decisions, grid, 1, &mut out);
+        // Patch (0,0): 1, -1, NaN, -1 -> -1/3. Patch (1,0): all five finite -> 2/5.
+        let want = [-1.0 / 3.0, 0.4, 0.25, -1.0 / 3.0, 0.4, 0.25];
+        for (got, want) in out.iter().zip(want) {
+            assert!((got - want).abs() < 1e-6, "{out:?}");
+        }
+        // A lone obstacle among ground loses its sign; radius 0 changes nothing.
+        smooth_decisions(&[-1.0, 1.0, -1.0, -1.0, -1.0, -1.0], grid, 1, &mut out);
+        assert!(out[1] < 0.0);
+        smooth_decisions(&decisions, grid, 0, &mut out);
+        assert_eq!(out[..3], decisions[..3]);
+        assert!(out[3].is_nan());
+        smooth_decisions(&[f32::NAN; 6], grid, 1, &mut out);
+        assert!(out.iter().all(|d| d.is_nan()));
     }
 
     #[test]

@@ -219,6 +219,8 @@ pub struct Pipeline {
     ground: ground::GroundScratch,
     frame_ground: ground::GroundScratch,
     labels: Vec<i8>,
+    /// The eq. 1 labels before the confidence filter (robust profile only).
+    basic_labels: Vec<i8>,
     scores: Vec<f32>,
     training: Vec<patches::TrainingPatch>,
     feature_scratch: features::FeatureScratch,
@@ -226,6 +228,8 @@ pub struct Pipeline {
     train_rows: Vec<f32>,
     train_labels: Vec<f64>,
     decisions: Vec<f32>,
+    /// Smoothed decisions (robust profile's spatial coherence), swapped with `decisions`.
+    smoothed: Vec<f32>,
     codes: Vec<u8>,
     costmap: costmap::CostmapScratch,
     /// The frame's unscaled features, kept for past models (model memory only).
@@ -280,6 +284,15 @@ struct Recall {
     own_weight: f32,
 }
 
+/// The robust profile's training-patch rule ([`patches::Base::NearField`]).
+fn near_field_rule<'a>(basic: &'a [i8], disparity: &'a [f32]) -> patches::Base<'a> {
+    patches::Base::NearField {
+        basic,
+        disparity,
+        min_kept: farsight_proto::MIN_LABELLED_PIXELS as usize,
+    }
+}
+
 fn degenerate(reason: DegenerateReason, message: String) -> Result<u32, Degenerate> {
     Err(Degenerate { reason, message })
 }
@@ -319,6 +332,7 @@ impl Pipeline {
             ground: ground::GroundScratch::default(),
             frame_ground: ground::GroundScratch::default(),
             labels: Vec::new(),
+            basic_labels: Vec::new(),
             scores: Vec::new(),
             training: Vec::new(),
             feature_scratch: features::FeatureScratch::default(),
@@ -326,6 +340,7 @@ impl Pipeline {
             train_rows: Vec::new(),
             train_labels: Vec::new(),
             decisions: Vec::new(),
+            smoothed: Vec::new(),
             codes: Vec::new(),
             costmap: costmap::CostmapScratch::default(),
             raw_features: Vec::new(),
@@ -449,6 +464,15 @@ impl Pipeline {
         let (status, decision_values) = if classified {
             checkpoint("classify")?;
             let t = Instant::now();
+            if params.robust() && params.coherence_radius > 0 {
+                classify::smooth_decisions(
+                    &self.decisions,
+                    grid,
+                    params.coherence_radius as usize,
+                    &mut self.smoothed,
+                );
+                std::mem::swap(&mut self.decisions, &mut self.smoothed);
+            }
             classify::patch_codes(&self.decisions, grid, plane.as_ref(), &mut self.codes);
             classify::paint_mask(&self.codes, grid, &mut mask);
             timings.classify += ms_since(t);
@@ -543,7 +567,7 @@ impl Pipeline {
 
         // Ground plane over the near field.
         let t = Instant::now();
-        let near_disparity = frame.camera.disparity_at(params.near_range_m) as f32;
+        let near_disparity = params.near_disparity(&frame.camera);
         self.ground
             .points
             .collect(frame.disparity, width, near_disparity);
@@ -553,9 +577,9 @@ impl Pipeline {
             learned.status = degenerate(
                 DegenerateReason::NoNearField,
                 format!(
-                    "{} valid pixels with disparity >= {near_disparity:.2} px (range <= {} m); {} needed",
+                    "{} valid pixels with disparity >= {near_disparity:.2} px (range <= {:.1} m); {} needed",
                     self.ground.points.len(),
-                    params.near_range_m,
+                    frame.camera.focal_px * frame.camera.baseline_m / f64::from(near_disparity),
                     ground::MIN_PLANE_POINTS
                 ),
             );
@@ -622,17 +646,30 @@ impl Pipeline {
             &mut self.scores,
         );
         (learned.counts.basic_ground, learned.counts.basic_obstacle) = labels::count(&self.labels);
+        let robust = params.robust();
+        if robust {
+            self.basic_labels.clone_from(&self.labels);
+        }
         if params.labeling == Labeling::Confidence {
             labels::confidence_filter(&mut self.labels, &self.scores);
         }
         (learned.counts.kept_ground, learned.counts.kept_obstacle) = labels::count(&self.labels);
         let grid = PatchGrid::new(width, height, params.patch_size as usize);
+        let base = if robust {
+            near_field_rule(&self.basic_labels, frame.disparity)
+        } else {
+            patches::Base::Patch
+        };
         patches::training_patches(
             &self.labels,
             grid,
             params.min_label_fraction,
+            base,
             &mut self.training,
         );
+        if robust && params.labeling == Labeling::Confidence && params.min_class_patches > 0 {
+            self.feed_starved_classes(grid, frame.disparity, params, &mut learned.counts);
+        }
         subsample_evenly(&mut self.training, params.max_training_patches as usize);
         let obstacle = self.training.iter().filter(|p| p.label > 0.0).count() as u32;
         learned.counts.training_obstacle = obstacle;
@@ -742,6 +779,50 @@ impl Pipeline {
             ));
         }
         Ok(learned)
+    }
+
+    /// The robust profile's training-set floor: a class the confidence filter left with
+    /// fewer than `min_class_patches` training patches takes its basic (eq. 1) labels
+    /// back, and the patches are chosen again. The filter keeps the pixels farthest from
+    /// the eq. 1 threshold; where the near field is small that can be a few dozen patches
+    /// of a class, too few to learn its look from. The kept-label counts then include the
+    /// restored pixels.
+    fn feed_starved_classes(
+        &mut self,
+        grid: PatchGrid,
+        disparity: &[f32],
+        params: &Params,
+        counts: &mut LabelCounts,
+    ) {
+        let floor = params.min_class_patches as usize;
+        let obstacle = self.training.iter().filter(|p| p.label > 0.0).count();
+        let ground = self.training.len() - obstacle;
+        let starved = |class: i8| match class {
+            labels::POSITIVE => obstacle < floor,
+            _ => ground < floor,
+        };
+        let restore = [labels::POSITIVE, labels::NEGATIVE].map(starved);
+        if !restore.contains(&true) {
+            return;
+        }
+        for (kept, &basic) in self.labels.iter_mut().zip(&self.basic_labels) {
+            let class_restored = match basic {
+                labels::POSITIVE => restore[0],
+                labels::NEGATIVE => restore[1],
+                _ => false,
+            };
+            if class_restored {
+                *kept = basic;
+            }
+        }
+        (counts.kept_ground, counts.kept_obstacle) = labels::count(&self.labels);
+        patches::training_patches(
+            &self.labels,
+            grid,
+            params.min_label_fraction,
+            near_field_rule(&self.basic_labels, disparity),
+            &mut self.training,
+        );
     }
 
     /// The past models' part in classifying the frame (module [`memory`]): leaves the
