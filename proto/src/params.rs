@@ -21,10 +21,12 @@ pub enum Profile {
     /// training-set floor, no spatial coherence.
     Paper,
     /// The default: the near field follows the disparity given (`near_disparity_floor_px`),
-    /// the label fraction counts only pixels with disparity, a class the confidence
-    /// filter starves falls back to its basic labels (`min_class_patches`), and patch
-    /// decisions may be smoothed over their neighbours (`coherence_radius`, off by
-    /// default).
+    /// a training patch is one in the near field (the label fraction counts only pixels
+    /// with disparity) whose label the confident pixels decide, a class the confidence
+    /// filter starves falls back to its basic labels (`min_class_patches`); texture
+    /// features may be read at the scale each patch's range calls for
+    /// (`distance_normalised`) and patch decisions smoothed over their neighbours
+    /// (`coherence_radius`), both off by default.
     Robust,
 }
 
@@ -250,8 +252,11 @@ params! {
     patch_size: u32 = 10,
     /// Fraction of a patch's pixels that must carry a kept label for the patch to be a
     /// training sample, in `(0, 1]` (default 0.5); its label is then their majority.
-    /// Under `robust` the fraction is of the patch's pixels with a valid disparity (at
-    /// least [`MIN_LABELLED_PIXELS`]), so a sparse sensor's patches train too.
+    /// Under `robust` it is the fraction of the patch's pixels with a valid disparity that
+    /// are in the near field, and the patch needs [`MIN_LABELLED_PIXELS`] kept labels,
+    /// whose majority is its label: a sparse sensor's patches train too, and the
+    /// confidence filter, which keeps about half of each class's pixels, no longer drops
+    /// most patches.
     min_label_fraction: f32 = 0.5,
     /// Robust profile: fewest training patches of each class, in `0..=5000` (default 30,
     /// 0 = off). When the confidence filter (eq. 2-3) leaves a class fewer, that class's
@@ -329,6 +334,13 @@ params! {
     /// Cost-grid extent sideways: y from minus to plus this many metres (default 20), in
     /// 1..=100. The grid has at most `COSTMAP_MAX_CELLS` cells.
     costmap_half_width_m: f64 = 20.0,
+    /// Robust profile: distance-normalised texture features (default false): each
+    /// patch's Gabor statistics are read at the scale its ground range calls for, so near
+    /// and far road answer alike (`farsight_core::pipeline::perspective`). Off by default:
+    /// on the real KITTI frames it gained 1.5-4 points of far-field G-means, on synth:ds3,
+    /// synth:ds4 and LAGR up to 1, but it lost 5 and 8 on synth:ds1 and synth:ds2 and 9 on
+    /// the sparse KITTI frames (README, "Right on real scenes").
+    distance_normalised: bool = false,
     /// Robust profile: each patch's decision value becomes the mean over the patches
     /// within this many patches of it (a `(2r+1)^2` window), in `0..=8` (default 0 =
     /// off). Terrain is coherent over neighbouring patches and single-patch errors are

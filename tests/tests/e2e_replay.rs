@@ -5,7 +5,7 @@ use clap::Parser;
 use farsight_client::http::HttpClient;
 use farsight_client::replay::args::ReplayCli;
 use farsight_client::replay::cli::run_replay;
-use farsight_client::replay::{EmbeddedProcessor, FrameProcessor, RemoteProcessor};
+use farsight_client::replay::{EmbeddedProcessor, FrameProcessor, RemoteProcessor, Row};
 use farsight_tests::start;
 use farsight_zenoh_config::{ZenohArgs, ZenohMode};
 
@@ -59,7 +59,8 @@ async fn replays_over_http_and_zenoh_score_as_embedded() {
         // the model-memory rows too, scores the same.
         assert_eq!(scores(&mut http, 1), embedded, "HTTP");
         let report = http.latency_report().expect("latencies");
-        assert_eq!(report.frames, 10);
+        // The LAGR fixture's 2 frames, once per ablation row.
+        assert_eq!(report.frames, 2 * Row::ablation().len());
         assert!(report.p50_ms <= report.p95_ms && report.p95_ms <= report.p99_ms);
         assert!(report.throughput_hz > 0.0);
         // From here on the server remembers the earlier replays' models: the paper's rows

@@ -35,6 +35,7 @@ pub mod features;
 pub mod ground;
 pub mod labels;
 pub mod patches;
+pub mod perspective;
 pub mod recall;
 pub mod saliency;
 pub mod svm;
@@ -706,6 +707,12 @@ impl Pipeline {
             &mut self.feature_scratch,
             &mut self.features,
         );
+        if robust && params.distance_normalised {
+            let reference: Vec<usize> = self.training.iter().map(|p| p.index).collect();
+            if let Some(shifts) = perspective::octave_shifts(grid, &fit.plane, &reference) {
+                perspective::normalise_scales(&mut self.features, FEATURE_COUNT, &shifts);
+            }
+        }
         timings.features = ms_since(t);
         checkpoint("saliency")?;
         let t = Instant::now();
