@@ -23,11 +23,26 @@ pub enum Profile {
     /// The default: the near field follows the disparity given (`near_disparity_floor_px`),
     /// a training patch is one in the near field (the label fraction counts only pixels
     /// with disparity) whose label the confident pixels decide, a class the confidence
-    /// filter starves falls back to its basic labels (`min_class_patches`); texture
-    /// features may be read at the scale each patch's range calls for
-    /// (`distance_normalised`) and patch decisions smoothed over their neighbours
-    /// (`coherence_radius`), both off by default.
+    /// filter starves falls back to its basic labels (`min_class_patches`) or, for
+    /// obstacles, to patches above the horizon (`horizon_prior`), texture features are
+    /// read at the scale each patch's range calls for where the frame's self-validation
+    /// says it helps (`distance_normalised`), and patch decisions may be smoothed over
+    /// their neighbours (`coherence_radius`, off by default).
     Robust,
+}
+
+/// A robust-profile stage that is on, off, or chosen per frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum Choice {
+    /// Never.
+    Off,
+    /// Always.
+    On,
+    /// Per frame, by self-validation: on when a model trained on the nearer training
+    /// patches with the stage classifies the farthest ones better than one without it.
+    Auto,
 }
 
 /// The paper's near-field limit in metres (the LAGR stereo range), used by
@@ -109,6 +124,7 @@ macro_rules! text_enum {
     };
 }
 text_enum!(Profile { Paper => "paper", Robust => "robust" });
+text_enum!(Choice { Off => "off", On => "on", Auto => "auto" });
 text_enum!(Labeling { Basic => "basic", Confidence => "confidence" });
 text_enum!(Weighting { None => "none", Saliency => "saliency" });
 text_enum!(Kernel { Linear => "linear", Rbf => "rbf" });
@@ -334,13 +350,20 @@ params! {
     /// Cost-grid extent sideways: y from minus to plus this many metres (default 20), in
     /// 1..=100. The grid has at most `COSTMAP_MAX_CELLS` cells.
     costmap_half_width_m: f64 = 20.0,
-    /// Robust profile: distance-normalised texture features (default false): each
-    /// patch's Gabor statistics are read at the scale its ground range calls for, so near
-    /// and far road answer alike (`farsight_core::pipeline::perspective`). Off by default:
-    /// on the real KITTI frames it gained 1.5-4 points of far-field G-means, on synth:ds3,
-    /// synth:ds4 and LAGR up to 1, but it lost 5 and 8 on synth:ds1 and synth:ds2 and 9 on
-    /// the sparse KITTI frames (README, "Right on real scenes").
-    distance_normalised: bool = false,
+    /// Robust profile, with `min_class_patches`: the horizon prior (default true). When
+    /// the near field leaves fewer obstacle patches than `min_class_patches` even with its
+    /// basic labels (open ground all round), patches wholly above the fitted plane's
+    /// horizon, which cannot be ground on that plane, make up the obstacle class, so the
+    /// frame still trains a model.
+    horizon_prior: bool = true,
+    /// Robust profile: distance-normalised texture features, `off`, `on` or `auto`
+    /// (default): each patch's Gabor statistics are read at the scale its ground range
+    /// calls for, so near and far road answer alike
+    /// (`farsight_core::pipeline::perspective`). Always on, it gained 1.5-4 points of
+    /// far-field G-means on the real KITTI frames but lost 5-9 on synth:ds1, synth:ds2 and
+    /// sparse KITTI frames; `auto` lets each frame's self-validation decide
+    /// (`farsight_core::pipeline::validate`; README, "Right on real scenes").
+    distance_normalised: Choice = Choice::Auto,
     /// Robust profile: each patch's decision value becomes the mean over the patches
     /// within this many patches of it (a `(2r+1)^2` window), in `0..=8` (default 0 =
     /// off). Terrain is coherent over neighbouring patches and single-patch errors are

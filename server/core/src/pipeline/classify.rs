@@ -33,17 +33,21 @@ pub fn patch_codes(decisions: &[f32], grid: PatchGrid, plane: Option<&Plane>, co
     codes.clear();
     for py in 0..grid.patches_y {
         for px in 0..grid.patches_x {
-            let (x0, y0, w, h) = grid.patch_rect(px, py);
             let mut code = label_of(decisions[py * grid.patches_x + px]);
-            let bottom_centre = ((x0 + w / 2) as f64, (y0 + h - 1) as f64);
-            if code == GROUND
-                && plane.is_some_and(|p| p.disparity(bottom_centre.0, bottom_centre.1) <= 0.0)
-            {
+            if code == GROUND && plane.is_some_and(|p| above_horizon(grid, p, px, py)) {
                 code = UNKNOWN;
             }
             codes.push(code);
         }
     }
+}
+
+/// Whether patch `(px, py)` lies wholly above the plane's horizon: the plane's disparity
+/// at its bottom-centre pixel is zero or negative, so no pixel of it can be ground on
+/// that plane.
+pub fn above_horizon(grid: PatchGrid, plane: &Plane, px: usize, py: usize) -> bool {
+    let (x0, y0, w, h) = grid.patch_rect(px, py);
+    plane.disparity((x0 + w / 2) as f64, (y0 + h - 1) as f64) <= 0.0
 }
 
 /// Spatial coherence (robust profile): `out[i]` is the mean of the finite decision values

@@ -39,14 +39,15 @@ pub mod perspective;
 pub mod recall;
 pub mod saliency;
 pub mod svm;
+pub mod validate;
 
 use std::time::Instant;
 
 use farsight_proto::pixels::{PixelError, Pixels};
 use farsight_proto::{
-    Camera, Degenerate, DegenerateReason, FEATURE_COUNT, FEATURE_NAMES, FrameResult, GroundPlane,
-    Kernel, LabelCounts, Labeling, Memory, MemoryModel, ModelSource, ParamError, Params, Status,
-    Timings, UNKNOWN, Weighting,
+    Camera, Choice, Degenerate, DegenerateReason, FEATURE_COUNT, FEATURE_NAMES, FrameResult,
+    GroundPlane, Kernel, LabelCounts, Labeling, Memory, MemoryModel, ModelSource, ParamError,
+    Params, Status, Timings, UNKNOWN, Weighting,
 };
 
 pub use budget::FrameLimits;
@@ -283,6 +284,29 @@ struct Recall {
     source: ModelSource,
     models: Vec<MemoryModel>,
     own_weight: f32,
+}
+
+/// Adds up to `wanted` obstacle training patches, evenly spaced among the patches wholly
+/// above `plane`'s horizon ([`classify::above_horizon`]) that are not training patches
+/// already. Such patches are sky, tree crowns, buildings, distant hills: not ground on
+/// this plane, whatever they are.
+fn add_above_horizon(
+    grid: PatchGrid,
+    plane: &ground::Plane,
+    wanted: usize,
+    training: &mut Vec<patches::TrainingPatch>,
+) {
+    let taken: std::collections::HashSet<usize> = training.iter().map(|p| p.index).collect();
+    let candidates: Vec<usize> = (0..grid.len())
+        .filter(|&i| {
+            !taken.contains(&i)
+                && classify::above_horizon(grid, plane, i % grid.patches_x, i / grid.patches_x)
+        })
+        .collect();
+    let step = (candidates.len() as f64 / wanted.max(1) as f64).max(1.0);
+    let picked = (0..wanted.min(candidates.len())).map(|k| candidates[(k as f64 * step) as usize]);
+    training.extend(picked.map(|index| patches::TrainingPatch { index, label: 1.0 }));
+    training.sort_by_key(|p| p.index);
 }
 
 /// The robust profile's training-patch rule ([`patches::Base::NearField`]).
@@ -669,7 +693,13 @@ impl Pipeline {
             &mut self.training,
         );
         if robust && params.labeling == Labeling::Confidence && params.min_class_patches > 0 {
-            self.feed_starved_classes(grid, frame.disparity, params, &mut learned.counts);
+            self.feed_starved_classes(
+                grid,
+                frame.disparity,
+                &fit.plane,
+                params,
+                &mut learned.counts,
+            );
         }
         subsample_evenly(&mut self.training, params.max_training_patches as usize);
         let obstacle = self.training.iter().filter(|p| p.label > 0.0).count() as u32;
@@ -707,11 +737,8 @@ impl Pipeline {
             &mut self.feature_scratch,
             &mut self.features,
         );
-        if robust && params.distance_normalised {
-            let reference: Vec<usize> = self.training.iter().map(|p| p.index).collect();
-            if let Some(shifts) = perspective::octave_shifts(grid, &fit.plane, &reference) {
-                perspective::normalise_scales(&mut self.features, FEATURE_COUNT, &shifts);
-            }
+        if robust && params.distance_normalised != Choice::Off {
+            self.normalise_distance(grid, &fit.plane, params);
         }
         timings.features = ms_since(t);
         checkpoint("saliency")?;
@@ -788,16 +815,58 @@ impl Pipeline {
         Ok(learned)
     }
 
+    /// The robust profile's distance-normalised features ([`perspective`]): applied to
+    /// `self.features` when `distance_normalised` is `on`, or `auto` and the frame's
+    /// self-validation ([`validate`]) scores them above the plain ones.
+    fn normalise_distance(&mut self, grid: PatchGrid, plane: &ground::Plane, params: &Params) {
+        let reference: Vec<usize> = self.training.iter().map(|p| p.index).collect();
+        let Some(shifts) = perspective::octave_shifts(grid, plane, &reference) else {
+            return;
+        };
+        if params.distance_normalised == Choice::On {
+            perspective::normalise_scales(&mut self.features, FEATURE_COUNT, &shifts);
+            return;
+        }
+        let Some(split) = validate::split_by_range(&self.training, grid, plane) else {
+            return;
+        };
+        let mut normalised = self.features.clone();
+        perspective::normalise_scales(&mut normalised, FEATURE_COUNT, &shifts);
+        let svm_params = svm::SvmParams {
+            kernel: match params.kernel {
+                Kernel::Linear => svm::SvmKernel::Linear,
+                Kernel::Rbf => svm::SvmKernel::Rbf {
+                    gamma: params.svm_gamma,
+                },
+            },
+            c: params.svm_c,
+            tolerance: params.svm_tolerance,
+        };
+        let saliency = params.weighting == Weighting::Saliency;
+        let score = |features: &[f32]| {
+            validate::held_out_score(features, &self.training, &split, saliency, &svm_params)
+        };
+        if let (Some(plain), Some(with)) = (score(&self.features), score(&normalised))
+            && with > plain
+        {
+            self.features = normalised;
+        }
+    }
+
     /// The robust profile's training-set floor: a class the confidence filter left with
     /// fewer than `min_class_patches` training patches takes its basic (eq. 1) labels
     /// back, and the patches are chosen again. The filter keeps the pixels farthest from
     /// the eq. 1 threshold; where the near field is small that can be a few dozen patches
     /// of a class, too few to learn its look from. The kept-label counts then include the
-    /// restored pixels.
+    /// restored pixels. When obstacles are still short and `horizon_prior` is on, patches
+    /// wholly above the plane's horizon, which cannot be ground on it, make up the
+    /// difference ([`add_above_horizon`]): a near field of open ground then still trains
+    /// a model that tells ground from what is not.
     fn feed_starved_classes(
         &mut self,
         grid: PatchGrid,
         disparity: &[f32],
+        plane: &ground::Plane,
         params: &Params,
         counts: &mut LabelCounts,
     ) {
@@ -830,6 +899,10 @@ impl Pipeline {
             near_field_rule(&self.basic_labels, disparity),
             &mut self.training,
         );
+        let obstacle = self.training.iter().filter(|p| p.label > 0.0).count();
+        if params.horizon_prior && obstacle < floor {
+            add_above_horizon(grid, plane, floor - obstacle, &mut self.training);
+        }
     }
 
     /// The past models' part in classifying the frame (module [`memory`]): leaves the
