@@ -216,10 +216,16 @@ fn degenerate_frames_have_a_reason_and_an_unknown_mask() {
         ("flat ground", &flat.disparity, DegenerateReason::OneClass),
         ("a sliver", &sliver, DegenerateReason::TooFewTrainingPatches),
     ] {
+        // Flat ground is one class without the horizon prior (which trains it:
+        // `open_ground_trains_on_the_horizon_prior_and_the_sky_is_not_ground`).
+        let params = Params {
+            horizon_prior: false,
+            ..Params::default()
+        };
         let r = wire::run_frame(
             &mut Pipeline::new(),
             &frame(s.rgb.clone(), disparity),
-            &Params::default(),
+            &params,
         )
         .unwrap();
         assert_eq!(r.status, Status::Degenerate, "{name}");
@@ -500,13 +506,41 @@ fn remembering(
     seq: u64,
     s: &Scene,
 ) -> farsight_proto::FrameResult {
+    // Without the horizon prior, flat ground alone is one class: a degenerate frame for
+    // the memory to answer.
     let params = Params {
         memory: mode,
+        horizon_prior: false,
         ..Params::default()
     };
     let mut f = frame(s.rgb.clone(), &s.disparity);
     f.seq = seq;
     run_remembering(pipeline, memory, &f, &params, &|| false).unwrap()
+}
+
+#[test]
+fn open_ground_trains_on_the_horizon_prior_and_the_sky_is_not_ground() {
+    let flat = scene(&[]);
+    let f = frame(flat.rgb.clone(), &flat.disparity);
+    let mut pipeline = Pipeline::new();
+    let without = Params {
+        horizon_prior: false,
+        ..Params::default()
+    };
+    let r = wire::run_frame(&mut pipeline, &f, &without).unwrap();
+    assert_eq!(
+        r.degenerate.map(|d| d.reason),
+        Some(DegenerateReason::OneClass)
+    );
+    let r = wire::run_frame(&mut pipeline, &f, &Params::default()).unwrap();
+    assert_eq!(r.status, Status::Ok, "{:?}", r.degenerate);
+    let c = r.label_counts;
+    assert_eq!(c.training_obstacle, Params::default().min_class_patches);
+    assert!(ground_found(&flat, &r.mask) > 0.9);
+    // Above the horizon nothing is ground.
+    let sky = (0..W * H).filter(|&i| flat.truth[i] == UNKNOWN);
+    assert!(sky.clone().count() > 0);
+    assert!(sky.into_iter().all(|i| r.mask[i] != GROUND));
 }
 
 /// Share of the truly-ground pixels below the horizon that the mask calls ground.
