@@ -70,8 +70,8 @@ pub use labels::{
 };
 pub use params::{
     COSTMAP_MAX_CELLS, Choice, Kernel, Labeling, MAX_TRAINING_PATCHES_LIMIT, MEMORY_MODELS_MAX,
-    MIN_LABELLED_PIXELS, Memory, PAPER_NEAR_RANGE_M, ParamError, ParamValue, Params, Profile,
-    SGM_P2_MAX, Weighting,
+    MIN_LABELLED_PIXELS, Memory, PAPER_NEAR_RANGE_M, ParamError, ParamValue, Params, PatchRule,
+    Profile, SGM_P2_MAX, Weighting,
 };
 pub use result::{
     Degenerate, DegenerateReason, FrameResult, GroundPlane, LabelCounts, MemoryModel, ModelSource,

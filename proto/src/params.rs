@@ -45,6 +45,18 @@ pub enum Choice {
     Auto,
 }
 
+/// Which patches train (`farsight_core::pipeline::patches`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum PatchRule {
+    /// The paper's: confident labels cover `min_label_fraction` of the patch's pixels.
+    Paper,
+    /// The robust profile's: the patch is in the near field (`min_label_fraction` of its
+    /// pixels with disparity) and holds [`MIN_LABELLED_PIXELS`] confident labels.
+    NearField,
+}
+
 /// The paper's near-field limit in metres (the LAGR stereo range), used by
 /// [`Profile::Paper`] when `near_range_m` is 0.
 pub const PAPER_NEAR_RANGE_M: f64 = 7.0;
@@ -125,6 +137,7 @@ macro_rules! text_enum {
 }
 text_enum!(Profile { Paper => "paper", Robust => "robust" });
 text_enum!(Choice { Off => "off", On => "on", Auto => "auto" });
+text_enum!(PatchRule { Paper => "paper", NearField => "near_field" });
 text_enum!(Labeling { Basic => "basic", Confidence => "confidence" });
 text_enum!(Weighting { None => "none", Saliency => "saliency" });
 text_enum!(Kernel { Linear => "linear", Rbf => "rbf" });
@@ -274,6 +287,9 @@ params! {
     /// confidence filter, which keeps about half of each class's pixels, no longer drops
     /// most patches.
     min_label_fraction: f32 = 0.5,
+    /// Robust profile: which patches train, `near_field` (default) or `paper`
+    /// ([`PatchRule`]; `min_label_fraction` above).
+    patch_rule: PatchRule = PatchRule::NearField,
     /// Robust profile: fewest training patches of each class, in `0..=5000` (default 30,
     /// 0 = off). When the confidence filter (eq. 2-3) leaves a class fewer, that class's
     /// patches come from its basic (eq. 1) labels instead, so a small near field does not
@@ -350,6 +366,11 @@ params! {
     /// Cost-grid extent sideways: y from minus to plus this many metres (default 20), in
     /// 1..=100. The grid has at most `COSTMAP_MAX_CELLS` cells.
     costmap_half_width_m: f64 = 20.0,
+    /// Robust profile: most training patches of each class, in `0..=5000` (default 400,
+    /// 0 = no cap), evenly spaced over the class. The robust near field yields thousands
+    /// of patches on a large frame; SVM training grows with the square of their number,
+    /// and a few hundred of each class describe it.
+    max_class_patches: u32 = 400,
     /// Robust profile, with `min_class_patches`: the horizon prior (default true). When
     /// the near field leaves fewer obstacle patches than `min_class_patches` even with its
     /// basic labels (open ground all round), patches wholly above the fitted plane's
@@ -465,6 +486,12 @@ impl Params {
             MAX_TRAINING_PATCHES_LIMIT,
         )?;
         in_range("coherence_radius", self.coherence_radius, 0, 8)?;
+        in_range(
+            "max_class_patches",
+            self.max_class_patches,
+            0,
+            MAX_TRAINING_PATCHES_LIMIT,
+        )?;
         in_range("eps_px", self.eps_px, -256.0, 256.0)?;
         in_range("patch_size", self.patch_size, 4, 64)?;
         in_range("min_label_fraction", self.min_label_fraction, 0.0, 1.0)?;

@@ -6,8 +6,9 @@
 //! over a bank of 10 past models (trained on the fixture's next 10 frames), in
 //! alternating runs, and the bank's bytes. Then the default profile (`robust`) against
 //! `profile=paper`, alternating, on the LAGR frame, on KITTI 2015 000000_10 as an image
-//! with lidar disparity to 15 m (the real near-to-far frame) and on the KITTI stereo pair:
-//! `profile <case> paper median_ms P robust median_ms R ratio R/P`.
+//! with lidar disparity to 15 m (the real near-to-far frame; there the paper's cycle runs
+//! with `near_range_m = 15` and `min_label_fraction = 0.2`, which make it train) and on
+//! the KITTI stereo pair: `profile <case> paper median_ms P robust median_ms R ratio R/P`.
 //!
 //! Run: `cargo bench -p farsight-tests --bench pipeline`.
 //!
@@ -146,16 +147,23 @@ fn profile_cost(lagr: &Frame, runs: usize) {
         },
         overrides: Default::default(),
     };
+    // On the 15 m near field the paper's defaults train nothing (its 7 m near field holds
+    // one class): beside the default it runs with the settings that make it train there.
+    let paper_15 = Params {
+        near_range_m: 15.0,
+        min_label_fraction: 0.2,
+        ..paper.clone()
+    };
     let cases = [
-        ("lagr_frame001", lagr.clone()),
-        ("kitti_000000_near15", kitti_near_frame()),
-        ("kitti_000000_stereo", stereo),
+        ("lagr_frame001", lagr.clone(), &paper),
+        ("kitti_000000_near15", kitti_near_frame(), &paper_15),
+        ("kitti_000000_stereo", stereo, &paper),
     ];
     let mut pipeline = Pipeline::new();
-    for (name, frame) in &cases {
+    for (name, frame, paper) in &cases {
         let (mut p_ms, mut r_ms) = (Vec::new(), Vec::new());
         for _ in 0..runs {
-            for (params, times) in [(&paper, &mut p_ms), (&robust, &mut r_ms)] {
+            for (params, times) in [(*paper, &mut p_ms), (&robust, &mut r_ms)] {
                 let t = Instant::now();
                 wire::run_frame(&mut pipeline, frame, params).expect("frame runs");
                 times.push(t.elapsed().as_secs_f64() * 1e3);

@@ -47,7 +47,7 @@ use farsight_proto::pixels::{PixelError, Pixels};
 use farsight_proto::{
     Camera, Choice, Degenerate, DegenerateReason, FEATURE_COUNT, FEATURE_NAMES, FrameResult,
     GroundPlane, Kernel, LabelCounts, Labeling, Memory, MemoryModel, ModelSource, ParamError,
-    Params, Status, Timings, UNKNOWN, Weighting,
+    Params, PatchRule, Status, Timings, UNKNOWN, Weighting,
 };
 
 pub use budget::FrameLimits;
@@ -309,12 +309,17 @@ fn add_above_horizon(
     training.sort_by_key(|p| p.index);
 }
 
-/// The robust profile's training-patch rule ([`patches::Base::NearField`]).
-fn near_field_rule<'a>(basic: &'a [i8], disparity: &'a [f32]) -> patches::Base<'a> {
-    patches::Base::NearField {
-        basic,
-        disparity,
-        min_kept: farsight_proto::MIN_LABELLED_PIXELS as usize,
+/// The training-patch rule of `params`: the paper's, or under the robust profile
+/// `patch_rule` ([`patches::Base`]).
+fn patch_rule<'a>(params: &Params, basic: &'a [i8], disparity: &'a [f32]) -> patches::Base<'a> {
+    if params.robust() && params.patch_rule == PatchRule::NearField {
+        patches::Base::NearField {
+            basic,
+            disparity,
+            min_kept: farsight_proto::MIN_LABELLED_PIXELS as usize,
+        }
+    } else {
+        patches::Base::Patch
     }
 }
 
@@ -680,11 +685,7 @@ impl Pipeline {
         }
         (learned.counts.kept_ground, learned.counts.kept_obstacle) = labels::count(&self.labels);
         let grid = PatchGrid::new(width, height, params.patch_size as usize);
-        let base = if robust {
-            near_field_rule(&self.basic_labels, frame.disparity)
-        } else {
-            patches::Base::Patch
-        };
+        let base = patch_rule(params, &self.basic_labels, frame.disparity);
         patches::training_patches(
             &self.labels,
             grid,
@@ -700,6 +701,9 @@ impl Pipeline {
                 params,
                 &mut learned.counts,
             );
+        }
+        if robust && params.max_class_patches > 0 {
+            cap_classes(&mut self.training, params.max_class_patches as usize);
         }
         subsample_evenly(&mut self.training, params.max_training_patches as usize);
         let obstacle = self.training.iter().filter(|p| p.label > 0.0).count() as u32;
@@ -896,7 +900,7 @@ impl Pipeline {
             &self.labels,
             grid,
             params.min_label_fraction,
-            near_field_rule(&self.basic_labels, disparity),
+            patch_rule(params, &self.basic_labels, disparity),
             &mut self.training,
         );
         let obstacle = self.training.iter().filter(|p| p.label > 0.0).count();
@@ -1215,6 +1219,26 @@ fn subsample_evenly<T: Copy>(items: &mut Vec<T>, max: usize) {
         items[k] = items[k * n / max];
     }
     items.truncate(max);
+}
+
+/// Keeps at most `cap` training patches of each class, evenly spaced within the class in
+/// grid order (the robust profile's `max_class_patches`).
+fn cap_classes(training: &mut Vec<patches::TrainingPatch>, cap: usize) {
+    let mut obstacles: Vec<_> = training.iter().copied().filter(|p| p.label > 0.0).collect();
+    let mut ground: Vec<_> = training
+        .iter()
+        .copied()
+        .filter(|p| p.label <= 0.0)
+        .collect();
+    if obstacles.len() <= cap && ground.len() <= cap {
+        return;
+    }
+    subsample_evenly(&mut obstacles, cap);
+    subsample_evenly(&mut ground, cap);
+    training.clear();
+    training.extend(obstacles);
+    training.extend(ground);
+    training.sort_by_key(|p| p.index);
 }
 
 fn same_size(
