@@ -741,6 +741,30 @@ mod tests {
     }
 
     #[test]
+    fn the_near_field_follows_the_profile_unless_it_is_set() {
+        let camera = crate::Camera::new(500.0, 0.12);
+        let mut p = Params::default();
+        // Robust: every given disparity down to the floor.
+        assert_eq!(p.near_disparity(&camera), 8.0);
+        p.set("near_disparity_floor_px", "12.5").unwrap();
+        assert_eq!(p.near_disparity(&camera), 12.5);
+        // Paper: its 7 m.
+        p.set("profile", "paper").unwrap();
+        assert_eq!(p.near_disparity(&camera), (60.0 / 7.0) as f32);
+        // Set, the range wins under either profile.
+        for profile in ["paper", "robust"] {
+            p.set("profile", profile).unwrap();
+            p.set("near_range_m", "15").unwrap();
+            assert_eq!(p.near_disparity(&camera), 4.0);
+        }
+        assert!(p.set("near_range_m", "-1").is_err());
+        assert!(p.set("near_disparity_floor_px", "0.5").is_err());
+        assert!(p.set("distance_normalised", "maybe").is_err());
+        p.set("distance_normalised", "on").unwrap();
+        assert_eq!(p.distance_normalised, Choice::On);
+    }
+
+    #[test]
     fn a_refused_set_leaves_the_parameters_unchanged() {
         let mut p = Params::default();
         assert!(p.apply_assignments(["svm_c=2", "sgm_p2=300"]).is_err());

@@ -1273,4 +1273,37 @@ mod tests {
         subsample_evenly(&mut short, 4);
         assert_eq!(short, [1, 2]);
     }
+
+    #[test]
+    fn the_class_cap_thins_each_class_alone_and_keeps_grid_order() {
+        let patch = |index, label| patches::TrainingPatch { index, label };
+        // Obstacles at 0..8, ground at 8..10.
+        let mut training: Vec<_> = (0..10)
+            .map(|i| patch(i, if i < 8 { 1.0 } else { -1.0 }))
+            .collect();
+        cap_classes(&mut training, 4);
+        let kept: Vec<(usize, f64)> = training.iter().map(|p| (p.index, p.label)).collect();
+        assert_eq!(
+            kept,
+            [(0, 1.0), (2, 1.0), (4, 1.0), (6, 1.0), (8, -1.0), (9, -1.0)]
+        );
+    }
+
+    #[test]
+    fn the_horizon_prior_adds_only_patches_above_the_horizon() {
+        // d = v - 20 on a 10x40 image of 10x10 patches: rows 0 and 1 are above it.
+        let plane = ground::Plane {
+            a: 0.0,
+            b: 1.0,
+            c: -20.0,
+        };
+        let grid = PatchGrid::new(10, 40, 10);
+        let mut training = vec![patches::TrainingPatch {
+            index: 3,
+            label: -1.0,
+        }];
+        add_above_horizon(grid, &plane, 5, &mut training);
+        let got: Vec<(usize, f64)> = training.iter().map(|p| (p.index, p.label)).collect();
+        assert_eq!(got, [(0, 1.0), (1, 1.0), (3, -1.0)]);
+    }
 }
