@@ -48,6 +48,7 @@ pub mod listener;
 pub mod metrics;
 pub mod openapi;
 pub mod ros2;
+pub mod ros2_slots;
 pub mod settings;
 pub mod state;
 pub mod vehicles;

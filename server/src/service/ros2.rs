@@ -20,7 +20,9 @@
 //!   `ros2 node list` and `ros2 topic list` show them; every sample carries rmw_zenoh's
 //!   attachment (sequence number, time, publisher GID).
 //! - **Bounds**: payloads over `max_body_bytes` and images over `max_pixels` are refused
-//!   before they are decoded or copied; at most [`MAX_VEHICLES`] vehicles; at most
+//!   before they are decoded or copied; at most [`MAX_VEHICLES`] vehicles, a vehicle
+//!   unheard for [`VEHICLE_IDLE`] forgotten and, when the node is full, a namespace that
+//!   never completed a pair giving way to a new one (`super::ros2_slots`); at most
 //!   [`PENDING_PER_SIDE`] unmatched images a side per vehicle and [`PENDING_BYTES`] over
 //!   all (the oldest go first). Refused messages (unsupported encodings, bad calibration,
 //!   bad CDR) are logged and counted in `farsight_errors_total{transport="ros2"}`.
@@ -57,6 +59,8 @@ use super::error::{ApiError, ErrorCode};
 use super::finish::{Latency, Recipient, finish_latest, unanswered};
 use super::fleet::Fleet;
 use super::metrics::{DropReason, Transport};
+pub use super::ros2_slots::VEHICLE_IDLE;
+use super::ros2_slots::{Full, Slots};
 use super::state::{ServiceState, refused};
 
 /// Most vehicles the node serves at once (their publishers and tokens stay declared).
@@ -228,6 +232,15 @@ impl Pairing {
         });
         self.shed();
         pair
+    }
+
+    /// Forgets `vehicle`'s unmatched images and calibration (it lost its slot).
+    fn forget(&mut self, vehicle: &str) {
+        if let Some(pending) = self.vehicles.remove(vehicle) {
+            let left: usize = pending.left.iter().map(|l| l.data.len()).sum();
+            let right: usize = pending.right.iter().map(|r| r.bytes()).sum();
+            self.bytes -= left + right;
+        }
     }
 
     /// Drops the oldest unmatched images of the fullest vehicles until the budget holds.
@@ -631,7 +644,7 @@ async fn run(
     mut stop: watch::Receiver<bool>,
 ) {
     let mut pairing = Pairing::new(config.stamp_tolerance);
-    let mut served: HashMap<String, Served> = HashMap::new();
+    let mut served: Slots<Served> = Slots::new(MAX_VEHICLES, VEHICLE_IDLE);
     let mut publishing = JoinSet::new();
     // Both in arrival order, the oldest first.
     let mut decoding: VecDeque<JoinHandle<DecodedSample>> = VecDeque::new();
@@ -719,7 +732,7 @@ async fn pair(
     node: &Node,
     state: &Arc<ServiceState>,
     pairing: &mut Pairing,
-    served: &mut HashMap<String, Served>,
+    served: &mut Slots<Served>,
     decoded: DecodedSample,
 ) -> Option<JoinHandle<BuiltFrame>> {
     let DecodedSample {
@@ -735,21 +748,32 @@ async fn pair(
             return None;
         }
     };
-    if !served.contains_key(&vehicle) {
+    // Quiet vehicles expire as the next message of any vehicle arrives.
+    for (gone, _) in served.expire(arrived) {
+        pairing.forget(&gone);
+    }
+    if served.touch(&vehicle, arrived).is_none() {
         if let Err(e) = farsight_proto::validate_vehicle(&vehicle) {
             let e = ApiError::new(ErrorCode::Unprocessable, e.to_string());
             refuse(state, &key, &e);
             return None;
         }
-        if served.len() >= MAX_VEHICLES {
-            let message = format!("the node serves {MAX_VEHICLES} vehicles already");
-            refuse(state, &key, &ApiError::new(ErrorCode::Overloaded, message));
-            return None;
+        match served.make_room(arrived) {
+            // The vehicles that left: their endpoints go with their `Outputs`.
+            Ok(gone) => gone.iter().for_each(|(gone, _)| pairing.forget(gone)),
+            Err(Full) => {
+                let message = format!(
+                    "the node serves {MAX_VEHICLES} vehicles already, each heard within {} s",
+                    VEHICLE_IDLE.as_secs()
+                );
+                refuse(state, &key, &ApiError::new(ErrorCode::Overloaded, message));
+                return None;
+            }
         }
         match node.vehicle(&vehicle).await {
             Ok(outputs) => {
                 let outputs = Arc::new(outputs);
-                served.insert(vehicle.clone(), Served { seq: 0, outputs });
+                served.insert(vehicle.clone(), Served { seq: 0, outputs }, arrived);
             }
             Err(e) => {
                 tracing::error!(
@@ -761,7 +785,8 @@ async fn pair(
         }
     }
     let pair = pairing.add(&vehicle, message)?;
-    let entry = served.get_mut(&vehicle).expect("declared above");
+    served.prove(&vehicle);
+    let entry = served.touch(&vehicle, arrived).expect("declared above");
     entry.seq += 1;
     let seq = entry.seq;
     let outputs = Arc::clone(&entry.outputs);
