@@ -118,6 +118,11 @@ pub fn server_token_key(id: &str, workers: u32, vehicles: Option<&str>) -> Strin
     key
 }
 
+/// Every liveliness token of the server `id` (a liveliness query).
+pub fn server_tokens_of(id: &str) -> String {
+    format!("{SERVERS_PREFIX}/{id}/**")
+}
+
 /// The token a key describes, or `None` for a key of another shape (no id, workers not
 /// a positive number, vehicles not hex of UTF-8, extra chunks).
 pub fn parse_server_token(key: &str) -> Option<ServerToken> {

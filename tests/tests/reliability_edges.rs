@@ -171,7 +171,12 @@ mod ros2_storm {
             loop {
                 for i in 0..300 {
                     let topic = format!("junk{i}/left/camera_info");
-                    put(&session, &key(&topic, INFO, CameraInfo::TYPE_HASH), info.clone()).await;
+                    put(
+                        &session,
+                        &key(&topic, INFO, CameraInfo::TYPE_HASH),
+                        info.clone(),
+                    )
+                    .await;
                 }
                 let vehicles = declared(&session).await;
                 if vehicles.len() >= 256 {

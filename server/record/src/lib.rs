@@ -24,14 +24,25 @@
 //!
 //! **A complete file:** [`Recorder::finish`] writes the summary and footer; the server
 //! calls it in its graceful shutdown (SIGINT, SIGTERM), after the last frame.
+//!
+//! **A disk that fills:** every frame's messages end their chunk, so the file on disk
+//! always ends with a whole frame. The first write that fails (a full disk, an I/O error)
+//! stops the recording at once: it is logged, [`Recorder::failure`] says why from then on
+//! (the service turns unready and sets a metric), later frames are dropped, and the file
+//! is cut back to the end of the last whole frame and closed with a data end record and a
+//! footer without a summary section. A reader (the `mcap` crate's `MessageStream`,
+//! Foxglove) then reads every message of every frame recorded before the failure and
+//! nothing after; [`Recorder::finish`] returns the failure. Before issue 24 the file
+//! ended inside a chunk and the `mcap` reader refused it (`RecordLengthLimitExceeded`).
 #![deny(missing_docs)]
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
-use std::io::BufWriter;
+use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
+use std::sync::{Arc, OnceLock};
 use std::thread::JoinHandle;
 use std::time::{SystemTime, UNIX_EPOCH};
 
@@ -65,6 +76,16 @@ pub enum RecordError {
         path: PathBuf,
         /// The cause.
         source: mcap::McapError,
+    },
+    /// A write failed earlier; the file holds the frames recorded before it.
+    #[error("{path}: the recording stopped after {frames} frames: {cause}")]
+    Stopped {
+        /// The file.
+        path: PathBuf,
+        /// Frames kept in the file.
+        frames: u64,
+        /// The first failure.
+        cause: String,
     },
     /// The writer thread stopped unexpectedly.
     #[error("{0}: the recording thread panicked")]
@@ -110,6 +131,7 @@ enum Msg {
 pub struct Recorder {
     path: PathBuf,
     handle: RecordHandle,
+    failure: Arc<OnceLock<String>>,
     thread: JoinHandle<Result<RecordSummary, RecordError>>,
 }
 
@@ -134,7 +156,8 @@ impl Recorder {
             source,
         };
         let file = File::create(path).map_err(io)?;
-        let writer = Writer::new(path, BufWriter::new(file), options)?;
+        let failure = Arc::new(OnceLock::new());
+        let writer = Writer::new(path, Counted::new(file), options, Arc::clone(&failure))?;
         let (tx, rx) = sync_channel(RECORD_QUEUE);
         let thread = std::thread::Builder::new()
             .name("farsight-record".into())
@@ -143,8 +166,14 @@ impl Recorder {
         Ok(Recorder {
             path: path.to_owned(),
             handle: RecordHandle(tx),
+            failure,
             thread,
         })
+    }
+
+    /// Why the recording stopped, once a write failed (the file keeps what came before).
+    pub fn failure(&self) -> Option<&str> {
+        self.failure.get().map(String::as_str)
     }
 
     /// A handle that hands frames to this recording.
@@ -185,9 +214,64 @@ struct Schemas {
     figures: u16,
 }
 
+/// The file under the MCAP writer, counting where it is.
+struct Counted {
+    file: File,
+    position: Arc<AtomicU64>,
+}
+
+impl Counted {
+    fn new(file: File) -> Self {
+        Counted {
+            file,
+            position: Arc::new(AtomicU64::new(0)),
+        }
+    }
+}
+
+impl Write for Counted {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.file.write(buf)?;
+        self.position.fetch_add(n as u64, Ordering::Relaxed);
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.file.flush()
+    }
+}
+
+impl Seek for Counted {
+    fn seek(&mut self, to: SeekFrom) -> std::io::Result<u64> {
+        let at = self.file.seek(to)?;
+        self.position.store(at, Ordering::Relaxed);
+        Ok(at)
+    }
+}
+
+/// The records that close an MCAP file without a summary section: a data end (no CRC),
+/// a footer pointing at no summary, the magic.
+fn bare_footer() -> Vec<u8> {
+    const DATA_END: u8 = 0x0F;
+    const FOOTER: u8 = 0x02;
+    let mut bytes = vec![DATA_END];
+    bytes.extend_from_slice(&4u64.to_le_bytes());
+    bytes.extend_from_slice(&0u32.to_le_bytes());
+    bytes.push(FOOTER);
+    bytes.extend_from_slice(&20u64.to_le_bytes());
+    bytes.extend_from_slice(&[0; 20]);
+    bytes.extend_from_slice(mcap::MAGIC);
+    bytes
+}
+
 struct Writer {
     path: PathBuf,
-    mcap: mcap::Writer<BufWriter<File>>,
+    mcap: mcap::Writer<BufWriter<Counted>>,
+    /// Where the file's position is (shared with the [`Counted`] under `mcap`).
+    position: Arc<AtomicU64>,
+    /// The end of the last whole frame on disk.
+    whole: u64,
+    failure: Arc<OnceLock<String>>,
     options: RecordOptions,
     schemas: Schemas,
     vehicles: HashMap<String, Channels>,
@@ -197,18 +281,20 @@ struct Writer {
 impl Writer {
     fn new(
         path: &Path,
-        file: BufWriter<File>,
+        file: Counted,
         options: RecordOptions,
+        failure: Arc<OnceLock<String>>,
     ) -> Result<Self, RecordError> {
         let fail = |source| RecordError::Mcap {
             path: path.to_owned(),
             source,
         };
+        let position = Arc::clone(&file.position);
         let mut mcap = mcap::WriteOptions::new()
             .compression(None)
             .profile("")
             .library(concat!("farsight-server ", env!("CARGO_PKG_VERSION")))
-            .create(file)
+            .create(BufWriter::new(file))
             .map_err(fail)?;
         let schema = |mcap: &mut mcap::Writer<_>, name: &str, schema: Value| {
             mcap.add_schema(name, "jsonschema", schema.to_string().as_bytes())
@@ -229,9 +315,15 @@ impl Writer {
             )
             .map_err(fail)?,
         };
+        // The header and schemas on disk: the first whole prefix a failure can go back to.
+        mcap.flush().map_err(fail)?;
+        let whole = position.load(Ordering::Relaxed);
         Ok(Writer {
             path: path.to_owned(),
             mcap,
+            position,
+            whole,
+            failure,
             options,
             schemas,
             vehicles: HashMap::new(),
@@ -249,10 +341,55 @@ impl Writer {
     fn run(mut self, frames: Receiver<Msg>) -> Result<RecordSummary, RecordError> {
         // The loop ends on `Finish`, or when every handle is gone.
         while let Ok(Msg::Frame(frame, result)) = frames.recv() {
-            self.write(&frame, &result)?;
+            if let Err(e) = self.write(&frame, &result) {
+                return Err(self.stop(e));
+            }
         }
-        self.mcap.finish().map_err(|e| self.fail(e))?;
-        Ok(self.summary)
+        match self.mcap.finish() {
+            Ok(_) => Ok(self.summary),
+            Err(e) => {
+                let e = self.fail(e);
+                Err(self.stop(e))
+            }
+        }
+    }
+
+    /// After the first failed write: reports it, cuts the file back to its last whole
+    /// frame and closes it there with [`bare_footer`]; the error [`Recorder::finish`] gives.
+    fn stop(self, e: RecordError) -> RecordError {
+        let cause = e.to_string();
+        tracing::error!(
+            frames = self.summary.frames,
+            "recording stopped at its first failed write, keeping the frames before it: {cause}"
+        );
+        let _ = self.failure.set(cause.clone());
+        let Writer {
+            path,
+            mcap,
+            whole,
+            summary,
+            ..
+        } = self;
+        // Dropping the MCAP writer would try to finish the file; take the file instead,
+        // with whatever is still buffered discarded.
+        let (counted, _unwritten) = mcap.into_inner().into_parts();
+        let mut file = counted.file;
+        let closed = file
+            .set_len(whole)
+            .and_then(|()| file.seek(SeekFrom::Start(whole)))
+            .and_then(|_| file.write_all(&bare_footer()))
+            .and_then(|()| file.sync_all());
+        if let Err(e) = closed {
+            tracing::error!(
+                "{}: closing the recording after its failure: {e}",
+                path.display()
+            );
+        }
+        RecordError::Stopped {
+            path,
+            frames: summary.frames,
+            cause,
+        }
     }
 
     fn channels(&mut self, vehicle: &str) -> Result<Option<&Channels>, RecordError> {
@@ -344,6 +481,9 @@ impl Writer {
                 .map_err(|e| self.fail(e))?;
             self.summary.messages += 1;
         }
+        // The frame's chunk ends here, so the file always ends with a whole frame.
+        self.mcap.flush().map_err(|e| self.fail(e))?;
+        self.whole = self.position.load(Ordering::Relaxed);
         self.summary.frames += 1;
         Ok(())
     }

@@ -40,6 +40,19 @@ pub enum ServiceError {
     /// The Zenoh session failed to open, declare or close.
     #[error("zenoh: {0}")]
     Zenoh(String),
+    /// Another live server has this server's id (Zenoh refuses a second session with
+    /// an id already on the network, so this one could not join).
+    #[error(
+        "another farsight server already runs with Zenoh id {id} (its fleet token `{token}` is \
+         live): ids must be unique; give each server its own `id` or leave it unset for a \
+         random one"
+    )]
+    DuplicateId {
+        /// The id.
+        id: String,
+        /// The other server's liveliness token.
+        token: String,
+    },
     /// The worker threads could not be started, or serving failed.
     #[error("{0}")]
     Io(#[from] std::io::Error),
@@ -61,6 +74,10 @@ pub enum ErrorCode {
     MethodNotAllowed,
     /// 413: the body or an image is over the limits.
     PayloadTooLarge,
+    /// 414: the URL is longer than the server reads.
+    UriTooLong,
+    /// 431: the request head has too many headers or is too large.
+    HeadersTooLarge,
     /// 415: a content type the endpoint does not take.
     UnsupportedMediaType,
     /// 422: well-formed but unusable: missing parts, mismatched sizes, bad parameters.
@@ -75,12 +92,14 @@ pub enum ErrorCode {
 
 impl ErrorCode {
     /// Every code, for metrics.
-    pub const ALL: [ErrorCode; 10] = [
+    pub const ALL: [ErrorCode; 12] = [
         ErrorCode::Undecodable,
         ErrorCode::Unauthorized,
         ErrorCode::NotFound,
         ErrorCode::MethodNotAllowed,
         ErrorCode::PayloadTooLarge,
+        ErrorCode::UriTooLong,
+        ErrorCode::HeadersTooLarge,
         ErrorCode::UnsupportedMediaType,
         ErrorCode::Unprocessable,
         ErrorCode::Overloaded,
@@ -96,6 +115,8 @@ impl ErrorCode {
             ErrorCode::NotFound => "not_found",
             ErrorCode::MethodNotAllowed => "method_not_allowed",
             ErrorCode::PayloadTooLarge => "payload_too_large",
+            ErrorCode::UriTooLong => "uri_too_long",
+            ErrorCode::HeadersTooLarge => "headers_too_large",
             ErrorCode::UnsupportedMediaType => "unsupported_media_type",
             ErrorCode::Unprocessable => "unprocessable",
             ErrorCode::Overloaded => "overloaded",
@@ -112,6 +133,8 @@ impl ErrorCode {
             ErrorCode::NotFound => StatusCode::NOT_FOUND,
             ErrorCode::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
             ErrorCode::PayloadTooLarge => StatusCode::PAYLOAD_TOO_LARGE,
+            ErrorCode::UriTooLong => StatusCode::URI_TOO_LONG,
+            ErrorCode::HeadersTooLarge => StatusCode::REQUEST_HEADER_FIELDS_TOO_LARGE,
             ErrorCode::UnsupportedMediaType => StatusCode::UNSUPPORTED_MEDIA_TYPE,
             ErrorCode::Unprocessable => StatusCode::UNPROCESSABLE_ENTITY,
             ErrorCode::Overloaded => StatusCode::SERVICE_UNAVAILABLE,

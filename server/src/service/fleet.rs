@@ -303,6 +303,15 @@ pub async fn join(
         .await?;
     while let Ok(reply) = replies.recv_async().await {
         if let Ok(sample) = reply.result() {
+            let key = sample.key_expr().as_str();
+            if Member::from_token_key(key).is_some_and(|m| m.id == fleet.me().id) {
+                return Err(format!(
+                    "another farsight server already runs with Zenoh id {} (its fleet token \
+                     `{key}` is live): ids must be unique",
+                    fleet.me().id
+                )
+                .into());
+            }
             fleet.apply_sample(sample);
         }
     }
@@ -329,6 +338,53 @@ pub async fn join(
             tracing::warn!("withdrawing the fleet token failed: {e}");
         }
     }))
+}
+
+/// After `config` failed to open a session: the live fleet token of another server
+/// with `config`'s id, if there is one. Zenoh refuses a link between two sessions of one
+/// id ("Unable to connect to any of [...]", the cause only in a WARN line), so a probe
+/// session with a random id, a client of the same endpoints, reads the fleet's tokens.
+pub async fn token_of_same_id(config: &zenoh::Config) -> Option<(String, String)> {
+    let id = config.get_json("id").ok()?.trim_matches('"').to_owned();
+    let mut probe = config.clone();
+    probe
+        .insert_json5("id", &format!("\"{}\"", random_id()))
+        .ok()?;
+    probe.insert_json5("mode", "\"client\"").ok()?;
+    probe.insert_json5("listen/endpoints", "[]").ok()?;
+    let session = tokio::time::timeout(JOIN_TIMEOUT, zenoh::open(probe))
+        .await
+        .ok()?
+        .ok()?;
+    let key = keys::server_tokens_of(&id);
+    let found = async {
+        let replies = session
+            .liveliness()
+            .get(&key)
+            .timeout(JOIN_TIMEOUT)
+            .await
+            .ok()?;
+        while let Ok(reply) = replies.recv_async().await {
+            if let Ok(sample) = reply.result() {
+                return Some(sample.key_expr().as_str().to_owned());
+            }
+        }
+        None
+    }
+    .await;
+    let _ = session.close().await;
+    found.map(|token| (id, token))
+}
+
+/// A random Zenoh id (32 hex digits, never all zero).
+fn random_id() -> String {
+    use std::hash::{BuildHasher, RandomState};
+    let state = RandomState::new();
+    format!(
+        "{:016x}{:016x}",
+        state.hash_one(1u8) | 1,
+        state.hash_one(2u8)
+    )
 }
 
 #[cfg(test)]

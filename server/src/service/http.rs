@@ -10,11 +10,12 @@
 //! | `GET /v1/viewer/vehicles` | the vehicles seen, with their counters (JSON) |
 //! | `GET /v1/viewer/stream?vehicle=V` | Server-Sent Events: `V`'s live updates |
 //! | `GET /healthz` | 200 while the process serves |
-//! | `GET /readyz` | 200 while frames are accepted, 503 during shutdown |
+//! | `GET /readyz` | 200 while frames are accepted, 503 during shutdown or once the recording failed |
 //!
 //! With API tokens configured, `/v1/*` and `/metrics` need `Authorization: Bearer TOKEN`;
 //! the health probes and the page's shell (`GET /`, which holds no data) never do. Every refusal is a JSON [`ApiError`] body, an unknown
-//! route's 404 and a wrong method's 405 included. Every body, multipart ones included, is
+//! route's 404, a wrong method's 405 and the heads hyper refuses before routing
+//! ([`refusals`]: 400, 413, 414, 431) included. Every body, multipart ones included, is
 //! bounded by `max_body_bytes` (413 above).
 //!
 //! `POST /v1/frames` is written in axum's terms ([`frame`]): the extractor
@@ -39,6 +40,7 @@ use super::state::ServiceState;
 use super::viewer;
 
 pub mod frame;
+pub mod refusals;
 
 use frame::{Encoded, Encoding, FrameUpload};
 
@@ -92,10 +94,9 @@ async fn healthz() -> Json<serde_json::Value> {
 }
 
 async fn readyz(State(state): State<Arc<ServiceState>>) -> Response {
-    if state.is_ready() {
-        Json(serde_json::json!({ "status": "ready" })).into_response()
-    } else {
-        ApiError::new(ErrorCode::Overloaded, "shutting down").into_response()
+    match state.unready() {
+        None => Json(serde_json::json!({ "status": "ready" })).into_response(),
+        Some(why) => ApiError::new(ErrorCode::Overloaded, why).into_response(),
     }
 }
 
@@ -114,6 +115,9 @@ async fn get_metrics(State(state): State<Arc<ServiceState>>) -> impl IntoRespons
         state.pool.workers(),
     );
     Metrics::render_memory(&mut text, state.memory.usage());
+    if state.config.record.is_some() {
+        Metrics::render_recording(&mut text, state.recording_failure().is_some());
+    }
     (
         [(
             header::CONTENT_TYPE,

@@ -7,6 +7,8 @@
 //!   headers) must arrive within it, or the connection is closed. The timer also runs
 //!   while a keep-alive connection waits for its next request, so it bounds idle
 //!   connections too.
+//! - **Socket wrapper**: each accepted stream goes through the caller's `wrap` before
+//!   hyper gets it (the service gives hyper's own refusals the JSON error body there).
 //! - **Graceful stop**: when `stop` turns true the listener closes, every connection
 //!   finishes the request it is in and closes, and [`serve`] returns once all have.
 
@@ -17,7 +19,8 @@ use axum::Router;
 use hyper_util::rt::{TokioIo, TokioTimer};
 use hyper_util::server::graceful::GracefulShutdown;
 use hyper_util::service::TowerToHyperService;
-use tokio::net::TcpListener;
+use tokio::io::{AsyncRead, AsyncWrite};
+use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{Semaphore, watch};
 
 /// The bounds of the HTTP connections.
@@ -34,13 +37,18 @@ async fn stopped(stop: &mut watch::Receiver<bool>) {
     let _ = stop.wait_for(|s| *s).await;
 }
 
-/// Serves `app` on `listener` within `limits` until `stop` turns true.
-pub async fn serve(
+/// Serves `app` on `listener` within `limits` until `stop` turns true, each connection's
+/// stream wrapped by `wrap`.
+pub async fn serve<IO>(
     listener: TcpListener,
     app: Router,
     limits: ConnectionLimits,
     mut stop: watch::Receiver<bool>,
-) -> std::io::Result<()> {
+    wrap: impl Fn(TcpStream) -> IO,
+) -> std::io::Result<()>
+where
+    IO: AsyncRead + AsyncWrite + Unpin + Send + 'static,
+{
     let permits = Arc::new(Semaphore::new(limits.max_connections.max(1)));
     let graceful = GracefulShutdown::new();
     let mut http1 = hyper::server::conn::http1::Builder::new();
@@ -69,7 +77,8 @@ pub async fn serve(
             }
         };
         let service = TowerToHyperService::new(app.clone());
-        let connection = graceful.watch(http1.serve_connection(TokioIo::new(stream), service));
+        let connection =
+            graceful.watch(http1.serve_connection(TokioIo::new(wrap(stream)), service));
         tokio::spawn(async move {
             // A client that goes away or times out ends its connection; nothing to report.
             let _ = connection.await;

@@ -212,6 +212,17 @@ impl Metrics {
         }
     }
 
+    /// Appends the recording's gauge: 1 once a write failed (the recording stopped).
+    pub fn render_recording(out: &mut String, failed: bool) {
+        let name = "farsight_recording_failed";
+        let _ = writeln!(
+            out,
+            "# HELP {name} 1 once a write of the recording failed (it stopped there), else 0.\n\
+             # TYPE {name} gauge\n{name} {}",
+            u8::from(failed)
+        );
+    }
+
     /// The Prometheus text exposition, with the current queue depth and worker count.
     pub fn render(&self, queue_depth: usize, in_flight: usize, workers: usize) -> String {
         let mut out = String::new();

@@ -102,7 +102,14 @@ impl RunningService {
         let (zenoh, ros2) = match zenoh_args {
             Some(args) => {
                 let zenoh_config = build_config(&args, ZenohMode::Peer, &[])?;
-                let session = ::zenoh::open(zenoh_config).await.map_err(zenoh_error)?;
+                let session = match ::zenoh::open(zenoh_config.clone()).await {
+                    Ok(session) => session,
+                    // Say so when the cause is a server of the same id (issue 24, item 6).
+                    Err(e) => match fleet::token_of_same_id(&zenoh_config).await {
+                        Some((id, token)) => return Err(ServiceError::DuplicateId { id, token }),
+                        None => return Err(zenoh_error(e)),
+                    },
+                };
                 let front =
                     ZenohFrontEnd::start(session.clone(), Arc::clone(&state), stopped.clone())
                         .await
@@ -127,7 +134,9 @@ impl RunningService {
         };
         let app = http::app(Arc::clone(&state));
         let limits = state.config.connections;
-        let http = tokio::spawn(listener::serve(listener, app, limits, stopped));
+        let metrics = Arc::clone(&state.metrics);
+        let wrap = move |stream| http::refusals::RefusalBodies::new(stream, Arc::clone(&metrics));
+        let http = tokio::spawn(listener::serve(listener, app, limits, stopped, wrap));
         tracing::info!(%http_addr, zenoh = zenoh.is_some(), "farsight service started");
         Ok(RunningService {
             http_addr,

@@ -158,8 +158,15 @@ mod tests {
         assert_eq!(slots.len(), 256);
         let at = t0 + Duration::from_millis(400);
         let gone = admit(&mut slots, "ugv2", at).expect("a real vehicle is admitted");
-        assert_eq!(gone, ["junk45"], "the unproven vehicle heard least recently");
-        assert!(slots.touch("ugv1", at).is_some(), "the proven vehicle stays");
+        assert_eq!(
+            gone,
+            ["junk45"],
+            "the unproven vehicle heard least recently"
+        );
+        assert!(
+            slots.touch("ugv1", at).is_some(),
+            "the proven vehicle stays"
+        );
     }
 
     #[test]

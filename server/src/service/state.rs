@@ -103,9 +103,25 @@ impl ServiceState {
         self.draining.store(true, Ordering::SeqCst);
     }
 
-    /// True while new frames are welcome.
+    /// True while new frames are welcome and, with a recording, recorded.
     pub fn is_ready(&self) -> bool {
-        !self.draining.load(Ordering::SeqCst) && self.pool.is_accepting()
+        self.unready().is_none()
+    }
+
+    /// Why the service is not ready (`GET /readyz` answers 503 with it): shutting down,
+    /// or the recording stopped at a failed write.
+    pub fn unready(&self) -> Option<String> {
+        if self.draining.load(Ordering::SeqCst) || !self.pool.is_accepting() {
+            return Some("shutting down".into());
+        }
+        self.recording_failure()
+            .map(|cause| format!("the recording stopped, frames are no longer recorded: {cause}"))
+    }
+
+    /// Why the recording stopped, once one of its writes failed.
+    pub fn recording_failure(&self) -> Option<String> {
+        let recorder = self.recorder.lock().unwrap_or_else(|e| e.into_inner());
+        recorder.as_ref()?.failure().map(str::to_owned)
     }
 
     /// The base parameters (the `GET /v1/params` answer).

@@ -6,7 +6,7 @@
 use std::convert::Infallible;
 
 use axum::Json;
-use axum::extract::{Query, State, rejection::QueryRejection};
+use axum::extract::{Query, RawQuery, State, rejection::QueryRejection};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use futures_util::Stream;
 use serde::Deserialize;
@@ -45,8 +45,13 @@ pub struct StreamQuery {
 /// the viewer limit.
 pub async fn stream(
     State(viewer): State<Streams>,
+    RawQuery(raw): RawQuery,
     query: Result<Query<StreamQuery>, QueryRejection>,
 ) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ApiError> {
+    // `Query` decodes percent escapes lossily (`%FF` becomes U+FFFD): refuse them first.
+    if let Some(raw) = raw.as_deref() {
+        strict_utf8(raw).map_err(|e| ApiError::new(ErrorCode::Unprocessable, e))?;
+    }
     let Query(query) = query.map_err(|e| {
         ApiError::new(
             ErrorCode::Unprocessable,
@@ -64,6 +69,33 @@ pub async fn stream(
     Ok(Sse::new(updates(watch)).keep_alive(KeepAlive::default()))
 }
 
+/// Checks that every percent-decoded key and value of the query `raw` is UTF-8.
+fn strict_utf8(raw: &str) -> Result<(), String> {
+    for part in raw.split('&') {
+        let mut bytes = Vec::with_capacity(part.len());
+        let mut rest = part.as_bytes();
+        while let Some((&b, tail)) = rest.split_first() {
+            let hex = |d: u8| (d as char).to_digit(16);
+            match (b, tail) {
+                (b'%', [h, l, more @ ..]) if hex(*h).is_some() && hex(*l).is_some() => {
+                    bytes.push((hex(*h).unwrap_or(0) * 16 + hex(*l).unwrap_or(0)) as u8);
+                    rest = more;
+                }
+                _ => {
+                    bytes.push(b);
+                    rest = tail;
+                }
+            }
+        }
+        if std::str::from_utf8(&bytes).is_err() {
+            return Err(format!(
+                "the query part `{part}` is not UTF-8 once percent-decoded"
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// The stream's events: the latest update each time there is a newer one; it ends when
 /// the viewer closes (shutdown). Dropping it closes the [`Watch`].
 fn updates(watch: Watch) -> impl Stream<Item = Result<Event, Infallible>> {
@@ -77,4 +109,14 @@ fn updates(watch: Watch) -> impl Stream<Item = Result<Event, Infallible>> {
             }
         }
     })
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn percent_escapes_that_are_not_utf8_are_refused() {
+        assert!(super::strict_utf8("vehicle=%FF%FE").is_err());
+        assert!(super::strict_utf8("vehicle=ugv%C3%A9&x=%zz%").is_ok());
+        assert!(super::strict_utf8("vehicle=ugv1").is_ok());
+    }
 }
