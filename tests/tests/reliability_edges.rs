@@ -201,3 +201,311 @@ mod ros2_storm {
         server.shutdown().await;
     }
 }
+
+mod http_edges {
+    use super::*;
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+
+    /// What a raw request got: the status and the error body's code (or the body's
+    /// content type when it is not an error).
+    async fn raw(addr: std::net::SocketAddr, request: &[u8]) -> (u16, String) {
+        let mut stream = tokio::net::TcpStream::connect(addr).await.expect("connect");
+        // The server may answer (and close) before it has read everything: ignore a
+        // failed write and read what came back.
+        let _ = stream.write_all(request).await;
+        let mut bytes = Vec::new();
+        let _ = within("the answer", stream.read_to_end(&mut bytes)).await;
+        let text = String::from_utf8_lossy(&bytes);
+        let (head, body) = text.split_once("\r\n\r\n").unwrap_or((&text, ""));
+        let status = head
+            .split(' ')
+            .nth(1)
+            .and_then(|s| s.parse().ok())
+            .unwrap_or_else(|| panic!("no status in `{head}`"));
+        let code = match serde_json::from_str::<serde_json::Value>(body) {
+            Ok(json) => json["error"]["code"]
+                .as_str()
+                .map(str::to_owned)
+                .unwrap_or_else(|| format!("not an error body: {body}")),
+            Err(_) if body.is_empty() => "empty body".to_owned(),
+            Err(_) => format!("not JSON: {}", &body[..body.len().min(40)]),
+        };
+        (status, code)
+    }
+
+    /// Issue 24, item 5: each edge over a real socket to a real server, as
+    /// `status code` lines (the table in RELIABILITY.md).
+    #[tokio::test(flavor = "multi_thread")]
+    async fn hyper_refusals_and_edges_get_the_json_error_body() {
+        let server = start_with(
+            test_config(1),
+            pipeline_factory(FrameLimits::default()),
+            None,
+        )
+        .await;
+        let addr = server.service.http_addr();
+        let long_url = format!(
+            "GET /v1/params?x={} HTTP/1.1\r\nHost: x\r\n\r\n",
+            "a".repeat(200_000)
+        );
+        let many_headers = format!(
+            "GET /healthz HTTP/1.1\r\nHost: x\r\n{}\r\n",
+            (0..500)
+                .map(|i| format!("X-H{i}: v\r\n"))
+                .collect::<String>()
+        );
+        let cases: Vec<(&str, Vec<u8>, &str)> = vec![
+            (
+                "GET /v1/viewer/stream?vehicle=%FF%FE",
+                b"GET /v1/viewer/stream?vehicle=%FF%FE HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n".to_vec(),
+                "422 unprocessable",
+            ),
+            (
+                "two different Content-Length headers",
+                b"POST /v1/frames HTTP/1.1\r\nHost: x\r\nContent-Length: 5\r\n\
+                  Content-Length: 6\r\n\r\nhello!"
+                    .to_vec(),
+                "400 undecodable",
+            ),
+            ("a 200 kB URL", long_url.into_bytes(), "414 uri_too_long"),
+            (
+                "500 headers",
+                many_headers.into_bytes(),
+                "431 headers_too_large",
+            ),
+            (
+                "Content-Length: 18446744073709551615",
+                b"POST /v1/frames HTTP/1.1\r\nHost: x\r\n\
+                  Content-Length: 18446744073709551615\r\n\r\n"
+                    .to_vec(),
+                "413 payload_too_large",
+            ),
+        ];
+        let mut table = Vec::new();
+        for (what, request, expected) in cases {
+            let (status, code) = raw(addr, &request).await;
+            table.push((what, expected, format!("{status} {code}")));
+        }
+
+        // `q=0` refuses CBOR: the answer is JSON.
+        let frame = png_frame("ugv1", 1, 64, 48);
+        let answer = reqwest::Client::new()
+            .post(format!("{}/v1/frames", server.url()))
+            .header("content-type", "application/cbor")
+            .header("accept", "application/cbor;q=0, application/json")
+            .body(cbor(&frame))
+            .send()
+            .await
+            .unwrap();
+        let content_type = answer.headers()["content-type"]
+            .to_str()
+            .unwrap()
+            .to_owned();
+        table.push((
+            "Accept: application/cbor;q=0, application/json",
+            "200 application/json",
+            format!("{} {content_type}", answer.status().as_u16()),
+        ));
+        let health = reqwest::get(format!("{}/healthz", server.url()))
+            .await
+            .unwrap();
+        table.push((
+            "GET /healthz afterwards",
+            "200",
+            health.status().as_u16().to_string(),
+        ));
+        let metrics = reqwest::get(format!("{}/metrics", server.url()))
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap();
+        let counted = metrics
+            .lines()
+            .filter(|l| l.starts_with("farsight_errors_total{transport=\"http\""))
+            .filter(|l| !l.ends_with(" 0"))
+            .count();
+        table.push((
+            "refusals counted in /metrics",
+            "4 codes",
+            format!("{counted} codes"),
+        ));
+
+        println!("| case | expected | got |\n|---|---|---|");
+        for (what, expected, got) in &table {
+            println!("| {what} | {expected} | {got} |");
+        }
+        for (what, expected, got) in &table {
+            assert_eq!(got, expected, "{what}");
+        }
+        server.shutdown().await;
+    }
+}
+
+mod full_disk {
+    use super::*;
+    use farsight_server::service::ServiceError;
+
+    /// A 2 MiB tmpfs, unmounted when dropped.
+    struct Tmpfs(std::path::PathBuf);
+
+    impl Tmpfs {
+        /// Mounts it, or says why not (not root, no mount permission).
+        fn mount() -> Result<Tmpfs, String> {
+            let dir =
+                std::env::temp_dir().join(format!("farsight-full-disk-{}", std::process::id()));
+            std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
+            let status = std::process::Command::new("mount")
+                .args(["-t", "tmpfs", "-o", "size=2m", "tmpfs"])
+                .arg(&dir)
+                .status()
+                .map_err(|e| e.to_string())?;
+            if !status.success() {
+                let _ = std::fs::remove_dir(&dir);
+                return Err(format!("mount -t tmpfs exited with {status}"));
+            }
+            Ok(Tmpfs(dir))
+        }
+    }
+
+    impl Drop for Tmpfs {
+        fn drop(&mut self) {
+            let _ = std::process::Command::new("umount").arg(&self.0).status();
+            let _ = std::fs::remove_dir(&self.0);
+        }
+    }
+
+    /// Issue 24, item 2: recording onto a 2 MiB filesystem used to answer every frame
+    /// 200 with `/readyz` 200 and nothing logged until shutdown, and to leave a file the
+    /// `mcap` reader refused (`RecordLengthLimitExceeded`). Now the first failed write
+    /// turns `/readyz` 503 and `farsight_recording_failed` 1 at once, and the file holds
+    /// every message of the frames recorded before it, readable to its footer.
+    #[tokio::test(flavor = "multi_thread")]
+    async fn a_full_disk_stops_the_recording_loudly_and_leaves_a_readable_file() {
+        let disk = match Tmpfs::mount() {
+            Ok(disk) => disk,
+            Err(why) => {
+                eprintln!("SKIPPED: needs a 2 MiB tmpfs (run as root): {why}");
+                return;
+            }
+        };
+        let file = disk.0.join("rec.mcap");
+        let mut config = test_config(1);
+        config.record = Some(file.clone());
+        let server = start_with(config, pipeline_factory(FrameLimits::default()), None).await;
+        let http = reqwest::Client::new();
+        let ready = |http: reqwest::Client, url: String| async move {
+            let answer = http.get(format!("{url}/readyz")).send().await.unwrap();
+            (answer.status().as_u16(), answer.text().await.unwrap())
+        };
+        let (sent, readyz) = within("the recording fails", async {
+            for seq in 1u64.. {
+                let frame = png_frame("ugv1", seq, 320, 240);
+                let answer = http
+                    .post(format!("{}/v1/frames", server.url()))
+                    .header("content-type", "application/cbor")
+                    .body(cbor(&frame))
+                    .send()
+                    .await
+                    .unwrap();
+                assert_eq!(
+                    answer.status().as_u16(),
+                    200,
+                    "frame {seq} is still answered"
+                );
+                let (status, body) = ready(http.clone(), server.url()).await;
+                if status == 503 {
+                    return (seq, body);
+                }
+            }
+            unreachable!()
+        })
+        .await;
+        assert!(readyz.contains("recording stopped"), "{readyz}");
+        let metrics = http
+            .get(format!("{}/metrics", server.url()))
+            .send()
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap();
+        assert!(
+            metrics.contains("\nfarsight_recording_failed 1"),
+            "the gauge"
+        );
+        let health = http
+            .get(format!("{}/healthz", server.url()))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(health.status().as_u16(), 200, "the process still serves");
+
+        let stopped = within("shutdown", server.service.shutdown()).await;
+        let kept = match stopped {
+            Err(ServiceError::Record(farsight_record::RecordError::Stopped { frames, .. })) => {
+                frames
+            }
+            other => panic!("shutdown reports the stopped recording: {other:?}"),
+        };
+        let bytes = std::fs::read(&file).unwrap();
+        let mut figures = 0;
+        let mut messages = 0;
+        for message in mcap::MessageStream::new(&bytes).expect("the reader opens the file") {
+            let message = message.expect("every record reads, to the footer");
+            messages += 1;
+            figures += usize::from(message.channel.topic == "/ugv1/figures");
+        }
+        println!(
+            "| frames sent until /readyz 503 | frames kept | messages read | file size |\n\
+             |---|---|---|---|\n| {sent} | {kept} | {messages} | {} B |",
+            bytes.len()
+        );
+        assert!(kept > 0, "some frames fit in 2 MiB");
+        assert_eq!(figures as u64, kept, "every kept frame, whole");
+    }
+}
+
+mod duplicate_id {
+    use super::*;
+    use farsight_server::service::{RunningService, ServiceError};
+    use farsight_zenoh_config::ZenohArgs;
+
+    /// Issue 24, item 6: a second server with the id of a live one used to exit with
+    /// zenoh's "Unable to connect to any of [...]" (the cause only in a WARN line). Now
+    /// it is refused with an error naming the id, and the first keeps serving.
+    #[tokio::test(flavor = "multi_thread")]
+    async fn a_second_server_with_a_live_server_s_id_is_refused_naming_it() {
+        let router_endpoint = format!("tcp/127.0.0.1:{}", free_port());
+        let router = zenoh_router(&router_endpoint).await;
+        let id = "f00dfeed2024";
+        let config = || {
+            let mut config = test_config(1);
+            config.zenoh = Some(ZenohArgs {
+                connect: vec![router_endpoint.clone()],
+                overrides: vec![format!("id=\"{id}\"")],
+                ..ZenohArgs::default()
+            });
+            config
+        };
+        let first = start_with(config(), fake_processor(Duration::ZERO), None).await;
+        let second = within(
+            "the second server's start",
+            RunningService::start(config(), fake_processor(Duration::ZERO)),
+        )
+        .await;
+        let message = match second {
+            Err(e @ ServiceError::DuplicateId { .. }) => e.to_string(),
+            Err(e) => panic!("refused, but not for its id: {e}"),
+            Ok(_) => panic!("a second server with id {id} started"),
+        };
+        println!("the second server: {message}");
+        assert!(message.contains(id), "{message}");
+        let health = reqwest::get(format!("{}/healthz", first.url()))
+            .await
+            .unwrap();
+        assert_eq!(health.status().as_u16(), 200);
+        first.shutdown().await;
+        let _ = router.close().await;
+    }
+}

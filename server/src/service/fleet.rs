@@ -50,6 +50,8 @@ pub use farsight_proto::keys::SERVERS_KEYS;
 pub use farsight_proto::keys::SERVERS_PREFIX;
 /// How long a joining server waits for the current tokens.
 const JOIN_TIMEOUT: Duration = Duration::from_secs(5);
+/// How long a starting server looks for a live server of its id (per step).
+pub const PROBE_TIMEOUT: Duration = Duration::from_secs(2);
 
 /// One server of the fleet, as its liveliness token describes it.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -340,11 +342,21 @@ pub async fn join(
     }))
 }
 
-/// After `config` failed to open a session: the live fleet token of another server
-/// with `config`'s id, if there is one. Zenoh refuses a link between two sessions of one
-/// id ("Unable to connect to any of [...]", the cause only in a WARN line), so a probe
-/// session with a random id, a client of the same endpoints, reads the fleet's tokens.
+/// Before a session of `config` opens: the live fleet token of another server with
+/// `config`'s id, if there is one, with the id. Zenoh cannot be asked with that id
+/// itself (a router takes a second session of one id for a new link of the first, or
+/// refuses it: "Unable to connect to any of [...]", the cause only in a WARN line), so a
+/// probe session with a random id, a client of the same connect endpoints, reads the
+/// fleet's tokens for at most [`PROBE_TIMEOUT`] a step. Without connect endpoints there
+/// is nobody to ask.
 pub async fn token_of_same_id(config: &zenoh::Config) -> Option<(String, String)> {
+    let connect = config.get_json("connect/endpoints").ok()?;
+    if connect
+        .trim_matches(|c: char| c.is_whitespace() || c == '[' || c == ']')
+        .is_empty()
+    {
+        return None;
+    }
     let id = config.get_json("id").ok()?.trim_matches('"').to_owned();
     let mut probe = config.clone();
     probe
@@ -352,7 +364,7 @@ pub async fn token_of_same_id(config: &zenoh::Config) -> Option<(String, String)
         .ok()?;
     probe.insert_json5("mode", "\"client\"").ok()?;
     probe.insert_json5("listen/endpoints", "[]").ok()?;
-    let session = tokio::time::timeout(JOIN_TIMEOUT, zenoh::open(probe))
+    let session = tokio::time::timeout(PROBE_TIMEOUT, zenoh::open(probe))
         .await
         .ok()?
         .ok()?;
@@ -361,7 +373,7 @@ pub async fn token_of_same_id(config: &zenoh::Config) -> Option<(String, String)
         let replies = session
             .liveliness()
             .get(&key)
-            .timeout(JOIN_TIMEOUT)
+            .timeout(PROBE_TIMEOUT)
             .await
             .ok()?;
         while let Ok(reply) = replies.recv_async().await {
@@ -376,13 +388,13 @@ pub async fn token_of_same_id(config: &zenoh::Config) -> Option<(String, String)
     found.map(|token| (id, token))
 }
 
-/// A random Zenoh id (32 hex digits, never all zero).
+/// A random Zenoh id (32 hex digits, the first not zero).
 fn random_id() -> String {
     use std::hash::{BuildHasher, RandomState};
     let state = RandomState::new();
     format!(
         "{:016x}{:016x}",
-        state.hash_one(1u8) | 1,
+        state.hash_one(1u8) | (1 << 63),
         state.hash_one(2u8)
     )
 }

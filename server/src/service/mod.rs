@@ -102,14 +102,12 @@ impl RunningService {
         let (zenoh, ros2) = match zenoh_args {
             Some(args) => {
                 let zenoh_config = build_config(&args, ZenohMode::Peer, &[])?;
-                let session = match ::zenoh::open(zenoh_config.clone()).await {
-                    Ok(session) => session,
-                    // Say so when the cause is a server of the same id (issue 24, item 6).
-                    Err(e) => match fleet::token_of_same_id(&zenoh_config).await {
-                        Some((id, token)) => return Err(ServiceError::DuplicateId { id, token }),
-                        None => return Err(zenoh_error(e)),
-                    },
-                };
+                // A live server of the same id first (issue 24, item 6): zenoh would merge
+                // or refuse the two sessions, with the cause only in a WARN line.
+                if let Some((id, token)) = fleet::token_of_same_id(&zenoh_config).await {
+                    return Err(ServiceError::DuplicateId { id, token });
+                }
+                let session = ::zenoh::open(zenoh_config).await.map_err(zenoh_error)?;
                 let front =
                     ZenohFrontEnd::start(session.clone(), Arc::clone(&state), stopped.clone())
                         .await
