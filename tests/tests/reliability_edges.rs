@@ -443,8 +443,12 @@ mod full_disk {
 
         let stopped = within("shutdown", server.service.shutdown()).await;
         let kept = match stopped {
-            Err(ServiceError::Record(farsight_record::RecordError::Stopped { frames, .. })) => {
-                frames
+            Err(ServiceError::Record(e @ farsight_record::RecordError::Stopped { .. })) => {
+                println!("/readyz: {readyz}\nshutdown: {e}");
+                match e {
+                    farsight_record::RecordError::Stopped { frames, .. } => frames,
+                    _ => unreachable!(),
+                }
             }
             other => panic!("shutdown reports the stopped recording: {other:?}"),
         };

@@ -332,9 +332,11 @@ impl Writer {
     }
 
     fn fail(&self, source: mcap::McapError) -> RecordError {
-        RecordError::Mcap {
-            path: self.path.clone(),
-            source,
+        let path = self.path.clone();
+        match source {
+            // The OS's words ("No space left on device"), not the MCAP writer's.
+            mcap::McapError::Io(source) => RecordError::Io { path, source },
+            source => RecordError::Mcap { path, source },
         }
     }
 
