@@ -359,12 +359,18 @@ impl Writer {
     /// After the first failed write: reports it, cuts the file back to its last whole
     /// frame and closes it there with [`bare_footer`]; the error [`Recorder::finish`] gives.
     fn stop(self, e: RecordError) -> RecordError {
-        let cause = e.to_string();
+        let failure = e.to_string();
         tracing::error!(
             frames = self.summary.frames,
-            "recording stopped at its first failed write, keeping the frames before it: {cause}"
+            "recording stopped at its first failed write, keeping the frames before it: {failure}"
         );
-        let _ = self.failure.set(cause.clone());
+        let _ = self.failure.set(failure);
+        // `Stopped` names the file itself.
+        let cause = match &e {
+            RecordError::Io { source, .. } => source.to_string(),
+            RecordError::Mcap { source, .. } => source.to_string(),
+            other => other.to_string(),
+        };
         let Writer {
             path,
             mcap,
