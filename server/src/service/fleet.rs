@@ -50,6 +50,8 @@ pub use farsight_proto::keys::SERVERS_KEYS;
 pub use farsight_proto::keys::SERVERS_PREFIX;
 /// How long a joining server waits for the current tokens.
 const JOIN_TIMEOUT: Duration = Duration::from_secs(5);
+/// How long a starting server looks for a live server of its id (per step).
+pub const PROBE_TIMEOUT: Duration = Duration::from_secs(2);
 
 /// One server of the fleet, as its liveliness token describes it.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -303,6 +305,15 @@ pub async fn join(
         .await?;
     while let Ok(reply) = replies.recv_async().await {
         if let Ok(sample) = reply.result() {
+            let key = sample.key_expr().as_str();
+            if Member::from_token_key(key).is_some_and(|m| m.id == fleet.me().id) {
+                return Err(format!(
+                    "another farsight server already runs with Zenoh id {} (its fleet token \
+                     `{key}` is live): ids must be unique",
+                    fleet.me().id
+                )
+                .into());
+            }
             fleet.apply_sample(sample);
         }
     }
@@ -329,6 +340,63 @@ pub async fn join(
             tracing::warn!("withdrawing the fleet token failed: {e}");
         }
     }))
+}
+
+/// Before a session of `config` opens: the live fleet token of another server with
+/// `config`'s id, if there is one, with the id. Zenoh cannot be asked with that id
+/// itself (a router takes a second session of one id for a new link of the first, or
+/// refuses it: "Unable to connect to any of [...]", the cause only in a WARN line), so a
+/// probe session with a random id, a client of the same connect endpoints, reads the
+/// fleet's tokens for at most [`PROBE_TIMEOUT`] a step. Without connect endpoints there
+/// is nobody to ask.
+pub async fn token_of_same_id(config: &zenoh::Config) -> Option<(String, String)> {
+    let connect = config.get_json("connect/endpoints").ok()?;
+    if connect
+        .trim_matches(|c: char| c.is_whitespace() || c == '[' || c == ']')
+        .is_empty()
+    {
+        return None;
+    }
+    let id = config.get_json("id").ok()?.trim_matches('"').to_owned();
+    let mut probe = config.clone();
+    probe
+        .insert_json5("id", &format!("\"{}\"", random_id()))
+        .ok()?;
+    probe.insert_json5("mode", "\"client\"").ok()?;
+    probe.insert_json5("listen/endpoints", "[]").ok()?;
+    let session = tokio::time::timeout(PROBE_TIMEOUT, zenoh::open(probe))
+        .await
+        .ok()?
+        .ok()?;
+    let key = keys::server_tokens_of(&id);
+    let found = async {
+        let replies = session
+            .liveliness()
+            .get(&key)
+            .timeout(PROBE_TIMEOUT)
+            .await
+            .ok()?;
+        while let Ok(reply) = replies.recv_async().await {
+            if let Ok(sample) = reply.result() {
+                return Some(sample.key_expr().as_str().to_owned());
+            }
+        }
+        None
+    }
+    .await;
+    let _ = session.close().await;
+    found.map(|token| (id, token))
+}
+
+/// A random Zenoh id (32 hex digits, the first not zero).
+fn random_id() -> String {
+    use std::hash::{BuildHasher, RandomState};
+    let state = RandomState::new();
+    format!(
+        "{:016x}{:016x}",
+        state.hash_one(1u8) | (1 << 63),
+        state.hash_one(2u8)
+    )
 }
 
 #[cfg(test)]

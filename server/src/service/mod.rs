@@ -48,6 +48,7 @@ pub mod listener;
 pub mod metrics;
 pub mod openapi;
 pub mod ros2;
+pub mod ros2_slots;
 pub mod settings;
 pub mod state;
 pub mod vehicles;
@@ -101,6 +102,11 @@ impl RunningService {
         let (zenoh, ros2) = match zenoh_args {
             Some(args) => {
                 let zenoh_config = build_config(&args, ZenohMode::Peer, &[])?;
+                // A live server of the same id first (issue 24, item 6): zenoh would merge
+                // or refuse the two sessions, with the cause only in a WARN line.
+                if let Some((id, token)) = fleet::token_of_same_id(&zenoh_config).await {
+                    return Err(ServiceError::DuplicateId { id, token });
+                }
                 let session = ::zenoh::open(zenoh_config).await.map_err(zenoh_error)?;
                 let front =
                     ZenohFrontEnd::start(session.clone(), Arc::clone(&state), stopped.clone())
@@ -126,7 +132,9 @@ impl RunningService {
         };
         let app = http::app(Arc::clone(&state));
         let limits = state.config.connections;
-        let http = tokio::spawn(listener::serve(listener, app, limits, stopped));
+        let metrics = Arc::clone(&state.metrics);
+        let wrap = move |stream| http::refusals::RefusalBodies::new(stream, Arc::clone(&metrics));
+        let http = tokio::spawn(listener::serve(listener, app, limits, stopped, wrap));
         tracing::info!(%http_addr, zenoh = zenoh.is_some(), "farsight service started");
         Ok(RunningService {
             http_addr,
