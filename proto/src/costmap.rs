@@ -197,6 +197,14 @@ impl GroundFrame {
         dot(self.origin, self.origin).sqrt()
     }
 
+    /// The frame's pose in camera coordinates (x right, y down, z forward): its origin
+    /// and its unit axes `[forward, left, up]` (a right-handed orthonormal basis), so
+    /// that a camera point is `origin + x forward + y left + z up` of its ground
+    /// coordinates `[x, y, z]`.
+    pub fn pose_in_camera(&self) -> ([f64; 3], [[f64; 3]; 3]) {
+        (self.origin, [self.forward, self.left, self.up])
+    }
+
     /// Ground-frame `[x, y, z]` of a camera-frame point (x right, y down, z forward).
     pub fn from_camera(&self, p: [f64; 3]) -> [f64; 3] {
         let q = sub(p, self.origin);

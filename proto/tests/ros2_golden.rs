@@ -5,11 +5,12 @@
 
 use std::path::PathBuf;
 
-use farsight_proto::ros2::convert;
 use farsight_proto::ros2::msg::{
     CameraInfo, CompressedImage, DisparityImage, Header, Image, MapMetaData, Message,
-    OccupancyGrid, Point, Pose, Quaternion, RegionOfInterest, StringMsg, Time, from_cdr, to_cdr,
+    OccupancyGrid, Point, PointCloud2, PointField, Pose, Quaternion, RegionOfInterest, StringMsg,
+    TFMessage, Time, Transform, TransformStamped, Vector3, from_cdr, to_cdr,
 };
+use farsight_proto::ros2::{cloud, convert, tf};
 use farsight_proto::{Camera, Costmap, ImageData};
 
 fn shared(name: &str) -> Vec<u8> {
@@ -230,6 +231,8 @@ fn type_hashes_are_those_rosbags_computes() {
         (OccupancyGrid::TYPE_NAME, OccupancyGrid::TYPE_HASH),
         (StringMsg::TYPE_NAME, StringMsg::TYPE_HASH),
         (DisparityImage::TYPE_NAME, DisparityImage::TYPE_HASH),
+        (PointCloud2::TYPE_NAME, PointCloud2::TYPE_HASH),
+        (TFMessage::TYPE_NAME, TFMessage::TYPE_HASH),
     ];
     for (name, hash) in ours {
         assert_eq!(hashes[name].as_str(), Some(hash), "{name}");
@@ -266,4 +269,63 @@ fn bad_cdr_is_refused_with_a_reason() {
         from_cdr::<Image>(&good).is_err(),
         "a String is not an Image"
     );
+}
+
+#[test]
+fn point_clouds_match_rosbags() {
+    let cloud = cloud::point_cloud(
+        &[[1.5, -0.25, 8.0, 88.0], [-2.0, 1.25, 12.5, 50.0]],
+        &header("ugv1/left_camera_optical_frame"),
+    );
+    assert_eq!(cloud.height, 1, "unorganised");
+    let names: Vec<_> = cloud
+        .fields
+        .iter()
+        .map(|f| (f.name.as_str(), f.offset))
+        .collect();
+    assert_eq!(names, [("x", 0), ("y", 4), ("z", 8), ("intensity", 12)]);
+    assert!(
+        cloud
+            .fields
+            .iter()
+            .all(|f| f.datatype == PointField::FLOAT32 && f.count == 1)
+    );
+    both_ways(&shared("point_cloud2.cdr"), &cloud);
+    assert_eq!(
+        cloud::read_points(&from_cdr::<PointCloud2>(&shared("point_cloud2.cdr")).unwrap()),
+        Some(vec![[1.5, -0.25, 8.0, 88.0], [-2.0, 1.25, 12.5, 50.0]])
+    );
+}
+
+#[test]
+fn transforms_match_rosbags() {
+    let message = TFMessage {
+        transforms: vec![TransformStamped {
+            header: header("ugv1/left_camera_optical_frame"),
+            child_frame_id: tf::ground_child_frame("ugv1"),
+            transform: Transform {
+                translation: Vector3 {
+                    x: 0.0,
+                    y: 1.65,
+                    z: 0.0,
+                },
+                rotation: Quaternion {
+                    x: 0.5,
+                    y: -0.5,
+                    z: 0.5,
+                    w: 0.5,
+                },
+            },
+        }],
+    };
+    both_ways(&shared("tf_message.cdr"), &message);
+    // The rotation of a level camera, as farsight computes it.
+    let level = tf::quaternion_of([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]);
+    let want = message.transforms[0].transform.rotation;
+    for (got, want) in [level.x, level.y, level.z, level.w]
+        .into_iter()
+        .zip([want.x, want.y, want.z, want.w])
+    {
+        assert!((got - want).abs() < 1e-12, "{level:?}");
+    }
 }

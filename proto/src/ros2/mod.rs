@@ -10,6 +10,8 @@
 //!
 //! The server's ROS 2 front end and the replay's `--ros2` transport do the I/O.
 
+pub mod cloud;
 pub mod convert;
 pub mod msg;
 pub mod names;
+pub mod tf;

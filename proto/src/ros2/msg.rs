@@ -302,6 +302,87 @@ pub struct DisparityImage {
     pub delta_d: f32,
 }
 
+/// `sensor_msgs/PointField`: one field of a point in a [`PointCloud2`].
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct PointField {
+    /// The field's name (`x`, `y`, `z`, `intensity`, ...).
+    pub name: String,
+    /// Byte offset within a point.
+    pub offset: u32,
+    /// The element type ([`PointField::FLOAT32`], ...).
+    pub datatype: u8,
+    /// Elements in the field.
+    pub count: u32,
+}
+
+impl PointField {
+    /// `datatype` of a 32-bit float.
+    pub const FLOAT32: u8 = 7;
+}
+
+/// `sensor_msgs/PointCloud2`.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct PointCloud2 {
+    /// Stamp and the points' frame.
+    pub header: Header,
+    /// Rows (1 for an unorganised cloud).
+    pub height: u32,
+    /// Points a row.
+    pub width: u32,
+    /// The layout of a point.
+    pub fields: Vec<PointField>,
+    /// Whether multi-byte values are big-endian.
+    pub is_bigendian: bool,
+    /// Bytes a point.
+    pub point_step: u32,
+    /// Bytes a row.
+    pub row_step: u32,
+    /// `row_step * height` bytes.
+    #[serde(with = "serde_bytes")]
+    pub data: Vec<u8>,
+    /// True when no point is invalid (NaN or infinite).
+    pub is_dense: bool,
+}
+
+/// `geometry_msgs/Vector3`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Vector3 {
+    /// x.
+    pub x: f64,
+    /// y.
+    pub y: f64,
+    /// z.
+    pub z: f64,
+}
+
+/// `geometry_msgs/Transform`: the child frame's pose in the parent frame
+/// (`p_parent = rotation * p_child + translation`).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Transform {
+    /// The child's origin in the parent frame, metres.
+    pub translation: Vector3,
+    /// The child's orientation in the parent frame.
+    pub rotation: Quaternion,
+}
+
+/// `geometry_msgs/TransformStamped`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct TransformStamped {
+    /// Stamp and the parent frame.
+    pub header: Header,
+    /// The child frame.
+    pub child_frame_id: String,
+    /// The child's pose in the parent frame.
+    pub transform: Transform,
+}
+
+/// `tf2_msgs/TFMessage`, what `/tf` carries.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct TFMessage {
+    /// The transforms.
+    pub transforms: Vec<TransformStamped>,
+}
+
 // The hashes are Jazzy's, as `rosbags` computes them (proto/tests/golden/ros2/
 // type_hashes.json, checked by proto/tests/ros2_golden.rs).
 impl Message for Image {
@@ -338,4 +419,16 @@ impl Message for DisparityImage {
     const TYPE_NAME: &'static str = "stereo_msgs/msg/DisparityImage";
     const TYPE_HASH: &'static str =
         "RIHS01_1ec1ff6b5bace919e4544a37f2d96ead9f81783701b7b7a4d97a09325ecf2711";
+}
+
+impl Message for PointCloud2 {
+    const TYPE_NAME: &'static str = "sensor_msgs/msg/PointCloud2";
+    const TYPE_HASH: &'static str =
+        "RIHS01_9198cabf7da3796ae6fe19c4cb3bdd3525492988c70522628af5daa124bae2b5";
+}
+
+impl Message for TFMessage {
+    const TYPE_NAME: &'static str = "tf2_msgs/msg/TFMessage";
+    const TYPE_HASH: &'static str =
+        "RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087";
 }

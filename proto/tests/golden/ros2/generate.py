@@ -35,6 +35,8 @@ TYPES = [
     "nav_msgs/msg/OccupancyGrid",
     "std_msgs/msg/String",
     "stereo_msgs/msg/DisparityImage",
+    "sensor_msgs/msg/PointCloud2",
+    "tf2_msgs/msg/TFMessage",
 ]
 
 

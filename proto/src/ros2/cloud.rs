@@ -1,0 +1,287 @@
+//! The point clouds Nav2's obstacle layers read: one point per classified patch, in the
+//! left camera's optical frame (REP 103: x right, y down, z forward), stamped with the
+//! left image's stamp.
+//!
+//! - **Obstacles** (`/<vehicle>/farsight/obstacles`): one point per obstacle patch, at
+//!   its measured 3-D position where the patch has disparity, else at its foot on the
+//!   fitted plane;
+//! - **Ground** (`/<vehicle>/farsight/ground`): one point per traversable patch, for
+//!   clearing; unknown patches are in neither.
+//!
+//! A patch's point is the middle of where the cost grid places it (`farsight-core`'s
+//! `pipeline/costmap.rs`, whose rules this module follows; a test holds the two
+//! together): an obstacle with measured disparity at the median disparity of its
+//! nearer half, at the centre of its width and of that half; a traversable patch with
+//! measured disparity at its centre, its disparity interpolated between its two halves'
+//! medians (or one half's); a patch without: a traversable one at its centre on the
+//! plane, an obstacle where its column meets the ground (the bottom edge of the lowest
+//! obstacle patch of its run). Each point's `intensity` is the patch's cost (0-100,
+//! [`cost_of`] its decision value). The camera model: `u = cx + f x / z`, `v = cy + f y /
+//! z`, disparity `d = f B / z`.
+//!
+//! The messages are `sensor_msgs/PointCloud2`, unorganised (height 1), fields `x`, `y`,
+//! `z`, `intensity` float32 at offsets 0, 4, 8, 12, little-endian, dense.
+
+use crate::costmap::cost_of;
+use crate::ros2::msg::{Header, PointCloud2, PointField};
+use crate::{Camera, FrameResult, GROUND, OBSTACLE};
+
+/// One patch's point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PatchPoint {
+    /// The patch's index, row-major in the patch grid.
+    pub patch: usize,
+    /// Its label code ([`GROUND`] or [`OBSTACLE`]).
+    pub code: u8,
+    /// Optical-frame `[x, y, z]`, metres.
+    pub point: [f64; 3],
+    /// Pixel `(u, v)` and disparity the point was made of.
+    pub pixel: (f64, f64, f64),
+    /// The patch's cost, 0-100.
+    pub cost: i8,
+}
+
+/// Bytes a point: four float32.
+pub const POINT_STEP: u32 = 16;
+
+/// A half patch's measured disparity: `(median disparity, centre row)`.
+type Half = Option<(f64, f64)>;
+
+/// The points of every classified patch of `result` (module doc), seen by `camera`,
+/// with `disparity` (`width * height`, NaN or `<= 0` invalid) when the frame's is known;
+/// without it, every patch is placed by the flat-ground rule. Empty for a frame without
+/// a ground plane or without decision values (degenerate).
+pub fn patch_points(
+    result: &FrameResult,
+    camera: &Camera,
+    disparity: Option<&[f32]>,
+) -> Vec<PatchPoint> {
+    let Some(plane) = result.frame_plane.as_ref().or(result.ground_plane.as_ref()) else {
+        return Vec::new();
+    };
+    let (width, height) = (result.width as usize, result.height as usize);
+    let (size, patches_x, patches_y) = (
+        result.patch_size as usize,
+        result.patches_x as usize,
+        result.patches_y as usize,
+    );
+    let patches = patches_x * patches_y;
+    if size == 0
+        || result.mask.len() != width * height
+        || result.decision_values.len() != patches
+        || patches_x * size < width
+        || patches_y * size < height
+    {
+        return Vec::new();
+    }
+    let disparity = disparity.filter(|d| d.len() == width * height);
+    let rect = |px: usize, py: usize| {
+        let (x0, y0) = (px * size, py * size);
+        (x0, y0, size.min(width - x0), size.min(height - y0))
+    };
+    let code_of = |px: usize, py: usize| {
+        let (x0, y0, _, _) = rect(px, py);
+        result.mask[y0 * width + x0]
+    };
+    let on_plane = |u: f64, v: f64| plane.a * u + plane.b * v + plane.c;
+    let (cx, cy) = camera.principal_point(width, height);
+    let (f, baseline) = (camera.focal_px, camera.baseline_m);
+    // The foot row of each obstacle patch: the bottom edge of the lowest obstacle patch
+    // of its run in its column.
+    let mut foot = vec![0.0; patches];
+    for px in 0..patches_x {
+        for py in (0..patches_y).rev() {
+            if code_of(px, py) != OBSTACLE {
+                continue;
+            }
+            foot[py * patches_x + px] = if py + 1 < patches_y && code_of(px, py + 1) == OBSTACLE {
+                foot[(py + 1) * patches_x + px]
+            } else {
+                let (_, y0, _, h) = rect(px, py);
+                (y0 + h) as f64 - 0.5
+            };
+        }
+    }
+    let mut values = Vec::new();
+    let mut points = Vec::new();
+    for py in 0..patches_y {
+        for px in 0..patches_x {
+            let code = code_of(px, py);
+            if code != GROUND && code != OBSTACLE {
+                continue;
+            }
+            let index = py * patches_x + px;
+            let (x0, y0, w, h) = rect(px, py);
+            let u = (x0 as f64 - 0.5 + (x0 + w) as f64 - 0.5) / 2.0;
+            let (v_top, v_bottom) = (y0 as f64 - 0.5, (y0 + h) as f64 - 0.5);
+            let halves = disparity.and_then(|d| measured(d, width, (x0, y0, w, h), &mut values));
+            let (v, d) = match halves {
+                Some(halves) => {
+                    let Some(at) = measured_point(code, halves, (v_top, v_bottom)) else {
+                        continue;
+                    };
+                    at
+                }
+                None if code == OBSTACLE => (foot[index], on_plane(u, foot[index])),
+                None => {
+                    let centre = (v_top + v_bottom) / 2.0;
+                    match on_plane(u, centre) {
+                        d if d > 0.0 => (centre, d),
+                        // The patch straddles the horizon: its bottom edge.
+                        _ => (v_bottom, on_plane(u, v_bottom)),
+                    }
+                }
+            };
+            if !(d > 0.0 && d.is_finite()) {
+                continue;
+            }
+            let z = f * baseline / d;
+            points.push(PatchPoint {
+                patch: index,
+                code,
+                point: [(u - cx) * z / f, (v - cy) * z / f, z],
+                pixel: (u, v, d),
+                cost: cost_of(result.decision_values[index]),
+            });
+        }
+    }
+    points
+}
+
+/// The medians of the valid disparities of a patch's top and bottom halves (every second
+/// row and column; each half needs a quarter of those valid), or `None` where neither
+/// half has enough: the cost grid's rule.
+fn measured(
+    disparity: &[f32],
+    width: usize,
+    (x0, y0, w, h): (usize, usize, usize, usize),
+    values: &mut Vec<u32>,
+) -> Option<(Half, Half)> {
+    let half = h.div_ceil(2);
+    let mut median_of_rows = |rows: std::ops::Range<usize>| {
+        if rows.is_empty() {
+            return None;
+        }
+        values.clear();
+        for y in rows.clone().step_by(2) {
+            let row = &disparity[y * width + x0..y * width + x0 + w];
+            for x in (0..w).step_by(2) {
+                let d = row[x];
+                if d > 0.0 && d.is_finite() {
+                    values.push(d.to_bits());
+                }
+            }
+        }
+        if values.len() < (rows.len().div_ceil(2) * w.div_ceil(2)).div_ceil(4) {
+            return None;
+        }
+        let mid = values.len() / 2;
+        let (_, median, _) = values.select_nth_unstable(mid);
+        Some((
+            f32::from_bits(*median) as f64,
+            (rows.start + rows.end - 1) as f64 / 2.0,
+        ))
+    };
+    let top = median_of_rows(y0..y0 + half);
+    let bottom = median_of_rows(y0 + half..y0 + h);
+    (top.is_some() || bottom.is_some()).then_some((top, bottom))
+}
+
+/// The `(row, disparity)` of a patch with measured halves: the middle of where the cost
+/// grid places it.
+fn measured_point(
+    code: u8,
+    (top, bottom): (Half, Half),
+    (v_top, v_bottom): (f64, f64),
+) -> Option<(f64, f64)> {
+    match (top, bottom) {
+        (Some(t), Some(b)) if code == OBSTACLE => {
+            Some(if t.0 >= b.0 { (t.1, t.0) } else { (b.1, b.0) })
+        }
+        (Some((dt, vt)), Some((db, vb))) => {
+            let slope = (db - dt) / (vb - vt);
+            let (d_top, d_bottom) = (dt + slope * (v_top - vt), db + slope * (v_bottom - vb));
+            if d_top.min(d_bottom) <= 0.5 * dt.min(db) {
+                Some(((vt + vb) / 2.0, (dt + db) / 2.0))
+            } else {
+                Some(((v_top + v_bottom) / 2.0, (d_top + d_bottom) / 2.0))
+            }
+        }
+        (Some((d, v)), None) | (None, Some((d, v))) if code == OBSTACLE => Some((v, d)),
+        (Some((d, _)), None) | (None, Some((d, _))) => Some(((v_top + v_bottom) / 2.0, d)),
+        (None, None) => None,
+    }
+}
+
+/// An unorganised cloud of `points` (`[x, y, z, intensity]`) with `header`.
+pub fn point_cloud(points: &[[f32; 4]], header: &Header) -> PointCloud2 {
+    let fields = ["x", "y", "z", "intensity"]
+        .into_iter()
+        .zip(0u32..)
+        .map(|(name, i)| PointField {
+            name: name.to_owned(),
+            offset: 4 * i,
+            datatype: PointField::FLOAT32,
+            count: 1,
+        })
+        .collect();
+    let data: Vec<u8> = points
+        .iter()
+        .flatten()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
+    PointCloud2 {
+        header: header.clone(),
+        height: 1,
+        width: points.len() as u32,
+        fields,
+        is_bigendian: false,
+        point_step: POINT_STEP,
+        row_step: POINT_STEP * points.len() as u32,
+        data,
+        is_dense: points.iter().flatten().all(|v| v.is_finite()),
+    }
+}
+
+/// The obstacle cloud and the ground cloud of `points`, with the left image's `header`.
+pub fn clouds(points: &[PatchPoint], header: &Header) -> (PointCloud2, PointCloud2) {
+    let of = |code: u8| -> Vec<[f32; 4]> {
+        points
+            .iter()
+            .filter(|p| p.code == code)
+            .map(|p| {
+                let [x, y, z] = p.point;
+                [x as f32, y as f32, z as f32, f32::from(p.cost)]
+            })
+            .collect()
+    };
+    (
+        point_cloud(&of(OBSTACLE), header),
+        point_cloud(&of(GROUND), header),
+    )
+}
+
+/// The `[x, y, z, intensity]` points of a cloud laid out as [`point_cloud`] writes it,
+/// or `None` for another layout.
+pub fn read_points(cloud: &PointCloud2) -> Option<Vec<[f32; 4]>> {
+    let expected = point_cloud(&[], &cloud.header).fields;
+    let count = cloud.width as usize * cloud.height as usize;
+    if cloud.fields != expected
+        || cloud.is_bigendian
+        || cloud.point_step != POINT_STEP
+        || cloud.data.len() != count * POINT_STEP as usize
+    {
+        return None;
+    }
+    Some(
+        cloud
+            .data
+            .chunks_exact(POINT_STEP as usize)
+            .map(|p| {
+                std::array::from_fn(|i| {
+                    f32::from_le_bytes(p[4 * i..4 * i + 4].try_into().expect("4 bytes"))
+                })
+            })
+            .collect(),
+    )
+}
