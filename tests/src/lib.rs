@@ -6,6 +6,7 @@
 //! picked by binding port 0, and connectors closed before listeners.
 
 pub mod fuzz;
+pub mod nav2;
 pub mod reliability;
 
 use std::future::IntoFuture;

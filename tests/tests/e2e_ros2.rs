@@ -67,6 +67,8 @@ async fn ros2_server(tolerance: Duration) -> TestServer {
     config.ros2 = Some(Ros2Config {
         names: farsight_proto::ros2::names::Ros2Names::new(0, "").unwrap(),
         stamp_tolerance: tolerance,
+        tf_topic: "/tf".into(),
+        trinary_costmap: false,
     });
     start_with(
         config,
@@ -307,7 +309,8 @@ async fn a_stereo_robot_gets_the_in_process_grid_mask_and_stats() {
     let want = OccupancyGrid {
         header: Header {
             stamp: Time::from_nanos(stamp),
-            frame_id: "ugv1/ground".into(),
+            // Over ROS 2, the child frame of farsight's transform (issue 23).
+            frame_id: "ugv1/farsight_ground".into(),
         },
         info: MapMetaData {
             map_load_time: Time::from_nanos(stamp),
@@ -352,6 +355,7 @@ async fn a_stereo_robot_gets_the_in_process_grid_mask_and_stats() {
     // which the message carries as an f32.
     let read_back = farsight_proto::Costmap {
         resolution_m: f64::from(expected_grid.resolution_m as f32),
+        frame_id: "ugv1/farsight_ground".into(),
         ..expected_grid
     };
     assert!(
@@ -569,5 +573,365 @@ async fn a_replay_over_ros2_topics_scores_as_embedded() {
         .await
         .expect("the replay finishes in time")
         .expect("the replay passes");
+    server.shutdown().await;
+}
+
+/// The next message of `subscriber` whose stamp (read by `stamp_of`) is `stamp`; older
+/// ones (of pairs sent while the routes came up) are skipped.
+async fn next_at<M: Message>(
+    subscriber: &zenoh::pubsub::Subscriber<
+        zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>,
+    >,
+    stamp: Time,
+    stamp_of: impl Fn(&M) -> Time,
+) -> M {
+    loop {
+        let message: M = next(subscriber).await;
+        if stamp_of(&message) == stamp {
+            return message;
+        }
+    }
+}
+
+/// Issue 23: a disparity robot gets what Nav2 and RViz read — the ground plane's
+/// transform on `/tf`, the grid in its child frame, the obstacle and ground clouds in
+/// the optical frame — on rmw_zenoh's keys, written out here; the clouds agree with the
+/// mask and, carried through the transform, with the grid; and a port of Nav2's
+/// ObstacleLayer and StaticLayer run with the shipped `docs/ros2/nav2_params.yaml`
+/// makes farsight's obstacles lethal and its ground free.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_robot_gets_clouds_a_transform_and_a_grid_that_nav2_reads_as_meant() {
+    use farsight_proto::ros2::msg::{PointCloud2, TFMessage};
+    use farsight_proto::ros2::{cloud, tf};
+    use farsight_proto::{GROUND, OBSTACLE};
+    use farsight_tests::nav2;
+
+    const CLOUD: &str = "sensor_msgs::msg::dds_::PointCloud2_";
+    const CLOUD_HASH: &str =
+        "RIHS01_9198cabf7da3796ae6fe19c4cb3bdd3525492988c70522628af5daa124bae2b5";
+    const TF_HASH: &str = "RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087";
+    assert_eq!(
+        (PointCloud2::TYPE_HASH, TFMessage::TYPE_HASH),
+        (CLOUD_HASH, TF_HASH)
+    );
+
+    let server = ros2_server(Duration::from_millis(5)).await;
+    let endpoint = server.zenoh_endpoint.clone().unwrap();
+    let (session, _tokens) = robot(&endpoint).await;
+    let subscribe = |key: String| {
+        let session = session.clone();
+        async move { session.declare_subscriber(key).await.unwrap() }
+    };
+    let stats = subscribe(key(
+        "ugv1/farsight/stats",
+        "std_msgs::msg::dds_::String_",
+        StringMsg::TYPE_HASH,
+    ))
+    .await;
+    let obstacles = subscribe(key("ugv1/farsight/obstacles", CLOUD, CLOUD_HASH)).await;
+    let ground = subscribe(key("ugv1/farsight/ground", CLOUD, CLOUD_HASH)).await;
+    let transforms = subscribe(key("tf", "tf2_msgs::msg::dds_::TFMessage_", TF_HASH)).await;
+    let masks = subscribe(key("ugv1/farsight/mask", IMAGE, Image::TYPE_HASH)).await;
+
+    let (w, h) = (320, 240);
+    let (rgb, disparity) = scene(w, h);
+    let left_key = key("ugv1/left/image_rect_color", IMAGE, Image::TYPE_HASH);
+    let disparity_key = key(
+        "ugv1/disparity",
+        "stereo_msgs::msg::dds_::DisparityImage_",
+        DisparityImage::TYPE_HASH,
+    );
+    let stamp = within("the first ROS 2 result", async {
+        for attempt in 1u64.. {
+            let stamp = 1_700_000_000_000_000_000 + attempt * 100_000_000;
+            let left = rgb_message(stamp, w, h, &rgb);
+            let message = DisparityImage {
+                header: header(stamp),
+                image: Image {
+                    header: header(stamp),
+                    height: h as u32,
+                    width: w as u32,
+                    encoding: "32FC1".into(),
+                    is_bigendian: 0,
+                    step: (w * 4) as u32,
+                    data: disparity.iter().flat_map(|d| d.to_le_bytes()).collect(),
+                },
+                f: CAMERA.focal_px as f32,
+                t: CAMERA.baseline_m as f32,
+                valid_window: RegionOfInterest::default(),
+                min_disparity: 0.0,
+                max_disparity: 64.0,
+                delta_d: 1.0 / 256.0,
+            };
+            put(&session, &left_key, to_cdr(&left), attempt as i64).await;
+            put(&session, &disparity_key, to_cdr(&message), attempt as i64).await;
+            if let Ok(Ok(sample)) =
+                tokio::time::timeout(Duration::from_secs(10), stats.recv_async()).await
+            {
+                let summary = from_cdr::<StringMsg>(&sample.payload().to_bytes()).unwrap();
+                return convert::read_stats(&summary).unwrap().stamp;
+            }
+        }
+        unreachable!()
+    })
+    .await;
+    let left_header = Header {
+        stamp,
+        frame_id: "ugv1/left_camera".into(),
+    };
+    let transform: TFMessage = within(
+        "the transform",
+        next_at(&transforms, stamp, |m: &TFMessage| {
+            m.transforms[0].header.stamp
+        }),
+    )
+    .await;
+    let cloud_stamp = |c: &PointCloud2| c.header.stamp;
+    let obstacle_cloud = within("the obstacles", next_at(&obstacles, stamp, cloud_stamp)).await;
+    let ground_cloud = within("the ground", next_at(&ground, stamp, cloud_stamp)).await;
+    let mask: Image = within(
+        "the mask",
+        next_at(&masks, stamp, |m: &Image| m.header.stamp),
+    )
+    .await;
+    let grid_key = key(
+        "ugv1/farsight/costmap",
+        "nav_msgs::msg::dds_::OccupancyGrid_",
+        OccupancyGrid::TYPE_HASH,
+    );
+    let grid: OccupancyGrid = within("the grid", async {
+        let late = session
+            .declare_subscriber(&grid_key)
+            .history(
+                HistoryConfig::default()
+                    .detect_late_publishers()
+                    .max_samples(1),
+            )
+            .await
+            .unwrap();
+        let sample = late.recv_async().await.unwrap();
+        from_cdr::<OccupancyGrid>(&sample.payload().to_bytes()).unwrap()
+    })
+    .await;
+
+    // The transform: optical frame -> farsight's own frame, the image's stamp, a unit
+    // quaternion; the grid in the child frame, identity orientation.
+    assert_eq!(transform.transforms.len(), 1);
+    let stamped = &transform.transforms[0];
+    assert_eq!(
+        stamped.header, left_header,
+        "the left image's stamp and frame"
+    );
+    assert_eq!(stamped.child_frame_id, "ugv1/farsight_ground");
+    let q = stamped.transform.rotation;
+    let norm = (q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w).sqrt();
+    assert!((norm - 1.0).abs() < 1e-9, "a unit quaternion: {q:?}");
+    let camera_in_ground = tf::to_child(&stamped.transform, [0.0, 0.0, 0.0]);
+    assert!(
+        (camera_in_ground[2] - 1.2).abs() < 0.05 && camera_in_ground[0].abs() < 1e-9,
+        "the scene's camera is 1.2 m above the ground, right over the origin: {camera_in_ground:?}"
+    );
+    assert_eq!(grid.header.frame_id, "ugv1/farsight_ground");
+    assert_eq!(grid.header.stamp, stamp);
+    assert_eq!(grid.info.origin.orientation, Quaternion::default());
+    let costmap = convert::costmap(&grid);
+
+    // The clouds: the left image's header, unorganised, x y z intensity.
+    for c in [&obstacle_cloud, &ground_cloud] {
+        assert_eq!(c.header, left_header);
+        assert_eq!((c.height, c.point_step, c.is_dense), (1, 16, true));
+    }
+    let obstacle_points = cloud::read_points(&obstacle_cloud).expect("x y z intensity");
+    let ground_points = cloud::read_points(&ground_cloud).expect("x y z intensity");
+    let patch = 10; // the default patch_size
+    let patches = (w / patch) * (h / patch);
+    assert!(
+        obstacle_points.len() + ground_points.len() <= patches,
+        "at most one point per patch"
+    );
+    assert!(!obstacle_points.is_empty(), "the box");
+    assert!(
+        ground_points.len() > 50,
+        "{} ground points",
+        ground_points.len()
+    );
+
+    // Each point, projected with the frame's camera (f 500, principal point at the centre:
+    // no camera_info came), lands on a patch of its class. A foot point is on its
+    // patch's lower edge: a twentieth of a pixel up is on the patch.
+    let (f, cx, cy) = (
+        CAMERA.focal_px,
+        (w as f64 - 1.0) / 2.0,
+        (h as f64 - 1.0) / 2.0,
+    );
+    let code_at = |p: &[f32; 4]| {
+        let [x, y, z] = [p[0], p[1], p[2]].map(f64::from);
+        let (u, v) = (cx + f * x / z, cy + f * y / z - 0.05);
+        let (col, row) = ((u + 0.5).floor() as usize, (v + 0.5).floor() as usize);
+        assert!(col < w && row < h, "({u}, {v}) is in the image");
+        mask.data[row * w + col]
+    };
+    for p in &obstacle_points {
+        assert_eq!(code_at(p), OBSTACLE, "obstacle point {p:?}");
+    }
+    for p in &ground_points {
+        assert_eq!(code_at(p), GROUND, "ground point {p:?}");
+    }
+
+    // Carried through the published transform into the grid's frame, each point lands
+    // in a cell of its cost: an obstacle in an obstacle cell at least as costly, a
+    // ground point in a known cell at least as costly (a cell keeps its highest cost).
+    let to_ground =
+        |p: &[f32; 4]| tf::to_child(&stamped.transform, [p[0], p[1], p[2]].map(f64::from));
+    let (mut obstacles_in_grid, mut ground_in_grid) = (0, 0);
+    for p in &obstacle_points {
+        let [x, y, _] = to_ground(p);
+        if let Some((col, row)) = costmap.cell_of(x, y) {
+            let cell = costmap.get(col, row);
+            assert!(
+                cell >= 50 && f32::from(cell) >= p[3],
+                "obstacle {p:?} in cell {cell}"
+            );
+            obstacles_in_grid += 1;
+        }
+    }
+    for p in &ground_points {
+        let [x, y, _] = to_ground(p);
+        if let Some((col, row)) = costmap.cell_of(x, y) {
+            let cell = costmap.get(col, row);
+            assert!(
+                cell >= 0 && f32::from(cell) >= p[3],
+                "ground {p:?} in cell {cell}"
+            );
+            ground_in_grid += 1;
+        }
+    }
+    assert!(
+        obstacles_in_grid > 0 && ground_in_grid > 50,
+        "{obstacles_in_grid} {ground_in_grid}"
+    );
+
+    // Nav2, as configured by the shipped params file: the ObstacleLayer's filters keep
+    // every point on the grid, its marking makes the obstacles lethal and its clearing
+    // the ground free; the StaticLayer reads the grid's obstacles as lethal and its
+    // ground as passable.
+    let yaml = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../docs/ros2/nav2_params.yaml"
+    ))
+    .unwrap();
+    let nav = nav2::Costmap::from_yaml(&yaml, "local_costmap");
+    let obstacle_source = nav.source("/ugv1/farsight/obstacles");
+    let ground_source = nav.source("/ugv1/farsight/ground");
+    assert!(obstacle_source.marking && !obstacle_source.clearing);
+    assert!(ground_source.clearing && !ground_source.marking);
+    let in_grid = |points: &[[f32; 4]]| -> Vec<[f64; 3]> {
+        points
+            .iter()
+            .map(to_ground)
+            .filter(|p| costmap.cell_of(p[0], p[1]).is_some())
+            .collect()
+    };
+    let (marked, cleared) = (in_grid(&obstacle_points), in_grid(&ground_points));
+    let mut layer = nav2::Layer::new(
+        costmap.resolution_m,
+        costmap.width as usize,
+        costmap.height as usize,
+        [costmap.origin_x_m, costmap.origin_y_m],
+    );
+    layer.update(
+        &nav,
+        camera_in_ground,
+        &[(obstacle_source, &marked), (ground_source, &cleared)],
+    );
+    for p in &marked {
+        assert_eq!(
+            layer.at(p[0], p[1]),
+            Some(nav2::LETHAL_OBSTACLE),
+            "obstacle {p:?}"
+        );
+    }
+    let obstacle_cells: Vec<_> = marked
+        .iter()
+        .filter_map(|p| layer.cell(p[0], p[1]))
+        .collect();
+    for p in &cleared {
+        if !obstacle_cells.contains(&layer.cell(p[0], p[1]).unwrap()) {
+            assert_eq!(layer.at(p[0], p[1]), Some(nav2::FREE_SPACE), "ground {p:?}");
+        }
+    }
+    // Nav2's per-source defaults (heights 0..0, obstacle range 2.5 m) would keep none
+    // of these far points.
+    let defaults = nav2::Source {
+        min_obstacle_height: 0.0,
+        max_obstacle_height: 0.0,
+        obstacle_max_range: 2.5,
+        raytrace_max_range: 3.0,
+        ..obstacle_source.clone()
+    };
+    let mut with_defaults = layer.clone();
+    with_defaults.cells.fill(nav2::NO_INFORMATION);
+    with_defaults.update(&nav, camera_in_ground, &[(&defaults, &marked)]);
+    assert!(
+        with_defaults
+            .cells
+            .iter()
+            .all(|&c| c != nav2::LETHAL_OBSTACLE)
+    );
+    // The StaticLayer's reading of every cell.
+    for &value in &grid.data {
+        let cost = nav.interpret(value);
+        match value {
+            -1 => assert_eq!(cost, nav2::NO_INFORMATION),
+            v if v >= 50 => assert_eq!(cost, nav2::LETHAL_OBSTACLE, "{v}"),
+            v => assert!(cost < 253, "{v} reads {cost}, below Nav2's inscribed cost"),
+        }
+    }
+    // The trinary grid (`ros2_trinary_costmap`) with Nav2's defaults.
+    let defaults = nav2::Costmap {
+        lethal_cost_threshold: 100,
+        trinary_costmap: true,
+        track_unknown_space: true,
+        ..nav.clone()
+    };
+    let mut trinary = grid.clone();
+    convert::trinary(&mut trinary);
+    for (&value, &original) in trinary.data.iter().zip(&grid.data) {
+        let want = match original {
+            -1 => nav2::NO_INFORMATION,
+            v if v >= 50 => nav2::LETHAL_OBSTACLE,
+            _ => nav2::FREE_SPACE,
+        };
+        assert_eq!(defaults.interpret(value), want);
+    }
+
+    // The graph: the clouds' publishers best effort, the transform's tf2's broadcaster QoS
+    // (reliable, volatile, keep last 100).
+    let tokens: Vec<String> = within("the liveliness tokens", async {
+        let replies = session.liveliness().get("@ros2_lv/0/**").await.unwrap();
+        let mut keys = Vec::new();
+        while let Ok(reply) = replies.recv_async().await {
+            if let Ok(sample) = reply.result() {
+                keys.push(sample.key_expr().as_str().to_owned());
+            }
+        }
+        keys
+    })
+    .await;
+    let has = |suffix: String| tokens.iter().any(|t| t.ends_with(&suffix));
+    for topic in ["obstacles", "ground"] {
+        assert!(
+            has(format!(
+                "/MP/%/%/farsight/%ugv1%farsight%{topic}/{CLOUD}/{CLOUD_HASH}/2::,1:,:,:,,"
+            )),
+            "the {topic} cloud's publisher: {tokens:#?}"
+        );
+    }
+    assert!(
+        has(format!(
+            "/MP/%/%/farsight/%tf/tf2_msgs::msg::dds_::TFMessage_/{TF_HASH}/::,100:,:,:,,"
+        )),
+        "the transform's publisher: {tokens:#?}"
+    );
     server.shutdown().await;
 }

@@ -343,6 +343,21 @@ pub fn occupancy_grid(costmap: &Costmap, header: &Header) -> OccupancyGrid {
     }
 }
 
+/// `grid` as a trinary grid: `-1` unknown, `0` free (a cost below
+/// [`COST_OBSTACLE`](crate::costmap::COST_OBSTACLE)), `100` obstacle; what Nav2's static
+/// layer reads as meant with its defaults (`lethal_cost_threshold: 100`,
+/// `trinary_costmap: true`).
+pub fn trinary(grid: &mut OccupancyGrid) {
+    use crate::costmap::{COST_MAX, COST_OBSTACLE, COST_UNKNOWN};
+    for cell in &mut grid.data {
+        *cell = match *cell {
+            c if c < 0 => COST_UNKNOWN,
+            c if c < COST_OBSTACLE => 0,
+            _ => COST_MAX,
+        };
+    }
+}
+
 /// An `OccupancyGrid` back as a [`Costmap`].
 pub fn costmap(grid: &OccupancyGrid) -> Costmap {
     Costmap {

@@ -14,7 +14,8 @@ use zenoh::bytes::ZBytes;
 use zenoh::session::ZenohId;
 
 use super::msg::{
-    CameraInfo, CompressedImage, DisparityImage, Image, Message, OccupancyGrid, StringMsg,
+    CameraInfo, CompressedImage, DisparityImage, Image, Message, OccupancyGrid, PointCloud2,
+    StringMsg, TFMessage,
 };
 
 /// The server's node name (`ros2 node list` shows `<namespace>/farsight`).
@@ -167,15 +168,21 @@ pub enum Output {
     Overlay,
     /// `farsight/stats`, `std_msgs/String`: the result's JSON summary.
     Stats,
+    /// `farsight/obstacles`, `sensor_msgs/PointCloud2`: a point per obstacle patch.
+    Obstacles,
+    /// `farsight/ground`, `sensor_msgs/PointCloud2`: a point per traversable patch.
+    Ground,
 }
 
 impl Output {
     /// Every output.
-    pub const ALL: [Output; 4] = [
+    pub const ALL: [Output; 6] = [
         Output::Costmap,
         Output::Mask,
         Output::Overlay,
         Output::Stats,
+        Output::Obstacles,
+        Output::Ground,
     ];
 
     /// The topic under the vehicle's namespace.
@@ -185,6 +192,8 @@ impl Output {
             Output::Mask => "farsight/mask",
             Output::Overlay => "farsight/overlay",
             Output::Stats => "farsight/stats",
+            Output::Obstacles => "farsight/obstacles",
+            Output::Ground => "farsight/ground",
         }
     }
 
@@ -195,11 +204,13 @@ impl Output {
             Output::Mask => TopicType::of::<Image>(),
             Output::Overlay => TopicType::of::<CompressedImage>(),
             Output::Stats => TopicType::of::<StringMsg>(),
+            Output::Obstacles | Output::Ground => TopicType::of::<PointCloud2>(),
         }
     }
 
     /// Its QoS: the grid reliable, keep-last 1 and transient local (a planner that starts
-    /// late gets the latest grid); the images best effort; the stats reliable.
+    /// late gets the latest grid); the images and clouds best effort (the sensor-data
+    /// profile); the stats reliable.
     pub fn qos(self) -> Qos {
         match self {
             Output::Costmap => Qos {
@@ -207,13 +218,28 @@ impl Output {
                 durability: Durability::TransientLocal,
                 depth: 1,
             },
-            Output::Mask | Output::Overlay => best_effort(),
+            Output::Mask | Output::Overlay | Output::Obstacles | Output::Ground => best_effort(),
             Output::Stats => Qos {
                 reliability: Reliability::Reliable,
                 durability: Durability::Volatile,
                 depth: 1,
             },
         }
+    }
+}
+
+/// The type of the transform topic (`/tf`).
+pub fn tf_type() -> TopicType {
+    TopicType::of::<TFMessage>()
+}
+
+/// The QoS of the transform topic: tf2's `DynamicBroadcasterQoS` (reliable, volatile,
+/// keep last 100).
+pub fn tf_qos() -> Qos {
+    Qos {
+        reliability: Reliability::Reliable,
+        durability: Durability::Volatile,
+        depth: 100,
     }
 }
 

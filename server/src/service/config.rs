@@ -191,9 +191,24 @@ impl ConfigLayer {
             let tolerance_ms = self.ros2_stamp_tolerance_ms.unwrap_or(0);
             let names = Ros2Names::new(domain_id, self.ros2_namespace.as_deref().unwrap_or(""))
                 .map_err(|e| self.invalid("ros2_namespace", e.to_string()))?;
+            let tf_topic = self
+                .ros2_tf_topic
+                .clone()
+                .unwrap_or_else(|| "/tf".to_owned());
+            if !tf_topic.starts_with('/')
+                || Ros2Names::new(domain_id, &tf_topic).is_err()
+                || tf_topic.len() < 2
+            {
+                return Err(self.invalid(
+                    "ros2_tf_topic",
+                    format!("`{tf_topic}`: expected a full topic name such as `/tf`"),
+                ));
+            }
             Some(Ros2Config {
                 names,
                 stamp_tolerance: Duration::from_millis(tolerance_ms),
+                tf_topic,
+                trinary_costmap: self.ros2_trinary_costmap.unwrap_or(false),
             })
         } else {
             None
@@ -267,6 +282,10 @@ pub struct Ros2Config {
     pub names: Ros2Names,
     /// Largest stamp difference of a left and right image taken as one pair.
     pub stamp_tolerance: Duration,
+    /// The full name of the topic the ground plane's transforms go to (`/tf`).
+    pub tf_topic: String,
+    /// Whether the grid goes out trinary (0 free, 100 obstacle, -1 unknown).
+    pub trinary_costmap: bool,
 }
 
 /// The resolved configuration the service runs with.
@@ -399,6 +418,8 @@ impl ServiceConfig {
                 .ros2
                 .as_ref()
                 .map(|r| r.stamp_tolerance.as_millis() as u64),
+            ros2_tf_topic: self.ros2.as_ref().map(|r| r.tf_topic.clone()),
+            ros2_trinary_costmap: self.ros2.as_ref().map(|r| r.trinary_costmap),
             params: Some(self.params.clone()),
             origins: Default::default(),
         };

@@ -48,6 +48,7 @@ pub mod listener;
 pub mod metrics;
 pub mod openapi;
 pub mod ros2;
+mod ros2_publish;
 pub mod settings;
 pub mod state;
 pub mod vehicles;

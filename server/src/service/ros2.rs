@@ -39,7 +39,9 @@ use farsight_proto::ros2::convert;
 use farsight_proto::ros2::msg::{
     CameraInfo, CompressedImage, DisparityImage, Header, Image, Time, from_cdr, to_cdr,
 };
-use farsight_proto::ros2::names::{self, Durability, Input, Output, Reliability, Ros2Names};
+use farsight_proto::ros2::names::{
+    self, Durability, Input, Output, Qos, Reliability, Ros2Names, TopicType,
+};
 use farsight_proto::{Frame, FrameImages, FrameResult, ImageData};
 use tokio::sync::watch;
 use tokio::task::{JoinHandle, JoinSet};
@@ -57,6 +59,7 @@ use super::error::{ApiError, ErrorCode};
 use super::finish::{Latency, Recipient, finish_latest, unanswered};
 use super::fleet::Fleet;
 use super::metrics::{DropReason, Transport};
+use super::ros2_publish::{Geometry, nav_messages};
 use super::state::{ServiceState, refused};
 
 /// Most vehicles the node serves at once (their publishers and tokens stay declared).
@@ -345,6 +348,8 @@ struct Outputs {
     mask: Publisher,
     overlay: Publisher,
     stats: Publisher,
+    obstacles: Publisher,
+    ground: Publisher,
     _subscription_tokens: Vec<LivelinessToken>,
 }
 
@@ -352,19 +357,21 @@ impl Outputs {
     /// Publishes a result on every output with the left image's `header`; the overlay
     /// only when `left` is given (somebody subscribes to it). The messages are drawn and
     /// encoded off the runtime, then published in order: grid, mask, overlay, stats.
-    async fn publish(
-        &self,
-        header: Header,
-        result: FrameResult,
-        left: Option<ImageData>,
-        jpeg_quality: u8,
-        max_pixels: u64,
-    ) {
+    async fn publish(&self, topics: Topics, result: FrameResult) {
+        let Topics {
+            vehicle,
+            header,
+            left,
+            jpeg_quality,
+            max_pixels,
+            geometry,
+            trinary,
+            tf,
+            ..
+        } = topics;
         let encoded = off_runtime(move || {
-            let costmap = result
-                .costmap
-                .as_ref()
-                .map(|costmap| to_cdr(&convert::occupancy_grid(costmap, &header)));
+            let nav = geometry
+                .map(|geometry| nav_messages(&result, &geometry, &header, &vehicle, trinary));
             let mask = to_cdr(&convert::mask_image(&result, &header));
             let overlay = left.map(|image| {
                 farsight_core::render::image_overlay(&image, &result.mask, jpeg_quality, max_pixels)
@@ -377,14 +384,22 @@ impl Outputs {
                     })
             });
             let stats = to_cdr(&convert::stats(&result, &header));
-            (costmap, mask, overlay, stats)
+            (nav, mask, overlay, stats)
         })
         .await;
-        let Ok((costmap, mask, overlay, stats)) = encoded else {
+        let Ok((nav, mask, overlay, stats)) = encoded else {
             return;
         };
-        if let Some(costmap) = costmap {
-            self.costmap.publish(costmap).await;
+        // The transform first, so that the grid and the clouds find it.
+        if let Some(nav) = nav {
+            if let Some(transform) = nav.tf {
+                tf.publish(transform).await;
+            }
+            if let Some(costmap) = nav.costmap {
+                self.costmap.publish(costmap).await;
+            }
+            self.obstacles.publish(nav.obstacles).await;
+            self.ground.publish(nav.ground).await;
         }
         self.mask.publish(mask).await;
         match overlay {
@@ -407,6 +422,12 @@ struct Topics {
     left: Option<ImageData>,
     jpeg_quality: u8,
     max_pixels: u64,
+    /// The frame's camera and disparity, for the transform and the clouds.
+    geometry: Option<Geometry>,
+    /// Whether the grid goes out trinary.
+    trinary: bool,
+    /// The node's transform publisher.
+    tf: Arc<Publisher>,
 }
 
 impl Recipient for Topics {
@@ -418,17 +439,8 @@ impl Recipient for Topics {
 
     /// Publishes on every output; the answer is out with the stats, the last of them.
     async fn deliver(self, result: FrameResult, latency: Latency<'_>) {
-        let Topics {
-            outputs,
-            header,
-            left,
-            jpeg_quality,
-            max_pixels,
-            ..
-        } = self;
-        outputs
-            .publish(header, result, left, jpeg_quality, max_pixels)
-            .await;
+        let outputs = Arc::clone(&self.outputs);
+        outputs.publish(self, result).await;
         latency.delivered();
     }
 }
@@ -445,6 +457,10 @@ struct Node {
     session: Session,
     names: Ros2Names,
     entities: AtomicUsize,
+    /// The transform publisher (one for every vehicle, on `ros2_tf_topic`).
+    tf: Arc<Publisher>,
+    /// Whether grids go out trinary (`ros2_trinary_costmap`).
+    trinary: bool,
 }
 
 /// The node's id within its session (it is the session's only ROS 2 node).
@@ -457,45 +473,16 @@ impl Node {
 
     async fn publisher(&self, vehicle: &str, output: Output) -> zenoh::Result<Publisher> {
         let topic = self.names.topic(vehicle, output.suffix());
-        let key = self.names.key(&topic, output.topic_type());
-        let qos = output.qos();
-        let token = self.names.endpoint_token(
-            self.session.zid(),
-            NODE_ID,
+        declare_publisher(
+            &self.session,
+            &self.names,
             self.next_entity(),
-            true,
             &topic,
             output.topic_type(),
-            qos,
-        );
-        let congestion = match qos.reliability {
-            Reliability::Reliable => CongestionControl::Block,
-            Reliability::BestEffort => CongestionControl::Drop,
-        };
-        let mut builder = self
-            .session
-            .declare_publisher(key)
-            .congestion_control(congestion)
-            .advanced();
-        if qos.durability == Durability::TransientLocal {
-            builder = builder
-                .publisher_detection()
-                .cache(CacheConfig::default().max_samples(qos.depth as usize))
-                .sample_miss_detection(
-                    MissDetectionConfig::default().sporadic_heartbeat(HEARTBEAT),
-                );
-        }
-        let inner = builder.await?;
-        let gid = names::gid_of(&token);
-        let token = self.session.liveliness().declare_token(token).await?;
-        Ok(Publisher {
-            inner,
-            gid,
-            sequence: AtomicI64::new(0),
-            _token: token,
-        })
+            output.qos(),
+        )
+        .await
     }
-
     /// Declares a vehicle's publishers and its subscriptions' tokens.
     async fn vehicle(&self, vehicle: &str) -> zenoh::Result<Outputs> {
         let mut tokens = Vec::new();
@@ -517,9 +504,49 @@ impl Node {
             mask: self.publisher(vehicle, Output::Mask).await?,
             overlay: self.publisher(vehicle, Output::Overlay).await?,
             stats: self.publisher(vehicle, Output::Stats).await?,
+            obstacles: self.publisher(vehicle, Output::Obstacles).await?,
+            ground: self.publisher(vehicle, Output::Ground).await?,
             _subscription_tokens: tokens,
         })
     }
+}
+
+/// Declares a publisher of `topic` (its data key, its liveliness token as entity
+/// `entity` of the node, rmw_zenoh's GID and sequence numbers).
+async fn declare_publisher(
+    session: &Session,
+    ros2_names: &Ros2Names,
+    entity: usize,
+    topic: &str,
+    topic_type: TopicType,
+    qos: Qos,
+) -> zenoh::Result<Publisher> {
+    let key = ros2_names.key(topic, topic_type);
+    let token =
+        ros2_names.endpoint_token(session.zid(), NODE_ID, entity, true, topic, topic_type, qos);
+    let congestion = match qos.reliability {
+        Reliability::Reliable => CongestionControl::Block,
+        Reliability::BestEffort => CongestionControl::Drop,
+    };
+    let mut builder = session
+        .declare_publisher(key)
+        .congestion_control(congestion)
+        .advanced();
+    if qos.durability == Durability::TransientLocal {
+        builder = builder
+            .publisher_detection()
+            .cache(CacheConfig::default().max_samples(qos.depth as usize))
+            .sample_miss_detection(MissDetectionConfig::default().sporadic_heartbeat(HEARTBEAT));
+    }
+    let inner = builder.await?;
+    let gid = names::gid_of(&token);
+    let token = session.liveliness().declare_token(token).await?;
+    Ok(Publisher {
+        inner,
+        gid,
+        sequence: AtomicI64::new(0),
+        _token: token,
+    })
 }
 
 /// The running node.
@@ -560,10 +587,21 @@ impl Ros2FrontEnd {
             namespace = config.names.node_namespace(),
             "ROS 2 node `farsight` started"
         );
+        let tf = declare_publisher(
+            &session,
+            &config.names,
+            NODE_ID + 1,
+            &config.tf_topic,
+            names::tf_type(),
+            names::tf_qos(),
+        )
+        .await?;
         let node = Arc::new(Node {
             session,
             names: config.names.clone(),
-            entities: AtomicUsize::new(NODE_ID + 1),
+            entities: AtomicUsize::new(NODE_ID + 2),
+            tf: Arc::new(tf),
+            trinary: config.trinary_costmap,
         });
         let mut loops = JoinSet::new();
         loops.spawn(async move {
@@ -766,6 +804,7 @@ async fn pair(
     let seq = entry.seq;
     let outputs = Arc::clone(&entry.outputs);
     let overlay = outputs.overlay.has_subscribers().await;
+    let (tf, trinary) = (Arc::clone(&node.tf), node.trinary);
     let state = Arc::clone(state);
     Some(tokio::task::spawn_blocking(move || {
         let config = &state.config;
@@ -775,6 +814,10 @@ async fn pair(
             Ok(frame) if overlay => Some(farsight_core::render::left_image(frame).clone()),
             _ => None,
         };
+        let geometry = frame
+            .as_ref()
+            .ok()
+            .map(|frame| Geometry::of(frame, config.max_pixels));
         BuiltFrame {
             key,
             arrived,
@@ -786,6 +829,9 @@ async fn pair(
                 left,
                 jpeg_quality: config.viewer_jpeg_quality,
                 max_pixels: config.max_pixels,
+                geometry,
+                trinary,
+                tf,
             },
         }
     }))

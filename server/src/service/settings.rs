@@ -496,6 +496,16 @@ settings! {
         flag: "--ros2-stamp-tolerance-ms", env: "FARSIGHT_ROS2_STAMP_TOLERANCE_MS", value: "MS",
         default: "0 (stamps equal)", range: [0, 1000],
     }
+    /// Topic of the ground plane's transform (`tf2_msgs/TFMessage`), a full name.
+    ros2_tf_topic: String, Value {
+        flag: "--ros2-tf-topic", env: "FARSIGHT_ROS2_TF_TOPIC", value: "TOPIC",
+        default: "/tf", range: none,
+    }
+    /// Publish the ROS 2 grid trinary: 0 free, 100 obstacle, -1 unknown (Nav2's defaults).
+    ros2_trinary_costmap: bool, Value {
+        flag: "--ros2-trinary-costmap", env: "FARSIGHT_ROS2_TRINARY_COSTMAP", value: "BOOL",
+        default: "false", range: none,
+    }
 }
 
 /// The setting named `name`.
