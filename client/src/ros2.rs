@@ -10,7 +10,7 @@
 //! so the frame is sent again until both have come.
 
 use std::collections::HashMap;
-use std::sync::atomic::{AtomicI64, AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use farsight_proto::ros2::convert::{self, FrameMessages};
@@ -51,7 +51,9 @@ pub struct Ros2Client {
     timeout: Duration,
     vehicles: Mutex<HashMap<String, std::sync::Arc<Vehicle>>>,
     entities: AtomicUsize,
-    sequence: AtomicI64,
+    /// Each publisher's (data key's) last sequence number, as rmw_zenoh counts them:
+    /// per publisher, from 1.
+    sequences: std::sync::Mutex<HashMap<String, i64>>,
     /// The last stamp sent, ns; every frame gets a later one.
     last_stamp: AtomicU64,
 }
@@ -66,7 +68,7 @@ impl Ros2Client {
             timeout,
             vehicles: Mutex::new(HashMap::new()),
             entities: AtomicUsize::new(1),
-            sequence: AtomicI64::new(0),
+            sequences: std::sync::Mutex::new(HashMap::new()),
             last_stamp: AtomicU64::new(0),
         }
     }
@@ -154,11 +156,21 @@ impl Ros2Client {
             &self.names.topic(vehicle, input.suffix()),
             input.topic_type(),
         );
-        let sequence = self.sequence.fetch_add(1, Ordering::Relaxed) + 1;
+        let sequence = {
+            let mut sequences = self.sequences.lock().unwrap_or_else(|e| e.into_inner());
+            let next = sequences.entry(key.clone()).or_insert(0);
+            *next += 1;
+            *next
+        };
         let gid = names::gid_of(&key);
+        // The source time of the attachment: when the sample is published, as rmw_zenoh
+        // writes it.
+        let now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as i64);
         self.session
             .put(key, to_cdr(message))
-            .attachment(names::attachment(sequence, 0, gid))
+            .attachment(names::attachment(sequence, now, gid))
             .await
             .map_err(|e| ZenohError::Session(e.to_string()))
     }

@@ -11,10 +11,15 @@
 //!   from the left `P`, baseline from the right `P`; a disparity image brings its own `f`
 //!   and `t`). Frames go latest-wins per vehicle, as Zenoh pub/sub frames do.
 //! - **Out**, with the left image's header: `farsight/costmap` (`nav_msgs/OccupancyGrid`,
-//!   in `<vehicle>/ground`, reliable and transient local with depth 1, so a planner that
+//!   in `<vehicle>/farsight_ground`, reliable and transient local with depth 1, so a planner that
 //!   starts late gets the latest grid), `farsight/mask` (`mono8` label codes) and
 //!   `farsight/overlay` (JPEG, encoded only while somebody subscribes), both best
-//!   effort, and `farsight/stats` (`std_msgs/String`, the result's JSON summary).
+//!   effort, and `farsight/stats` (`std_msgs/String`, the result's JSON summary); for
+//!   Nav2 (`super::ros2_publish`), the ground plane's transform from the left image's
+//!   optical frame to `<vehicle>/farsight_ground` on `ros2_tf_topic` (`/tf`; tf2's
+//!   broadcaster QoS: reliable, volatile, depth 100), published first, the grid in
+//!   that frame (trinary with `ros2_trinary_costmap`), and `farsight/obstacles` and
+//!   `farsight/ground` (`sensor_msgs/PointCloud2` in the optical frame, best effort).
 //! - **Graph**: the node `farsight` and, per vehicle once it is first heard, its
 //!   subscriptions and publishers declare the liveliness tokens rmw_zenoh declares, so
 //!   `ros2 node list` and `ros2 topic list` show them; every sample carries rmw_zenoh's
@@ -524,13 +529,15 @@ async fn declare_publisher(
     let key = ros2_names.key(topic, topic_type);
     let token =
         ros2_names.endpoint_token(session.zid(), NODE_ID, entity, true, topic, topic_type, qos);
-    let congestion = match qos.reliability {
-        Reliability::Reliable => CongestionControl::Block,
-        Reliability::BestEffort => CongestionControl::Drop,
+    let (congestion, reliability) = match qos.reliability {
+        Reliability::Reliable => (CongestionControl::Block, zenoh::qos::Reliability::Reliable),
+        Reliability::BestEffort => (CongestionControl::Drop, zenoh::qos::Reliability::BestEffort),
     };
+    // Zenoh's reliability marker, as rmw_zenoh sets it from the QoS.
     let mut builder = session
         .declare_publisher(key)
         .congestion_control(congestion)
+        .reliability(reliability)
         .advanced();
     if qos.durability == Durability::TransientLocal {
         builder = builder
@@ -582,6 +589,11 @@ impl Ros2FrontEnd {
                 .await?;
             subscribers.push((input, subscriber));
         }
+        // Calibration first: `next_sample` takes the first ready subscriber in this
+        // order, so a camera_info that came with a pair is in before the pair is made
+        // (images first refused the very first pair of a vehicle: "a stereo pair arrived
+        // before both left/camera_info and right/camera_info").
+        subscribers.sort_by_key(|(input, _)| !matches!(input, Input::LeftInfo | Input::RightInfo));
         tracing::info!(
             domain_id = config.names.domain_id(),
             namespace = config.names.node_namespace(),
