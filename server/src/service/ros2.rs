@@ -11,10 +11,15 @@
 //!   from the left `P`, baseline from the right `P`; a disparity image brings its own `f`
 //!   and `t`). Frames go latest-wins per vehicle, as Zenoh pub/sub frames do.
 //! - **Out**, with the left image's header: `farsight/costmap` (`nav_msgs/OccupancyGrid`,
-//!   in `<vehicle>/ground`, reliable and transient local with depth 1, so a planner that
+//!   in `<vehicle>/farsight_ground`, reliable and transient local with depth 1, so a planner that
 //!   starts late gets the latest grid), `farsight/mask` (`mono8` label codes) and
 //!   `farsight/overlay` (JPEG, encoded only while somebody subscribes), both best
-//!   effort, and `farsight/stats` (`std_msgs/String`, the result's JSON summary).
+//!   effort, and `farsight/stats` (`std_msgs/String`, the result's JSON summary); for
+//!   Nav2 (`super::ros2_publish`), the ground plane's transform from the left image's
+//!   optical frame to `<vehicle>/farsight_ground` on `ros2_tf_topic` (`/tf`; tf2's
+//!   broadcaster QoS: reliable, volatile, depth 100), published first, the grid in
+//!   that frame (trinary with `ros2_trinary_costmap`), and `farsight/obstacles` and
+//!   `farsight/ground` (`sensor_msgs/PointCloud2` in the optical frame, best effort).
 //! - **Graph**: the node `farsight` and, per vehicle once it is first heard, its
 //!   subscriptions and publishers declare the liveliness tokens rmw_zenoh declares, so
 //!   `ros2 node list` and `ros2 topic list` show them; every sample carries rmw_zenoh's
@@ -41,7 +46,9 @@ use farsight_proto::ros2::convert;
 use farsight_proto::ros2::msg::{
     CameraInfo, CompressedImage, DisparityImage, Header, Image, Time, from_cdr, to_cdr,
 };
-use farsight_proto::ros2::names::{self, Durability, Input, Output, Reliability, Ros2Names};
+use farsight_proto::ros2::names::{
+    self, Durability, Input, Output, Qos, Reliability, Ros2Names, TopicType,
+};
 use farsight_proto::{Frame, FrameImages, FrameResult, ImageData};
 use tokio::sync::watch;
 use tokio::task::{JoinHandle, JoinSet};
@@ -59,6 +66,7 @@ use super::error::{ApiError, ErrorCode};
 use super::finish::{Latency, Recipient, finish_latest, unanswered};
 use super::fleet::Fleet;
 use super::metrics::{DropReason, Transport};
+use super::ros2_publish::{Geometry, nav_messages};
 pub use super::ros2_slots::VEHICLE_IDLE;
 use super::ros2_slots::{Full, Slots};
 use super::state::{ServiceState, refused};
@@ -358,6 +366,8 @@ struct Outputs {
     mask: Publisher,
     overlay: Publisher,
     stats: Publisher,
+    obstacles: Publisher,
+    ground: Publisher,
     _subscription_tokens: Vec<LivelinessToken>,
 }
 
@@ -365,19 +375,21 @@ impl Outputs {
     /// Publishes a result on every output with the left image's `header`; the overlay
     /// only when `left` is given (somebody subscribes to it). The messages are drawn and
     /// encoded off the runtime, then published in order: grid, mask, overlay, stats.
-    async fn publish(
-        &self,
-        header: Header,
-        result: FrameResult,
-        left: Option<ImageData>,
-        jpeg_quality: u8,
-        max_pixels: u64,
-    ) {
+    async fn publish(&self, topics: Topics, result: FrameResult) {
+        let Topics {
+            vehicle,
+            header,
+            left,
+            jpeg_quality,
+            max_pixels,
+            geometry,
+            trinary,
+            tf,
+            ..
+        } = topics;
         let encoded = off_runtime(move || {
-            let costmap = result
-                .costmap
-                .as_ref()
-                .map(|costmap| to_cdr(&convert::occupancy_grid(costmap, &header)));
+            let nav = geometry
+                .map(|geometry| nav_messages(&result, &geometry, &header, &vehicle, trinary));
             let mask = to_cdr(&convert::mask_image(&result, &header));
             let overlay = left.map(|image| {
                 farsight_core::render::image_overlay(&image, &result.mask, jpeg_quality, max_pixels)
@@ -390,14 +402,22 @@ impl Outputs {
                     })
             });
             let stats = to_cdr(&convert::stats(&result, &header));
-            (costmap, mask, overlay, stats)
+            (nav, mask, overlay, stats)
         })
         .await;
-        let Ok((costmap, mask, overlay, stats)) = encoded else {
+        let Ok((nav, mask, overlay, stats)) = encoded else {
             return;
         };
-        if let Some(costmap) = costmap {
-            self.costmap.publish(costmap).await;
+        // The transform first, so that the grid and the clouds find it.
+        if let Some(nav) = nav {
+            if let Some(transform) = nav.tf {
+                tf.publish(transform).await;
+            }
+            if let Some(costmap) = nav.costmap {
+                self.costmap.publish(costmap).await;
+            }
+            self.obstacles.publish(nav.obstacles).await;
+            self.ground.publish(nav.ground).await;
         }
         self.mask.publish(mask).await;
         match overlay {
@@ -420,6 +440,12 @@ struct Topics {
     left: Option<ImageData>,
     jpeg_quality: u8,
     max_pixels: u64,
+    /// The frame's camera and disparity, for the transform and the clouds.
+    geometry: Option<Geometry>,
+    /// Whether the grid goes out trinary.
+    trinary: bool,
+    /// The node's transform publisher.
+    tf: Arc<Publisher>,
 }
 
 impl Recipient for Topics {
@@ -431,17 +457,8 @@ impl Recipient for Topics {
 
     /// Publishes on every output; the answer is out with the stats, the last of them.
     async fn deliver(self, result: FrameResult, latency: Latency<'_>) {
-        let Topics {
-            outputs,
-            header,
-            left,
-            jpeg_quality,
-            max_pixels,
-            ..
-        } = self;
-        outputs
-            .publish(header, result, left, jpeg_quality, max_pixels)
-            .await;
+        let outputs = Arc::clone(&self.outputs);
+        outputs.publish(self, result).await;
         latency.delivered();
     }
 }
@@ -458,6 +475,10 @@ struct Node {
     session: Session,
     names: Ros2Names,
     entities: AtomicUsize,
+    /// The transform publisher (one for every vehicle, on `ros2_tf_topic`).
+    tf: Arc<Publisher>,
+    /// Whether grids go out trinary (`ros2_trinary_costmap`).
+    trinary: bool,
 }
 
 /// The node's id within its session (it is the session's only ROS 2 node).
@@ -470,45 +491,16 @@ impl Node {
 
     async fn publisher(&self, vehicle: &str, output: Output) -> zenoh::Result<Publisher> {
         let topic = self.names.topic(vehicle, output.suffix());
-        let key = self.names.key(&topic, output.topic_type());
-        let qos = output.qos();
-        let token = self.names.endpoint_token(
-            self.session.zid(),
-            NODE_ID,
+        declare_publisher(
+            &self.session,
+            &self.names,
             self.next_entity(),
-            true,
             &topic,
             output.topic_type(),
-            qos,
-        );
-        let congestion = match qos.reliability {
-            Reliability::Reliable => CongestionControl::Block,
-            Reliability::BestEffort => CongestionControl::Drop,
-        };
-        let mut builder = self
-            .session
-            .declare_publisher(key)
-            .congestion_control(congestion)
-            .advanced();
-        if qos.durability == Durability::TransientLocal {
-            builder = builder
-                .publisher_detection()
-                .cache(CacheConfig::default().max_samples(qos.depth as usize))
-                .sample_miss_detection(
-                    MissDetectionConfig::default().sporadic_heartbeat(HEARTBEAT),
-                );
-        }
-        let inner = builder.await?;
-        let gid = names::gid_of(&token);
-        let token = self.session.liveliness().declare_token(token).await?;
-        Ok(Publisher {
-            inner,
-            gid,
-            sequence: AtomicI64::new(0),
-            _token: token,
-        })
+            output.qos(),
+        )
+        .await
     }
-
     /// Declares a vehicle's publishers and its subscriptions' tokens.
     async fn vehicle(&self, vehicle: &str) -> zenoh::Result<Outputs> {
         let mut tokens = Vec::new();
@@ -530,9 +522,51 @@ impl Node {
             mask: self.publisher(vehicle, Output::Mask).await?,
             overlay: self.publisher(vehicle, Output::Overlay).await?,
             stats: self.publisher(vehicle, Output::Stats).await?,
+            obstacles: self.publisher(vehicle, Output::Obstacles).await?,
+            ground: self.publisher(vehicle, Output::Ground).await?,
             _subscription_tokens: tokens,
         })
     }
+}
+
+/// Declares a publisher of `topic` (its data key, its liveliness token as entity
+/// `entity` of the node, rmw_zenoh's GID and sequence numbers).
+async fn declare_publisher(
+    session: &Session,
+    ros2_names: &Ros2Names,
+    entity: usize,
+    topic: &str,
+    topic_type: TopicType,
+    qos: Qos,
+) -> zenoh::Result<Publisher> {
+    let key = ros2_names.key(topic, topic_type);
+    let token =
+        ros2_names.endpoint_token(session.zid(), NODE_ID, entity, true, topic, topic_type, qos);
+    let (congestion, reliability) = match qos.reliability {
+        Reliability::Reliable => (CongestionControl::Block, zenoh::qos::Reliability::Reliable),
+        Reliability::BestEffort => (CongestionControl::Drop, zenoh::qos::Reliability::BestEffort),
+    };
+    // Zenoh's reliability marker, as rmw_zenoh sets it from the QoS.
+    let mut builder = session
+        .declare_publisher(key)
+        .congestion_control(congestion)
+        .reliability(reliability)
+        .advanced();
+    if qos.durability == Durability::TransientLocal {
+        builder = builder
+            .publisher_detection()
+            .cache(CacheConfig::default().max_samples(qos.depth as usize))
+            .sample_miss_detection(MissDetectionConfig::default().sporadic_heartbeat(HEARTBEAT));
+    }
+    let inner = builder.await?;
+    let gid = names::gid_of(&token);
+    let token = session.liveliness().declare_token(token).await?;
+    Ok(Publisher {
+        inner,
+        gid,
+        sequence: AtomicI64::new(0),
+        _token: token,
+    })
 }
 
 /// The running node.
@@ -568,15 +602,31 @@ impl Ros2FrontEnd {
                 .await?;
             subscribers.push((input, subscriber));
         }
+        // Calibration first: `next_sample` takes the first ready subscriber in this
+        // order, so a camera_info that came with a pair is in before the pair is made
+        // (images first refused the very first pair of a vehicle: "a stereo pair arrived
+        // before both left/camera_info and right/camera_info").
+        subscribers.sort_by_key(|(input, _)| !matches!(input, Input::LeftInfo | Input::RightInfo));
         tracing::info!(
             domain_id = config.names.domain_id(),
             namespace = config.names.node_namespace(),
             "ROS 2 node `farsight` started"
         );
+        let tf = declare_publisher(
+            &session,
+            &config.names,
+            NODE_ID + 1,
+            &config.tf_topic,
+            names::tf_type(),
+            names::tf_qos(),
+        )
+        .await?;
         let node = Arc::new(Node {
             session,
             names: config.names.clone(),
-            entities: AtomicUsize::new(NODE_ID + 1),
+            entities: AtomicUsize::new(NODE_ID + 2),
+            tf: Arc::new(tf),
+            trinary: config.trinary_costmap,
         });
         let mut loops = JoinSet::new();
         loops.spawn(async move {
@@ -791,6 +841,7 @@ async fn pair(
     let seq = entry.seq;
     let outputs = Arc::clone(&entry.outputs);
     let overlay = outputs.overlay.has_subscribers().await;
+    let (tf, trinary) = (Arc::clone(&node.tf), node.trinary);
     let state = Arc::clone(state);
     Some(tokio::task::spawn_blocking(move || {
         let config = &state.config;
@@ -800,6 +851,10 @@ async fn pair(
             Ok(frame) if overlay => Some(farsight_core::render::left_image(frame).clone()),
             _ => None,
         };
+        let geometry = frame
+            .as_ref()
+            .ok()
+            .map(|frame| Geometry::of(frame, config.max_pixels));
         BuiltFrame {
             key,
             arrived,
@@ -811,6 +866,9 @@ async fn pair(
                 left,
                 jpeg_quality: config.viewer_jpeg_quality,
                 max_pixels: config.max_pixels,
+                geometry,
+                trinary,
+                tf,
             },
         }
     }))
