@@ -150,6 +150,8 @@ mod ros2_storm {
         config.ros2 = Some(Ros2Config {
             names: farsight_proto::ros2::names::Ros2Names::new(0, "").unwrap(),
             stamp_tolerance: Duration::from_millis(5),
+            tf_topic: "/tf".into(),
+            trinary_costmap: false,
         });
         let server = start_with(
             config,
