@@ -72,7 +72,11 @@ async fn replays_over_http_and_zenoh_score_as_embedded() {
             paper(embedded.clone()),
             "HTTP, 3 lanes"
         );
-        assert_eq!(http.latency_report().expect("latencies").frames, 20);
+        // Two replays of the 2 frames through this client, once per row each.
+        assert_eq!(
+            http.latency_report().expect("latencies").frames,
+            2 * 2 * Row::ablation().len()
+        );
         let zenoh = ZenohArgs {
             mode: Some(ZenohMode::Client),
             connect: vec![endpoint],
