@@ -96,6 +96,21 @@ fn main() {
     profile_cost(&frame, runs);
 }
 
+/// KITTI 2015 000000_10 as a stereo pair, cropped to [`KITTI_CROP`].
+fn kitti_stereo_frame() -> Frame {
+    Frame {
+        vehicle: "kitti".into(),
+        seq: 0,
+        timestamp_ns: 0,
+        camera: Camera::new(721.5377, 0.5327),
+        images: FrameImages::Stereo {
+            left: kitti_crop("image_2/000000_10.png"),
+            right: kitti_crop("image_3/000000_10.png"),
+        },
+        overrides: Default::default(),
+    }
+}
+
 /// KITTI 2015 000000_10 as a real near-to-far frame: the left image and the lidar
 /// disparity kept to 15 m (`tests/realscenes/make_frames.py`'s `near15`).
 fn kitti_near_frame() -> Frame {
@@ -136,17 +151,7 @@ fn profile_cost(lagr: &Frame, runs: usize) {
         ..Params::default()
     };
     let robust = Params::default();
-    let stereo = Frame {
-        vehicle: "kitti".into(),
-        seq: 0,
-        timestamp_ns: 0,
-        camera: Camera::new(721.5377, 0.5327),
-        images: FrameImages::Stereo {
-            left: kitti_crop("image_2/000000_10.png"),
-            right: kitti_crop("image_3/000000_10.png"),
-        },
-        overrides: Default::default(),
-    };
+    let stereo = kitti_stereo_frame();
     // On the 15 m near field the paper's defaults train nothing (its 7 m near field holds
     // one class): beside the default it runs with the settings that make it train there.
     let paper_15 = Params {
@@ -291,20 +296,7 @@ fn compare(dir: &Path, dataset: &mut LagrDataset, runs: usize) {
     for (i, name) in ["lagr_frame001", "lagr_frame002"].into_iter().enumerate() {
         cases.push((name, dataset.frame(i).expect("a LAGR fixture frame").frame));
     }
-    cases.push((
-        "kitti_000000_stereo",
-        Frame {
-            vehicle: "kitti".into(),
-            seq: 0,
-            timestamp_ns: 0,
-            camera: Camera::new(721.5377, 0.5327),
-            images: FrameImages::Stereo {
-                left: kitti_crop("image_2/000000_10.png"),
-                right: kitti_crop("image_3/000000_10.png"),
-            },
-            overrides: Default::default(),
-        },
-    ));
+    cases.push(("kitti_000000_stereo", kitti_stereo_frame()));
     let mut pipeline = Pipeline::new();
     for (name, frame) in &cases {
         for grid in [false, true] {

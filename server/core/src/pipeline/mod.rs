@@ -46,8 +46,8 @@ use std::time::Instant;
 use farsight_proto::pixels::{PixelError, Pixels};
 use farsight_proto::{
     Camera, Choice, Degenerate, DegenerateReason, FEATURE_COUNT, FEATURE_NAMES, FrameResult,
-    GroundPlane, Kernel, LabelCounts, Labeling, Memory, MemoryModel, ModelSource, ParamError,
-    Params, PatchRule, Status, Timings, UNKNOWN, Weighting,
+    GroundPlane, LabelCounts, Labeling, Memory, MemoryModel, ModelSource, ParamError, Params,
+    PatchRule, Status, Timings, UNKNOWN, Weighting,
 };
 
 pub use budget::FrameLimits;
@@ -755,34 +755,15 @@ impl Pipeline {
         if params.weighting == Weighting::Saliency {
             learned.weights =
                 saliency::saliency_weights(&self.train_rows, &self.train_labels, FEATURE_COUNT);
-            for rows in [&mut self.features, &mut self.train_rows] {
-                for row in rows.chunks_exact_mut(FEATURE_COUNT) {
-                    for (x, w) in row.iter_mut().zip(&learned.weights) {
-                        *x *= w;
-                    }
-                }
-            }
+            saliency::weigh_in_place(&mut self.features, &learned.weights);
+            saliency::weigh_in_place(&mut self.train_rows, &learned.weights);
         }
         timings.saliency = ms_since(t);
 
         // SVM on this frame alone, then every patch.
         checkpoint("svm")?;
         let t = Instant::now();
-        let kernel = match params.kernel {
-            Kernel::Linear => svm::SvmKernel::Linear,
-            Kernel::Rbf => svm::SvmKernel::Rbf {
-                gamma: if params.svm_gamma > 0.0 {
-                    params.svm_gamma
-                } else {
-                    svm::scale_gamma(&self.train_rows, FEATURE_COUNT)
-                },
-            },
-        };
-        let svm_params = svm::SvmParams {
-            kernel,
-            c: params.svm_c,
-            tolerance: params.svm_tolerance,
-        };
+        let svm_params = svm::SvmParams::of(params, &self.train_rows, FEATURE_COUNT);
         let model = svm::train(
             &self.train_rows,
             FEATURE_COUNT,
@@ -836,20 +817,8 @@ impl Pipeline {
         };
         let mut normalised = self.features.clone();
         perspective::normalise_scales(&mut normalised, FEATURE_COUNT, &shifts);
-        let svm_params = svm::SvmParams {
-            kernel: match params.kernel {
-                Kernel::Linear => svm::SvmKernel::Linear,
-                Kernel::Rbf => svm::SvmKernel::Rbf {
-                    gamma: params.svm_gamma,
-                },
-            },
-            c: params.svm_c,
-            tolerance: params.svm_tolerance,
-        };
-        let saliency = params.weighting == Weighting::Saliency;
-        let score = |features: &[f32]| {
-            validate::held_out_score(features, &self.training, &split, saliency, &svm_params)
-        };
+        let score =
+            |features: &[f32]| validate::held_out_score(features, &self.training, &split, params);
         if let (Some(plain), Some(with)) = (score(&self.features), score(&normalised))
             && with > plain
         {

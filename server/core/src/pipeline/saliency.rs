@@ -158,6 +158,15 @@ fn map(v: f32, lo: f32, inv: f32) -> f32 {
     if v.is_finite() { 1.0 + t } else { 1.0 }
 }
 
+/// Multiplies every row of `rows` (rows of `weights.len()` values) by the weights.
+pub fn weigh_in_place(rows: &mut [f32], weights: &[f32]) {
+    for row in rows.chunks_exact_mut(weights.len()) {
+        for (x, w) in row.iter_mut().zip(weights) {
+            *x *= w;
+        }
+    }
+}
+
 /// Eq. 4-5 weights from the (already positive) training rows and their labels
 /// (`+1` obstacle, `-1` ground); the weights average 1.
 ///

@@ -11,7 +11,7 @@
 //! The score is the held-out patches' G-means (paper eq. 7), or the recall of the one
 //! class they hold.
 
-use farsight_proto::FEATURE_COUNT;
+use farsight_proto::{FEATURE_COUNT, Params, Weighting};
 
 use super::buffers::PatchGrid;
 use super::ground::Plane;
@@ -55,15 +55,14 @@ pub fn split_by_range(
 }
 
 /// The held-out score of one feature set (`features`: unscaled rows of
-/// [`FEATURE_COUNT`] values, one per grid patch): scaled positive and saliency-weighted
-/// as the pipeline does, but on the nearer patches alone, an SVM with `svm_params`
-/// (gamma 0 = the scale rule) trained on them, and the farthest patches classified.
+/// [`FEATURE_COUNT`] values, one per grid patch): scaled positive and weighted as
+/// `params` say, as the pipeline does but on the nearer patches alone, an SVM with
+/// `params`' settings trained on them, and the farthest patches classified.
 pub fn held_out_score(
     features: &[f32],
     training: &[TrainingPatch],
     split: &(Vec<usize>, Vec<usize>),
-    saliency_weights: bool,
-    svm_params: &svm::SvmParams,
+    params: &Params,
 ) -> Option<f64> {
     let (nearer, farthest) = split;
     let rows = |side: &[usize]| -> Vec<f32> {
@@ -80,24 +79,13 @@ pub fn held_out_score(
     let labels: Vec<f64> = nearer.iter().map(|&i| training[i].label).collect();
     let scaling = saliency::scale_positive(&mut train, FEATURE_COUNT);
     scaling.apply_in_place(&mut held);
-    if saliency_weights {
+    if params.weighting == Weighting::Saliency {
         let weights = saliency::saliency_weights(&train, &labels, FEATURE_COUNT);
-        for row in train
-            .chunks_exact_mut(FEATURE_COUNT)
-            .chain(held.chunks_exact_mut(FEATURE_COUNT))
-        {
-            for (x, w) in row.iter_mut().zip(&weights) {
-                *x *= w;
-            }
-        }
+        saliency::weigh_in_place(&mut train, &weights);
+        saliency::weigh_in_place(&mut held, &weights);
     }
-    let mut params = *svm_params;
-    if let svm::SvmKernel::Rbf { gamma } = &mut params.kernel
-        && *gamma <= 0.0
-    {
-        *gamma = svm::scale_gamma(&train, FEATURE_COUNT);
-    }
-    let model = svm::train(&train, FEATURE_COUNT, &labels, &params).ok()?;
+    let svm_params = svm::SvmParams::of(params, &train, FEATURE_COUNT);
+    let model = svm::train(&train, FEATURE_COUNT, &labels, &svm_params).ok()?;
     let mut decisions = vec![0f32; farthest.len()];
     model.decision_values(&held, &mut decisions);
     let (mut tp, mut fn_, mut tn, mut fp) = (0u32, 0u32, 0u32, 0u32);
@@ -185,13 +173,12 @@ mod tests {
                 bad.push(noise());
             }
         }
-        let params = svm::SvmParams {
-            kernel: svm::SvmKernel::Rbf { gamma: 0.0 },
-            c: 1.0,
-            tolerance: 1e-3,
+        let params = Params {
+            weighting: Weighting::None,
+            ..Params::default()
         };
-        let good = held_out_score(&good, &training, &split, false, &params).unwrap();
-        let bad = held_out_score(&bad, &training, &split, false, &params).unwrap();
+        let good = held_out_score(&good, &training, &split, &params).unwrap();
+        let bad = held_out_score(&bad, &training, &split, &params).unwrap();
         assert!(good > 0.95 && bad < 0.8, "good {good}, noise {bad}");
     }
 }

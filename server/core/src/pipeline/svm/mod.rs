@@ -58,6 +58,28 @@ pub struct SvmParams {
     pub tolerance: f64,
 }
 
+impl SvmParams {
+    /// The frame's SVM settings from `params`, with the RBF width of `svm_gamma` or, when
+    /// it is 0, the scale rule over `train_rows` ([`scale_gamma`]).
+    pub fn of(params: &farsight_proto::Params, train_rows: &[f32], dim: usize) -> Self {
+        let kernel = match params.kernel {
+            farsight_proto::Kernel::Linear => SvmKernel::Linear,
+            farsight_proto::Kernel::Rbf => SvmKernel::Rbf {
+                gamma: if params.svm_gamma > 0.0 {
+                    params.svm_gamma
+                } else {
+                    scale_gamma(train_rows, dim)
+                },
+            },
+        };
+        SvmParams {
+            kernel,
+            c: params.svm_c,
+            tolerance: params.svm_tolerance,
+        }
+    }
+}
+
 /// Why training failed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SvmError {
