@@ -331,8 +331,8 @@ params! {
     camera_height_min_m: f64 = 0.3,
     /// Largest plausible camera height above the plane in metres, at most 100 (default 4.0).
     camera_height_max_m: f64 = 4.0,
-    /// Largest disparity the stereo matcher searches, in pixels: a multiple of 32 up to 256
-    /// (default 128).
+    /// Largest disparity the stereo matcher searches, in pixels: a multiple of 16 in
+    /// `16..=256`, as OpenCV's StereoSGBM takes it (default 128).
     max_disparity: u32 = 128,
     /// SGM small-change penalty P1 in census-bit units, `1..=sgm_p2` (default 8).
     sgm_p1: u32 = 8,
@@ -557,11 +557,11 @@ impl Params {
     /// Checks the stereo matcher's rules alone (`max_disparity` and `sgm_*`): the one
     /// rule set both [`Params::validate`] and the server's matcher apply.
     pub fn validate_stereo(&self) -> Result<(), ParamError> {
-        in_range("max_disparity", self.max_disparity, 32, 256)?;
+        in_range("max_disparity", self.max_disparity, 16, 256)?;
         rule(
-            self.max_disparity.is_multiple_of(32),
+            self.max_disparity.is_multiple_of(16),
             "max_disparity",
-            "must be a multiple of 32",
+            "must be a multiple of 16",
         )?;
         in_range("sgm_p2", self.sgm_p2, 1, SGM_P2_MAX)?;
         in_range("sgm_p1", self.sgm_p1, 1, self.sgm_p2)?;

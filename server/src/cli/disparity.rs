@@ -20,7 +20,7 @@ pub struct DisparityArgs {
     /// Output: 16-bit grey PNG, value = disparity x 256, 0 = invalid.
     #[arg(short = 'o', long = "output")]
     pub output: PathBuf,
-    /// Disparities searched, 0..N (a multiple of 32 up to 256; default: the `max_disparity`
+    /// Disparities searched, 0..N (a multiple of 16 up to 256; default: the `max_disparity`
     /// parameter).
     #[arg(long = "max-disp")]
     pub max_disp: Option<u32>,

@@ -44,6 +44,21 @@ pub const BAND_OVERLAP: usize = 24;
 /// Fewest output rows a band gets; smaller frames use fewer bands.
 const MIN_BAND_ROWS: usize = 32;
 
+/// The kernels work on whole vectors of 32 disparities: a search range that is not a
+/// multiple of 32 is padded up to one ([`padded_disparities`]).
+const DISPARITY_LANES: usize = 32;
+
+/// Matching cost of a padding disparity: the `u8` ceiling, at which every path cost
+/// saturates, so that a padding disparity never lowers a neighbour's cost or a path's
+/// minimum and never wins. Padded, the search gives exactly the unpadded one's results.
+const PADDING_COST: u8 = u8::MAX;
+
+/// Disparities the kernels run for a search of `max_disparity`: the next multiple of
+/// [`DISPARITY_LANES`].
+pub fn padded_disparities(max_disparity: usize) -> usize {
+    max_disparity.next_multiple_of(DISPARITY_LANES)
+}
+
 /// Largest P2: census costs (`<= CENSUS_BITS`) plus P2 must fit the `u8` path costs.
 pub const MAX_P2: u32 = farsight_proto::SGM_P2_MAX;
 const _: () = assert!(
@@ -54,7 +69,7 @@ const _: () = assert!(
 /// Matcher parameters (from `Params`' `max_disparity` and `sgm_*`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SgmParams {
-    /// Disparities searched: 0..max_disparity; a multiple of 32 in 32..=256.
+    /// Disparities searched: 0..max_disparity; a multiple of 16 in 16..=256.
     pub max_disparity: usize,
     /// Small-change penalty (census cost units, 0..=`CENSUS_BITS` per pixel).
     pub p1: u32,
@@ -232,6 +247,7 @@ impl SgmMatcher {
         self.bands.resize_with(bands, BandWorker::default);
         let frame = Frame {
             params,
+            d_max: padded_disparities(params.max_disparity),
             isa: self.isa,
             left,
             right,
@@ -291,6 +307,9 @@ const P2_EDGE_FLOOR: f32 = 0.1;
 /// What every band of one frame shares.
 struct Frame<'a> {
     params: &'a SgmParams,
+    /// Disparities per pixel in every buffer: `params.max_disparity` padded to whole
+    /// vectors; the padding's costs are [`PADDING_COST`] and it is never selected.
+    d_max: usize,
     isa: Isa,
     left: &'a [u8],
     right: &'a [u8],
@@ -368,7 +387,7 @@ impl BandWorker {
 
     /// Matches output rows `out_rows` into `out` (those rows only).
     fn run(&mut self, frame: &Frame, out_rows: std::ops::Range<usize>, out: &mut [f32]) {
-        let (width, d_max) = (frame.width, frame.params.max_disparity);
+        let (width, d_max) = (frame.width, frame.d_max);
         let swept = out_rows.start.saturating_sub(BAND_OVERLAP)
             ..(out_rows.end + BAND_OVERLAP).min(frame.height);
         let row_len = width * d_max;
@@ -472,6 +491,7 @@ impl BandWorker {
         // Top-down sweep: downward and horizontal paths, then decide the row.
         let sel = Selection {
             d_max,
+            searched: frame.params.max_disparity,
             uniqueness: frame.params.uniqueness,
             lr_max_diff: frame.params.lr_max_diff,
         };
@@ -513,7 +533,7 @@ impl BandWorker {
 
     /// Matching costs of swept row `i` into `self.cost`.
     fn cost_row(&mut self, frame: &Frame, i: usize) {
-        let (width, d_max) = (frame.width, frame.params.max_disparity);
+        let (width, d_max) = (frame.width, frame.d_max);
         let plane_row = census::PLANES * (width + d_max);
         census::cost_row(
             frame.isa,
@@ -522,6 +542,12 @@ impl BandWorker {
             d_max,
             &mut self.cost,
         );
+        let searched = frame.params.max_disparity;
+        if searched < d_max {
+            for costs in self.cost.chunks_exact_mut(d_max) {
+                costs[searched..].fill(PADDING_COST);
+            }
+        }
     }
 }
 
@@ -543,7 +569,7 @@ impl Rows<'_> {
         base: &'a [u8],
     ) -> aggregate::PathRow<'a> {
         aggregate::PathRow {
-            d_max: frame.params.max_disparity,
+            d_max: frame.d_max,
             p1: frame.params.p1 as u8,
             p2_by_step: &frame.p2_by_step,
             cost: self.cost,
@@ -661,7 +687,7 @@ mod tests {
         ));
         for bad in [
             SgmParams {
-                max_disparity: 48,
+                max_disparity: 40,
                 ..params()
             },
             SgmParams {
@@ -707,7 +733,7 @@ mod tests {
                 &["1", "8", "237", "238", "239", "300", "4096"][..],
             ),
             ("sgm_uniqueness", &["0", "99", "100"][..]),
-            ("max_disparity", &["32", "48", "256", "288"][..]),
+            ("max_disparity", &["8", "16", "40", "48", "256", "272"][..]),
             ("sgm_directions", &["4", "5", "8"][..]),
         ] {
             for value in values {
@@ -726,6 +752,48 @@ mod tests {
                 let matcher_ok = SgmParams::from_params(&params).validate().is_ok();
                 assert_eq!(params.validate().is_ok(), matcher_ok, "{key}={value}");
                 assert_eq!(set_ok, matcher_ok, "{key}={value}");
+            }
+        }
+    }
+
+    /// A search padded to whole vectors gives exactly the unpadded search's disparities
+    /// (the scalar kernels run any width, so they can run the unpadded one).
+    #[test]
+    fn padding_the_search_changes_no_disparity() {
+        let (w, h) = (160, 48);
+        // 46 and 47 sit beside the padding; 52 and 60 lie in it, where the search finds
+        // no match and every cost is close to the census ceiling.
+        for shift in [3, 46, 47, 52, 60] {
+            let (left, right) = shifted_pair(w, h, shift);
+            for directions in [4, 8] {
+                let p = SgmParams {
+                    max_disparity: 48,
+                    directions,
+                    uniqueness: 10,
+                    ..params()
+                };
+                let mut padded = Vec::new();
+                SgmMatcher::with_isa(Isa::scalar())
+                    .compute(&p, &left, &right, w, h, &mut padded)
+                    .unwrap();
+                let frame = Frame {
+                    params: &p,
+                    d_max: 48,
+                    isa: Isa::scalar(),
+                    left: &left,
+                    right: &right,
+                    width: w,
+                    height: h,
+                    p2_by_step: p2_table(&p),
+                };
+                let mut unpadded = vec![f32::NAN; w * h];
+                BandWorker::default().run(&frame, 0..h, &mut unpadded);
+                assert_eq!(padded_disparities(48), 64);
+                let same = padded
+                    .iter()
+                    .zip(&unpadded)
+                    .all(|(a, b)| a.to_bits() == b.to_bits());
+                assert!(same, "shift {shift}, {directions} paths");
             }
         }
     }
@@ -759,9 +827,14 @@ mod tests {
         let same = |a: &[f32], b: &[f32]| {
             a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
         };
-        for (max_disparity, directions, uniqueness, threads) in
-            [(32, 8, 10, 1), (64, 4, 0, 1), (128, 8, 5, 2), (64, 8, 0, 3)]
-        {
+        for (max_disparity, directions, uniqueness, threads) in [
+            (32, 8, 10, 1),
+            (64, 4, 0, 1),
+            (128, 8, 5, 2),
+            (64, 8, 0, 3),
+            (48, 4, 0, 1),
+            (80, 8, 10, 2),
+        ] {
             let p = SgmParams {
                 max_disparity,
                 directions,

@@ -6,8 +6,11 @@ use super::aggregate::{Isa, IsaLevel};
 /// Per-row decision parameters.
 #[derive(Debug, Clone, Copy)]
 pub struct Selection {
-    /// Disparities per pixel.
+    /// Disparities per pixel in `sum`.
     pub d_max: usize,
+    /// Disparities searched, `0..searched` (`<= d_max`, a multiple of 16): the rest is
+    /// padding, never selected.
+    pub searched: usize,
     /// Uniqueness margin in percent.
     pub uniqueness: u32,
     /// Largest left-right disagreement in pixels.
@@ -35,6 +38,7 @@ pub fn select_row(
         .zip(winners.iter_mut())
         .enumerate()
     {
+        let costs = &mut costs[..sel.searched];
         let (best, d) = argmin(isa, costs);
         *winner = (best, d as u16);
         // A match beyond the left edge of the right image has no partner.
@@ -62,7 +66,7 @@ pub fn select_row(
         if right_d.abs_diff(d) > sel.lr_max_diff as usize {
             continue;
         }
-        *out = refine(costs, best, d);
+        *out = refine(&costs[..sel.searched], best, d);
     }
 }
 
@@ -177,6 +181,7 @@ mod tests {
     fn picks_the_minimum_with_a_sub_pixel_offset() {
         let sel = Selection {
             d_max: 16,
+            searched: 16,
             uniqueness: 0,
             lr_max_diff: 1,
         };
@@ -206,6 +211,7 @@ mod tests {
         // Pixels 4 (d 2) and 5 (d 3) both land on right column 2; pixel 5 is cheaper.
         let sel = Selection {
             d_max: 16,
+            searched: 16,
             uniqueness: 0,
             lr_max_diff: 0,
         };
