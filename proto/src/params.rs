@@ -357,6 +357,14 @@ params! {
     /// Speckle filter: neighbours closer than this in disparity are one region, `0..=256`
     /// (default 1.0).
     sgm_speckle_range: f32 = 1.0,
+    /// Resolution at which the cycle matches a stereo pair, in `0..=2`: 1 full, 2 half
+    /// each way (a quarter of the pixels and half the disparities: an eighth of the cost
+    /// cells), the disparity then brought back to full size. The cycle's labels, ground
+    /// plane and grid are per 10x10 patch, which a half-resolution match still resolves.
+    /// `0` (default) means derived: 1 under the paper profile, 2 under `robust`
+    /// ([`Params::stereo_scale`]). The `disparity` command matches at full size unless
+    /// given `--scale 2`.
+    sgm_scale: u32 = 0,
     /// Whether each result carries the bird's-eye cost grid (default true).
     costmap_enabled: bool = true,
     /// Cost-grid cell side in metres (default 0.2), in 0.05..=5.
@@ -460,6 +468,16 @@ impl Params {
             (true, _) => camera.disparity_at(self.near_range_m) as f32,
             (false, Profile::Paper) => camera.disparity_at(PAPER_NEAR_RANGE_M) as f32,
             (false, Profile::Robust) => self.near_disparity_floor_px,
+        }
+    }
+
+    /// The scale the cycle's stereo matcher runs at, 1 or 2 (`sgm_scale`, or its
+    /// profile's when 0).
+    pub fn stereo_scale(&self) -> u32 {
+        match (self.sgm_scale, self.profile) {
+            (0, Profile::Paper) => 1,
+            (0, Profile::Robust) => 2,
+            (scale, _) => scale,
         }
     }
 
@@ -574,6 +592,7 @@ impl Params {
         in_range("sgm_lr_max_diff", self.sgm_lr_max_diff, 0, 256)?;
         in_range("sgm_speckle_size", self.sgm_speckle_size, 0, 1 << 24)?;
         in_range("sgm_speckle_range", self.sgm_speckle_range, 0.0, 256.0)?;
+        in_range("sgm_scale", self.sgm_scale, 0, 2)?;
         Ok(())
     }
 
@@ -738,6 +757,23 @@ mod tests {
         let mut p = Params::default();
         p.apply_overrides(&overrides).unwrap();
         assert_eq!((p.camera_height_min_m, p.camera_height_max_m), (0.1, 0.25));
+    }
+
+    #[test]
+    fn the_stereo_scale_follows_the_profile_unless_it_is_set() {
+        let mut p = Params::default();
+        assert_eq!(p.stereo_scale(), 2);
+        p.set("profile", "paper").unwrap();
+        assert_eq!(p.stereo_scale(), 1);
+        for profile in ["paper", "robust"] {
+            p.set("profile", profile).unwrap();
+            for scale in [1, 2] {
+                p.set("sgm_scale", &scale.to_string()).unwrap();
+                assert_eq!(p.stereo_scale(), scale);
+            }
+            p.set("sgm_scale", "0").unwrap();
+        }
+        assert!(p.set("sgm_scale", "3").is_err());
     }
 
     #[test]

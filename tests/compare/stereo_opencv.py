@@ -5,15 +5,18 @@ Run by hand from the workspace root, after building the CLI:
 
     pip install opencv-python-headless numpy
     cargo build --release -p farsight-server
-    python3 tests/compare/stereo_opencv.py [--bin target/release/farsight-server] [--runs 7]
+    python3 tests/compare/stereo_opencv.py [--bin target/release/farsight-server] [--runs 7] [--rounds 3]
 
 Quality: every pair in tests/fixtures/stereo; bad-2 = share of ground-truth pixels whose
 estimate is off by more than 2 px, a missing estimate counting as bad; density = share of
 pixels with an estimate. Both are taken over columns x >= max disparity (OpenCV leaves the
 left band empty). OpenCV: MODE_SGBM_3WAY, blockSize 5, P1 = 8*cn*25, P2 = 32*cn*25, on the
-colour images (cn = 3) as OpenCV users would call it; farsight converts colour to grey.
+colour images (cn = 3) as OpenCV users would call it and on grey ones (cn = 1), the better
+of the two counting; farsight converts colour to grey, and is also scored at half size (the
+cycle's match under the robust profile, `--scale 2`).
 
-Speed: single thread, median of --runs runs of the matcher alone (farsight times itself with
+Speed: single thread, --rounds alternating rounds (OpenCV, then farsight's variants) of
+--runs runs each, the median of the rounds' medians, of the matcher alone (farsight times itself with
 `--repeat`, excluding PNG I/O), OpenCV on grey images (cn = 1) with cv2.setNumThreads(1), at
 640x480 (KITTI 000000_10 resized) with 64 and 128 disparities and 1242x375 with 128.
 The machine may be shared: read the ratios, not the absolute times. On a loaded machine wall
@@ -60,11 +63,12 @@ def opencv_sgbm(left, right, max_disp):
     return raw
 
 
-def farsight(binary, left_path, right_path, max_disp, repeat=1, threads=1, kernels="best"):
+def farsight(binary, left_path, right_path, max_disp, repeat=1, threads=1, kernels="best", scale=1):
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "disp.png")
         cmd = [binary, "disparity", left_path, right_path, "--max-disp", str(max_disp), "-o", out,
-               "--json", "--repeat", str(repeat), "--threads", str(threads), "--kernels", kernels]
+               "--json", "--repeat", str(repeat), "--threads", str(threads), "--kernels", kernels,
+               "--scale", str(scale)]
         proc = subprocess.run(cmd, check=True, capture_output=True, text=True)
         timing = json.loads(proc.stdout)
         png = cv2.imread(out, cv2.IMREAD_UNCHANGED).astype(np.float32)
@@ -86,26 +90,48 @@ def scores(disp, gt, valid, max_disp):
 
 def quality(binary):
     print("## Quality (bad-2 over ground-truth pixels, missing = bad; x >= max disparity)\n")
-    print("| pair | max disp | OpenCV bad-2 | OpenCV density | farsight bad-2 | farsight density |")
-    print("|---|---|---|---|---|---|")
+    print("OpenCV's best is the better of its colour and grey runs; farsight half size is the")
+    print("cycle's match under the robust profile (`sgm_scale` 2, `disparity --scale 2`).\n")
+    print("| pair | max disp | OpenCV colour bad-2 | OpenCV grey bad-2 | OpenCV best | OpenCV density "
+          "| farsight bad-2 | farsight density | farsight - OpenCV best | farsight half size bad-2 |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for name, l, r, g, div, invalid, max_disp in PAIRS:
-        left = cv2.imread(os.path.join(FIX, l), cv2.IMREAD_COLOR)
-        right = cv2.imread(os.path.join(FIX, r), cv2.IMREAD_COLOR)
         gt_raw = cv2.imread(os.path.join(FIX, g), cv2.IMREAD_UNCHANGED).astype(np.float32)
         gt = gt_raw / div
         valid = np.ones(gt.shape, bool) if invalid is None else gt_raw != invalid
-        cv_b, cv_d = scores(opencv_sgbm(left, right, max_disp), gt, valid, max_disp)
+        cv = {}
+        for mode, flag in (("colour", cv2.IMREAD_COLOR), ("grey", cv2.IMREAD_GRAYSCALE)):
+            left = cv2.imread(os.path.join(FIX, l), flag)
+            right = cv2.imread(os.path.join(FIX, r), flag)
+            cv[mode] = scores(opencv_sgbm(left, right, max_disp), gt, valid, max_disp)
+        best_mode = min(cv, key=lambda m: cv[m][0])
+        cv_best, cv_density = cv[best_mode]
         fs, _ = farsight(binary, os.path.join(FIX, l), os.path.join(FIX, r), max_disp)
         fs_b, fs_d = scores(fs, gt, valid, max_disp)
-        print(f"| {name} | {max_disp} | {cv_b:.2%} | {cv_d:.2%} | {fs_b:.2%} | {fs_d:.2%} |")
+        half, _ = farsight(binary, os.path.join(FIX, l), os.path.join(FIX, r), max_disp, scale=2)
+        half_b, _ = scores(half, gt, valid, max_disp)
+        print(f"| {name} | {max_disp} | {cv['colour'][0]:.2%} | {cv['grey'][0]:.2%} | {cv_best:.2%} ({best_mode}) "
+              f"| {cv_density:.2%} | {fs_b:.2%} | {fs_d:.2%} | {100 * (fs_b - cv_best):+.2f} pt | {half_b:.2%} |")
     print()
 
 
-def speed(binary, runs):
-    print(f"## Speed (single thread, median of {runs} runs, ms)\n")
-    print("| size | max disp | OpenCV 3WAY grey | farsight | farsight 2 threads | ratio 1 thread | speed-up 2 threads "
-          "| OpenCV CPU | farsight CPU | CPU ratio | farsight AVX2 CPU | AVX2 CPU ratio |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+def opencv_ms(l, r, max_disp, runs):
+    times, cpu = [], []
+    for _ in range(runs):
+        t, c = time.perf_counter(), time.thread_time()
+        opencv_sgbm(l, r, max_disp)
+        times.append((time.perf_counter() - t) * 1e3)
+        cpu.append((time.thread_time() - c) * 1e3)
+    return float(np.median(times)), float(np.median(cpu))
+
+
+def speed(binary, runs, rounds):
+    print(f"## Speed (one thread unless said; {rounds} alternating rounds of {runs} runs a side; "
+          "each figure the median of the rounds' medians, ms)\n")
+    print("Ratios are farsight / OpenCV: below 1, farsight is faster. CPU = the matching thread's CPU time.\n")
+    print("| size | max disp | OpenCV 3WAY grey, wall / CPU | farsight, wall / CPU | CPU ratio | wall ratio "
+          "| farsight AVX2 CPU, ratio | farsight half size CPU, ratio | farsight 2 threads wall, speed-up |")
+    print("|---|---|---|---|---|---|---|---|---|")
     left = cv2.imread(os.path.join(FIX, "kitti2015/image_2/000000_10.png"), cv2.IMREAD_GRAYSCALE)
     right = cv2.imread(os.path.join(FIX, "kitti2015/image_3/000000_10.png"), cv2.IMREAD_GRAYSCALE)
     cases = [((640, 480), 64), ((640, 480), 128), ((1242, 375), 128)]
@@ -117,21 +143,24 @@ def speed(binary, runs):
             lp, rp = os.path.join(tmp, "l.png"), os.path.join(tmp, "r.png")
             cv2.imwrite(lp, l)
             cv2.imwrite(rp, r)
-            times, cpu = [], []
-            for _ in range(runs):
-                t, c = time.perf_counter(), time.thread_time()
-                opencv_sgbm(l, r, max_disp)
-                times.append((time.perf_counter() - t) * 1e3)
-                cpu.append((time.thread_time() - c) * 1e3)
-            cv_ms, cv_cpu = float(np.median(times)), float(np.median(cpu))
-            _, t1 = farsight(binary, lp, rp, max_disp, repeat=runs, threads=1)
-            _, t2 = farsight(binary, lp, rp, max_disp, repeat=runs, threads=2)
-            fs_cpu = t1["median_cpu_ms"]
-            _, ta = farsight(binary, lp, rp, max_disp, repeat=runs, threads=1, kernels="avx2")
-            avx2_cpu = ta["median_cpu_ms"]
-            fs1, fs2 = t1["median_ms"], t2["median_ms"]
-            print(f"| {w}x{h} | {max_disp} | {cv_ms:.1f} | {fs1:.1f} | {fs2:.1f} | {fs1 / cv_ms:.2f}x | {fs1 / fs2:.2f}x "
-                  f"| {cv_cpu:.1f} | {fs_cpu:.1f} | {fs_cpu / cv_cpu:.2f}x | {avx2_cpu:.1f} | {avx2_cpu / cv_cpu:.2f}x |")
+            rows = {k: [] for k in ("cv", "cv_cpu", "fs", "fs_cpu", "avx2_cpu", "half_cpu", "two")}
+            for _ in range(rounds):
+                cv_ms, cv_cpu = opencv_ms(l, r, max_disp, runs)
+                _, t1 = farsight(binary, lp, rp, max_disp, repeat=runs, threads=1)
+                _, ta = farsight(binary, lp, rp, max_disp, repeat=runs, threads=1, kernels="avx2")
+                _, th = farsight(binary, lp, rp, max_disp, repeat=runs, threads=1, scale=2)
+                _, t2 = farsight(binary, lp, rp, max_disp, repeat=runs, threads=2)
+                for key, value in (("cv", cv_ms), ("cv_cpu", cv_cpu), ("fs", t1["median_ms"]),
+                                   ("fs_cpu", t1["median_cpu_ms"]), ("avx2_cpu", ta["median_cpu_ms"]),
+                                   ("half_cpu", th["median_cpu_ms"]), ("two", t2["median_ms"])):
+                    rows[key].append(value)
+            m = {k: float(np.median(v)) for k, v in rows.items()}
+            isa = t1["isa"]
+            print(f"| {w}x{h} | {max_disp} | {m['cv']:.1f} / {m['cv_cpu']:.1f} | {m['fs']:.1f} / {m['fs_cpu']:.1f} ({isa}) "
+                  f"| **{m['fs_cpu'] / m['cv_cpu']:.2f}x** | {m['fs'] / m['cv']:.2f}x "
+                  f"| {m['avx2_cpu']:.1f}, {m['avx2_cpu'] / m['cv_cpu']:.2f}x "
+                  f"| {m['half_cpu']:.1f}, {m['half_cpu'] / m['cv_cpu']:.2f}x "
+                  f"| {m['two']:.1f}, {m['fs'] / m['two']:.2f}x |")
     print()
 
 
@@ -139,12 +168,13 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--bin", default="target/release/farsight-server")
     parser.add_argument("--runs", type=int, default=7)
+    parser.add_argument("--rounds", type=int, default=3)
     args = parser.parse_args()
     if not os.path.exists(args.bin):
         sys.exit(f"{args.bin} not found: build it with `cargo build --release -p farsight-server` or pass --bin")
     print(f"OpenCV {cv2.__version__}\n")
     quality(args.bin)
-    speed(args.bin, args.runs)
+    speed(args.bin, args.runs, args.rounds)
 
 
 if __name__ == "__main__":

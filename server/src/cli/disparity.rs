@@ -34,6 +34,10 @@ pub struct DisparityArgs {
     /// Threads (bands), at most 256; 0 = every core.
     #[arg(long, default_value_t = 0, value_parser = parse_threads)]
     pub threads: usize,
+    /// Match at full size (1, default) or at half size each way (2: the cycle's match under
+    /// the robust profile, `sgm_scale`), the disparity then brought back to full size.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=2))]
+    pub scale: u32,
     /// Kernels: the best this CPU has, AVX2 at most, or the scalar reference.
     #[arg(long, value_enum, default_value_t = Kernels::Best)]
     pub kernels: Kernels,
@@ -92,7 +96,15 @@ pub fn run(args: &DisparityArgs) -> anyhow::Result<()> {
         // Timed on the pool thread that runs the matcher (the only one with one thread).
         let cpu = pool.install(|| {
             let before = thread_cpu_ns();
-            matcher.compute(&sgm, &left, &right, width, height, &mut disparity)?;
+            matcher.compute_at_scale(
+                &sgm,
+                args.scale,
+                &left,
+                &right,
+                width,
+                height,
+                &mut disparity,
+            )?;
             anyhow::Ok(
                 before
                     .zip(thread_cpu_ns())
@@ -121,6 +133,7 @@ pub fn run(args: &DisparityArgs) -> anyhow::Result<()> {
             "width": width,
             "height": height,
             "max_disparity": sgm.max_disparity,
+            "scale": args.scale,
             "threads": threads,
             "isa": format!("{:?}", matcher.isa().level()),
             "runs": args.repeat,

@@ -454,8 +454,9 @@ impl Pipeline {
                 let t = Instant::now();
                 stereo::rgb_to_grey(left.data, &mut self.grey_left);
                 stereo::rgb_to_grey(right.data, &mut self.grey_right);
-                self.matcher.compute(
+                self.matcher.compute_at_scale(
                     &SgmParams::from_params(params),
+                    params.stereo_scale(),
                     &self.grey_left,
                     &self.grey_right,
                     left.width,

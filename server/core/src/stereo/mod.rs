@@ -29,6 +29,7 @@
 
 pub mod aggregate;
 pub mod census;
+pub mod scale;
 pub mod select;
 pub mod speckle;
 
@@ -165,6 +166,15 @@ pub struct SgmMatcher {
     threads: usize,
     bands: Vec<BandWorker>,
     speckle: SpeckleScratch,
+    half: HalfScratch,
+}
+
+/// The half-size pair and disparity of [`SgmMatcher::compute_at_scale`].
+#[derive(Debug, Default)]
+struct HalfScratch {
+    left: Vec<u8>,
+    right: Vec<u8>,
+    disparity: Vec<f32>,
 }
 
 impl Default for SgmMatcher {
@@ -182,6 +192,7 @@ impl SgmMatcher {
             threads: 0,
             bands: Vec::new(),
             speckle: SpeckleScratch::default(),
+            half: HalfScratch::default(),
         }
     }
 
@@ -203,6 +214,9 @@ impl SgmMatcher {
             .map(BandWorker::capacity_bytes)
             .sum::<usize>()
             + self.speckle.capacity_bytes()
+            + self.half.left.capacity()
+            + self.half.right.capacity()
+            + 4 * self.half.disparity.capacity()
             + std::mem::size_of::<Self>()
     }
 
@@ -274,6 +288,64 @@ impl SgmMatcher {
             &mut self.speckle,
         );
         Ok(())
+    }
+}
+
+impl SgmMatcher {
+    /// [`SgmMatcher::compute`] at `scale` 1 (full size) or 2: the pair halved, matched
+    /// with [`scale::halved`] parameters, and the disparity brought back to full size
+    /// ([`scale`]). Any other scale is a parameter error.
+    #[allow(clippy::too_many_arguments)]
+    pub fn compute_at_scale(
+        &mut self,
+        params: &SgmParams,
+        scale: u32,
+        left: &[u8],
+        right: &[u8],
+        width: usize,
+        height: usize,
+        out: &mut Vec<f32>,
+    ) -> Result<(), StereoError> {
+        match scale {
+            1 => self.compute(params, left, right, width, height, out),
+            2 => {
+                params.validate()?;
+                if width == 0 || height == 0 {
+                    return Err(StereoError::Empty { width, height });
+                }
+                let expected = width * height;
+                for (image, buf) in [("left", left), ("right", right)] {
+                    if buf.len() != expected {
+                        return Err(StereoError::ImageSize {
+                            image,
+                            width,
+                            height,
+                            got: buf.len(),
+                            expected,
+                        });
+                    }
+                }
+                let mut half = std::mem::take(&mut self.half);
+                let (half_w, half_h) = scale::halve(left, width, height, &mut half.left);
+                scale::halve(right, width, height, &mut half.right);
+                let matched = self.compute(
+                    &scale::halved(params),
+                    &half.left,
+                    &half.right,
+                    half_w,
+                    half_h,
+                    &mut half.disparity,
+                );
+                if matched.is_ok() {
+                    scale::double(&half.disparity, half_w, width, height, out);
+                }
+                self.half = half;
+                matched
+            }
+            _ => Err(StereoError::Params(format!(
+                "sgm_scale {scale} is not 1 or 2"
+            ))),
+        }
     }
 }
 

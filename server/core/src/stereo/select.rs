@@ -107,6 +107,12 @@ fn unique(isa: Isa, uniqueness: u32, costs: &mut [u16], best: u16, d: usize) -> 
 fn argmin(isa: Isa, costs: &[u16]) -> (u16, usize) {
     match isa.level() {
         #[cfg(target_arch = "x86_64")]
+        IsaLevel::Avx512 if costs.len().is_multiple_of(32) => {
+            // Safety: an `Isa` at `Avx512` exists only where the CPU reported AVX-512 F/BW,
+            // AVX2 and SSE4.1.
+            unsafe { avx512::argmin(costs) }
+        }
+        #[cfg(target_arch = "x86_64")]
         IsaLevel::Avx2 | IsaLevel::Avx512 => {
             // Safety: an `Isa` at `Avx2` or above exists only where the CPU reported AVX2 and
             // SSE4.1.
@@ -159,6 +165,46 @@ mod avx2 {
             let mask = _mm256_movemask_epi8(_mm256_cmpeq_epi16(load(k), target)) as u32;
             if mask != 0 {
                 return (best, 16 * k + mask.trailing_zeros() as usize / 2);
+            }
+        }
+        unreachable!("the minimum occurs in the slice")
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use std::arch::x86_64::*;
+
+    /// AVX-512 [`super::argmin_scalar`] for lengths that are multiples of 32: one pass
+    /// keeps each lane's minimum, the reduction finds the smallest, and an equality mask
+    /// over the (cached) costs names its first index.
+    ///
+    /// # Safety
+    /// The CPU must support AVX-512 F and BW, AVX2 and SSE4.1.
+    #[target_feature(enable = "avx512f,avx512bw,avx2,sse4.1")]
+    pub unsafe fn argmin(costs: &[u16]) -> (u16, usize) {
+        assert!(
+            costs.len().is_multiple_of(32) && !costs.is_empty(),
+            "argmin length"
+        );
+        let chunks = costs.len() / 32;
+        // Safety: chunk k covers elements 32k..32k+32 <= costs.len().
+        let load = |k: usize| unsafe { _mm512_loadu_si512(costs.as_ptr().add(32 * k).cast()) };
+        let mut m = load(0);
+        for k in 1..chunks {
+            m = _mm512_min_epu16(m, load(k));
+        }
+        let m = _mm256_min_epu16(_mm512_castsi512_si256(m), _mm512_extracti64x4_epi64(m, 1));
+        let m = _mm_minpos_epu16(_mm_min_epu16(
+            _mm256_castsi256_si128(m),
+            _mm256_extracti128_si256(m, 1),
+        ));
+        let best = _mm_extract_epi16(m, 0) as u16;
+        let target = _mm512_set1_epi16(best as i16);
+        for k in 0..chunks {
+            let mask = _mm512_cmpeq_epu16_mask(load(k), target);
+            if mask != 0 {
+                return (best, 32 * k + mask.trailing_zeros() as usize);
             }
         }
         unreachable!("the minimum occurs in the slice")
@@ -224,13 +270,22 @@ mod tests {
     }
 
     #[test]
-    fn avx2_argmin_matches_scalar() {
-        let isa = Isa::at_most(IsaLevel::Avx2);
-        eprintln!("argmin: scalar compared with {isa:?}");
-        let mut costs: Vec<u16> = (0..128u32).map(|i| ((i * 7919) % 211) as u16 + 5).collect();
-        costs[77] = 3;
-        costs[100] = 3;
-        assert_eq!(argmin(isa, &costs), argmin_scalar(&costs));
-        assert_eq!(argmin_scalar(&costs), (3, 77));
+    fn every_argmin_kernel_matches_scalar() {
+        let sets = crate::isa_coverage::fast_sets();
+        eprintln!("argmin: scalar compared with {sets:?}");
+        for len in [16, 32, 48, 64, 128, 256] {
+            for (first, second) in [(0, 5), (7, 3), (len - 1, 0), (len / 2, len / 2 + 1)] {
+                let mut costs: Vec<u16> = (0..len as u32)
+                    .map(|i| ((i * 7919) % 211) as u16 + 5)
+                    .collect();
+                costs[first] = 3;
+                costs[second] = 3;
+                let want = argmin_scalar(&costs);
+                assert_eq!(want, (3, first.min(second)));
+                for &isa in &sets {
+                    assert_eq!(argmin(isa, &costs), want, "{isa:?}, {len}");
+                }
+            }
+        }
     }
 }
