@@ -181,23 +181,29 @@ pub fn vertical_row<const MODE: u8>(
     }
 }
 
-/// Runs the left-to-right and then the right-to-left path over one row, each step adding
-/// into `row.sum` ([`ADD`]); `line` is scratch for two pixels' costs per direction.
-pub fn horizontal_row(isa: Isa, row: PathRow, line: &mut [Vec<u8>; 4]) {
+/// Runs the left-to-right and the right-to-left path over each of `N` rows, each step
+/// adding into the row's `sum` ([`ADD`]); `lines` is scratch for two pixels' costs per
+/// direction and row. The rows' paths are independent: they run interleaved, `2 N`
+/// dependency chains that keep the core busy while each step waits for the one before.
+pub fn horizontal_rows<const N: usize>(
+    isa: Isa,
+    rows: [PathRow; N],
+    lines: &mut [[Vec<u8>; 4]; N],
+) {
     match isa.level() {
         #[cfg(target_arch = "x86_64")]
-        IsaLevel::Avx512 if row.d_max.is_multiple_of(64) => {
+        IsaLevel::Avx512 if rows.iter().all(|r| r.d_max.is_multiple_of(64)) => {
             // Safety: an `Isa` at `Avx512` exists only where the CPU reported AVX-512 F/BW,
             // AVX2 and SSE4.1 (`IsaLevel::features`).
-            unsafe { avx512::horizontal_row(row, line) }
+            unsafe { avx512::horizontal_rows(rows, lines) }
         }
         #[cfg(target_arch = "x86_64")]
         IsaLevel::Avx2 | IsaLevel::Avx512 => {
             // Safety: an `Isa` at `Avx2` or above exists only where the CPU reported AVX2 and
             // SSE4.1.
-            unsafe { avx2::horizontal_row(row, line) }
+            unsafe { avx2::horizontal_rows(rows, lines) }
         }
-        _ => horizontal_body(row, line, step_scalar::<ADD>),
+        _ => horizontal_body(rows, lines, step_scalar::<ADD>),
     }
 }
 
@@ -248,51 +254,60 @@ fn vertical_body<const MODE: u8>(
     }
 }
 
-/// The pixel loop of [`horizontal_row`], shared by every ISA.
+/// The pixel loop of [`horizontal_rows`], shared by every ISA.
 #[inline(always)]
-fn horizontal_body(
-    row: PathRow,
-    line: &mut [Vec<u8>; 4],
+fn horizontal_body<const N: usize>(
+    mut rows: [PathRow; N],
+    lines: &mut [[Vec<u8>; 4]; N],
     step: impl Fn(&[u8], u8, &[u8], u8, u8, &mut [u8], &mut [u16], &[u8]) -> u8,
 ) {
-    let d = row.d_max;
-    let width = row.grey.len();
-    // Each step waits for the previous pixel's costs, so the two directions are interleaved:
-    // two independent dependency chains keep the core busy. The sums are exact integers,
-    // so the order of the additions does not change them.
-    let [fa, fb, ba, bb] = line;
-    let (mut forward_min, mut backward_min) = (None, None);
+    let width = rows.first().map_or(0, |r| r.grey.len());
+    // Each step waits for the previous pixel's costs, so the directions and rows are
+    // interleaved. The sums are exact integers, so the order of the additions does not
+    // change them.
+    let mut forward_min = [None; N];
+    let mut backward_min = [None; N];
     for i in 0..width {
-        for (x, before, prev_min, a, b) in [
-            (i, i.wrapping_sub(1), &mut forward_min, &mut *fa, &mut *fb),
-            (
-                width - 1 - i,
-                width - i,
-                &mut backward_min,
-                &mut *ba,
-                &mut *bb,
-            ),
-        ] {
-            let cell = x * d..(x + 1) * d;
-            let (from, min, p2) = match *prev_min {
-                Some(m) => (
-                    &a[..],
-                    m,
-                    row.p2_by_step[usize::from(row.grey[x].abs_diff(row.grey[before]))],
+        for (r, (row, line)) in rows.iter_mut().zip(lines.iter_mut()).enumerate() {
+            let d = row.d_max;
+            let [fa, fb, ba, bb] = line;
+            for (x, before, prev_min, a, b) in [
+                (
+                    i,
+                    i.wrapping_sub(1),
+                    &mut forward_min[r],
+                    &mut *fa,
+                    &mut *fb,
                 ),
-                None => (row.zeros, 0, 0),
-            };
-            *prev_min = Some(step(
-                from,
-                min,
-                &row.cost[cell.clone()],
-                row.p1,
-                p2,
-                b,
-                &mut row.sum[cell],
-                &[],
-            ));
-            std::mem::swap(a, b);
+                (
+                    width - 1 - i,
+                    width - i,
+                    &mut backward_min[r],
+                    &mut *ba,
+                    &mut *bb,
+                ),
+            ] {
+                let cell = x * d..(x + 1) * d;
+                let (from, min, p2) = match *prev_min {
+                    Some(m) => (
+                        &a[..],
+                        m,
+                        row.p2_by_step[usize::from(row.grey[x].abs_diff(row.grey[before]))],
+                    ),
+                    None => (row.zeros, 0, 0),
+                };
+                *prev_min = Some(step(
+                    from,
+                    min,
+                    &row.cost[cell.clone()],
+                    row.p1,
+                    p2,
+                    b,
+                    &mut row.sum[cell],
+                    &[],
+                ));
+                std::mem::swap(a, b);
+            }
         }
     }
 }
@@ -376,14 +391,17 @@ mod avx2 {
         );
     }
 
-    /// [`super::horizontal_row`] with this module's step.
+    /// [`super::horizontal_rows`] with this module's step.
     ///
     /// # Safety
     /// The CPU must support this module's features.
     #[target_feature(enable = "avx2,sse4.1")]
-    pub unsafe fn horizontal_row(row: PathRow, line: &mut [Vec<u8>; 4]) {
+    pub unsafe fn horizontal_rows<const N: usize>(
+        rows: [PathRow; N],
+        lines: &mut [[Vec<u8>; 4]; N],
+    ) {
         // Safety (of each step): this function has the step's target features.
-        super::horizontal_body(row, line, |a, b, c, d, e, f, g, h| unsafe {
+        super::horizontal_body(rows, lines, |a, b, c, d, e, f, g, h| unsafe {
             step::<ADD>(a, b, c, d, e, f, g, h)
         });
     }
@@ -498,14 +516,17 @@ mod avx512 {
         );
     }
 
-    /// [`super::horizontal_row`] with this module's step.
+    /// [`super::horizontal_rows`] with this module's step.
     ///
     /// # Safety
     /// The CPU must support this module's features.
     #[target_feature(enable = "avx512f,avx512bw,avx2,sse4.1")]
-    pub unsafe fn horizontal_row(row: PathRow, line: &mut [Vec<u8>; 4]) {
+    pub unsafe fn horizontal_rows<const N: usize>(
+        rows: [PathRow; N],
+        lines: &mut [[Vec<u8>; 4]; N],
+    ) {
         // Safety (of each step): this function has the step's target features.
-        super::horizontal_body(row, line, |a, b, c, d, e, f, g, h| unsafe {
+        super::horizontal_body(rows, lines, |a, b, c, d, e, f, g, h| unsafe {
             step::<ADD>(a, b, c, d, e, f, g, h)
         });
     }

@@ -430,12 +430,14 @@ struct BandWorker {
     census_right: Vec<u32>,
     right_planes: Vec<u8>,
     cost: Vec<u8>,
+    cost_next: Vec<u8>,
     zeros: Vec<u8>,
     paths: [PathRows; 3],
-    line: [Vec<u8>; 4],
+    lines: [[Vec<u8>; 4]; 2],
     volume: Vec<u16>,
     volume_costs: Vec<u8>,
     sum: Vec<u16>,
+    sum_next: Vec<u16>,
     winners: Vec<(u16, u16)>,
     right_best: Vec<(u16, u16)>,
 }
@@ -445,14 +447,20 @@ impl BandWorker {
         4 * (self.census_left.capacity() + self.census_right.capacity())
             + self.right_planes.capacity()
             + self.cost.capacity()
+            + self.cost_next.capacity()
             + self.zeros.capacity()
             + self
                 .paths
                 .iter()
                 .map(PathRows::capacity_bytes)
                 .sum::<usize>()
-            + self.line.iter().map(Vec::capacity).sum::<usize>()
-            + 2 * (self.volume.capacity() + self.sum.capacity())
+            + self
+                .lines
+                .iter()
+                .flatten()
+                .map(Vec::capacity)
+                .sum::<usize>()
+            + 2 * (self.volume.capacity() + self.sum.capacity() + self.sum_next.capacity())
             + self.volume_costs.capacity()
             + 4 * (self.winners.capacity() + self.right_best.capacity())
     }
@@ -489,11 +497,13 @@ impl BandWorker {
         {
             census::right_planes(codes, d_max, planes);
         }
-        self.cost.clear();
-        self.cost.resize(row_len, 0);
+        for cost in [&mut self.cost, &mut self.cost_next] {
+            cost.clear();
+            cost.resize(row_len, 0);
+        }
         self.zeros.clear();
         self.zeros.resize(d_max, 0);
-        for line in &mut self.line {
+        for line in self.lines.iter_mut().flatten() {
             line.clear();
             line.resize(d_max, 0);
         }
@@ -507,6 +517,7 @@ impl BandWorker {
             self.volume.resize(swept.len() * row_len, 0);
         }
         self.sum.resize(row_len, 0);
+        self.sum_next.resize(row_len, 0);
         for buf in [&mut self.winners, &mut self.right_best] {
             buf.clear();
             buf.resize(width, (0, 0));
@@ -519,7 +530,13 @@ impl BandWorker {
 
         // Bottom-up sweep: upward paths into the volume.
         for (i, y) in swept.clone().enumerate().rev() {
-            self.cost_row(frame, i);
+            cost_row(
+                frame,
+                &self.census_left,
+                &self.right_planes,
+                i,
+                &mut self.cost,
+            );
             let grey = &frame.left[y * width..][..width];
             let grey_prev = (y + 1 < swept.end).then(|| &frame.left[(y + 1) * width..][..width]);
             let rows = Rows {
@@ -560,65 +577,128 @@ impl BandWorker {
                 }
             }
         }
-        // Top-down sweep: downward and horizontal paths, then decide the row.
+        // Top-down sweep: downward paths row by row, then the horizontal paths of two rows
+        // at once (independent, so interleaved), then decide both rows.
         let sel = Selection {
             d_max,
             searched: frame.params.max_disparity,
             uniqueness: frame.params.uniqueness,
             lr_max_diff: frame.params.lr_max_diff,
         };
-        for (i, y) in swept.clone().enumerate() {
-            self.cost_row(frame, i);
-            let grey = &frame.left[y * width..][..width];
-            let grey_prev = (y > swept.start).then(|| &frame.left[(y - 1) * width..][..width]);
-            let rows = Rows {
-                cost: &self.cost,
-                grey,
-                grey_prev,
-                zeros: &self.zeros,
-            };
-            let sum = &mut self.sum;
-            if four {
-                // The sum starts as the upward path's costs plus the downward path's.
-                let upward = &self.volume_costs[i * row_len..][..row_len];
-                self.paths[0].advance::<{ aggregate::BASE }>(frame, &rows, 0, sum, upward);
-            } else {
-                sum.copy_from_slice(&self.volume[i * row_len..][..row_len]);
-                for (path, &dx) in self.paths.iter_mut().zip(offsets) {
-                    path.advance::<{ aggregate::ADD }>(frame, &rows, dx, sum, &[]);
-                }
+        let rows: Vec<(usize, usize)> = swept.clone().enumerate().collect();
+        for pair in rows.chunks(2) {
+            for (slot, &(i, y)) in pair.iter().enumerate() {
+                self.downward_row(frame, &swept, i, y, slot);
             }
-            aggregate::horizontal_row(frame.isa, rows.path_row(frame, sum, &[]), &mut self.line);
-            if out_rows.contains(&y) {
-                let out_row = &mut out[(y - out_rows.start) * width..][..width];
-                select::select_row(
+            let zeros = &self.zeros;
+            let path_row = |y, cost, sum| horizontal_input(frame, y, cost, sum, zeros);
+            match *pair {
+                [(_, y), (_, y_next)] => aggregate::horizontal_rows(
                     frame.isa,
-                    &sel,
-                    sum,
-                    &mut self.winners,
-                    &mut self.right_best,
-                    out_row,
-                );
+                    [
+                        path_row(y, &self.cost, &mut self.sum),
+                        path_row(y_next, &self.cost_next, &mut self.sum_next),
+                    ],
+                    &mut self.lines,
+                ),
+                [(_, y)] => aggregate::horizontal_rows(
+                    frame.isa,
+                    [path_row(y, &self.cost, &mut self.sum)],
+                    std::array::from_mut(&mut self.lines[0]),
+                ),
+                _ => unreachable!("chunks of one or two rows"),
+            }
+            for (&(_, y), sum) in pair.iter().zip([&mut self.sum, &mut self.sum_next]) {
+                if out_rows.contains(&y) {
+                    let out_row = &mut out[(y - out_rows.start) * width..][..width];
+                    select::select_row(
+                        frame.isa,
+                        &sel,
+                        sum,
+                        &mut self.winners,
+                        &mut self.right_best,
+                        out_row,
+                    );
+                }
             }
         }
     }
 
-    /// Matching costs of swept row `i` into `self.cost`.
-    fn cost_row(&mut self, frame: &Frame, i: usize) {
-        let (width, d_max) = (frame.width, frame.d_max);
-        let plane_row = census::PLANES * (width + d_max);
-        census::cost_row(
-            frame.isa,
-            &self.census_left[i * width..][..width],
-            &self.right_planes[i * plane_row..][..plane_row],
-            d_max,
-            &mut self.cost,
-        );
-        let searched = frame.params.max_disparity;
-        if searched < d_max {
-            for costs in self.cost.chunks_exact_mut(d_max) {
-                costs[searched..].fill(PADDING_COST);
+    /// Swept row `i` (image row `y`) of the top-down sweep into cost and sum buffer `slot`
+    /// (0 or 1): its matching costs, and its sum of the upward paths (from the volume) and
+    /// the downward ones, advanced here by one row.
+    fn downward_row(
+        &mut self,
+        frame: &Frame,
+        swept: &std::ops::Range<usize>,
+        i: usize,
+        y: usize,
+        slot: usize,
+    ) {
+        let width = frame.width;
+        let row_len = width * frame.d_max;
+        let (cost, sum) = if slot == 0 {
+            (&mut self.cost, &mut self.sum)
+        } else {
+            (&mut self.cost_next, &mut self.sum_next)
+        };
+        cost_row(frame, &self.census_left, &self.right_planes, i, cost);
+        let rows = Rows {
+            cost,
+            grey: &frame.left[y * width..][..width],
+            grey_prev: (y > swept.start).then(|| &frame.left[(y - 1) * width..][..width]),
+            zeros: &self.zeros,
+        };
+        if frame.params.directions == 4 {
+            // The sum starts as the upward path's costs plus the downward path's.
+            let upward = &self.volume_costs[i * row_len..][..row_len];
+            self.paths[0].advance::<{ aggregate::BASE }>(frame, &rows, 0, sum, upward);
+        } else {
+            sum.copy_from_slice(&self.volume[i * row_len..][..row_len]);
+            for (path, dx) in self.paths.iter_mut().zip([0, -1, 1]) {
+                path.advance::<{ aggregate::ADD }>(frame, &rows, dx, sum, &[]);
             }
+        }
+    }
+}
+
+/// The horizontal paths' inputs for image row `y` with matching costs `cost`, adding into
+/// `sum`.
+fn horizontal_input<'a>(
+    frame: &'a Frame,
+    y: usize,
+    cost: &'a [u8],
+    sum: &'a mut [u16],
+    zeros: &'a [u8],
+) -> aggregate::PathRow<'a> {
+    let width = frame.width;
+    aggregate::PathRow {
+        d_max: frame.d_max,
+        p1: frame.params.p1 as u8,
+        p2_by_step: &frame.p2_by_step,
+        cost,
+        grey: &frame.left[y * width..][..width],
+        zeros,
+        sum,
+        base: &[],
+    }
+}
+
+/// Matching costs of swept row `i` into `cost` (padding disparities at [`PADDING_COST`]).
+fn cost_row(frame: &Frame, census_left: &[u32], right_planes: &[u8], i: usize, cost: &mut [u8]) {
+    let (width, d_max) = (frame.width, frame.d_max);
+    let plane_row = census::PLANES * (width + d_max);
+    census::cost_row(
+        frame.isa,
+        &census_left[i * width..][..width],
+        &right_planes[i * plane_row..][..plane_row],
+        d_max,
+        cost,
+    );
+    let searched = frame.params.max_disparity;
+    if searched < d_max {
+        for costs in cost.chunks_exact_mut(d_max) {
+            costs[searched..].fill(PADDING_COST);
         }
     }
 }

@@ -32,7 +32,13 @@ pub fn select_row(
     out: &mut [f32],
 ) {
     let d_max = sel.d_max;
-    right_best.fill((u16::MAX, u16::MAX));
+    // A tolerance of the whole search range rejects nothing (a pixel's own winner claims
+    // its right column, so every right disparity found is within the range): the check,
+    // off by default, then costs nothing.
+    let check = (sel.lr_max_diff as usize) < sel.searched;
+    if check {
+        right_best.fill((u16::MAX, u16::MAX));
+    }
     for (x, (costs, winner)) in sum
         .chunks_exact_mut(d_max)
         .zip(winners.iter_mut())
@@ -46,9 +52,11 @@ pub fn select_row(
             *winner = (best, u16::MAX);
             continue;
         }
-        let slot = &mut right_best[x - d];
-        if best < slot.0 {
-            *slot = (best, d as u16);
+        if check {
+            let slot = &mut right_best[x - d];
+            if best < slot.0 {
+                *slot = (best, d as u16);
+            }
         }
     }
     for (x, ((costs, &(best, d)), out)) in sum
@@ -62,8 +70,7 @@ pub fn select_row(
             continue;
         }
         let d = usize::from(d);
-        let right_d = usize::from(right_best[x - d].1);
-        if right_d.abs_diff(d) > sel.lr_max_diff as usize {
+        if check && usize::from(right_best[x - d].1).abs_diff(d) > sel.lr_max_diff as usize {
             continue;
         }
         *out = refine(&costs[..sel.searched], best, d);
