@@ -1472,6 +1472,26 @@ async fn cli_corpus(table: &mut Table) {
         args.extend(extra.iter().map(|s| s.to_string()));
         args
     };
+    // `run-frame --right`: a stereo pair instead of image + disparity.
+    let run_pair = |left: &str, right: &str, extra: &[&str]| {
+        let mut args: Vec<String> = [
+            "run-frame",
+            "--image",
+            left,
+            "--right",
+            right,
+            "--focal",
+            "500",
+            "--baseline",
+            "0.12",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        args.extend(extra.iter().map(|s| s.to_string()));
+        args
+    };
+    let tsukuba = |name: &str| format!("{FIXTURES}/stereo/middlebury/tsukuba/{name}");
     let disparity_cmd = |left: &str, right: &str, extra: &[&str]| {
         let out = dir.join("out.png").display().to_string();
         let mut args: Vec<String> = vec![
@@ -1616,6 +1636,65 @@ async fn cli_corpus(table: &mut Table) {
             SERVER_BIN,
             run_frame(&image, &disparity, &["--set", "patch_size"]),
             says(1, "patch_size"),
+        ),
+        (
+            "run-frame --right: right file missing",
+            SERVER_BIN,
+            run_pair(&image, &missing, &[]),
+            says(1, "missing.png"),
+        ),
+        (
+            "run-frame --right: right not PNG or JPEG",
+            SERVER_BIN,
+            run_pair(&image, &garbage, &[]),
+            says(1, "garbage.png"),
+        ),
+        (
+            "run-frame --right: truncated PNG right (fixture)",
+            SERVER_BIN,
+            run_pair(&image, &truncated_png, &[]),
+            says(1, "truncated.png"),
+        ),
+        (
+            "run-frame --right: pair of different sizes",
+            SERVER_BIN,
+            run_pair(&image, &small, &[]),
+            says(1, "small.png"),
+        ),
+        (
+            "run-frame --right: PNG header declaring 100000x100000 (left)",
+            SERVER_BIN,
+            run_pair(&bomb, &image, &[]),
+            says(1, "bomb.png"),
+        ),
+        (
+            "run-frame: --right and --disparity together",
+            SERVER_BIN,
+            run_pair(&image, &image, &["--disparity", disparity.as_str()]),
+            says(2, "--right"),
+        ),
+        (
+            "run-frame: neither --disparity nor --right",
+            SERVER_BIN,
+            [
+                "run-frame",
+                "--image",
+                &image,
+                "--focal",
+                "500",
+                "--baseline",
+                "0.12",
+            ]
+            .iter()
+            .map(|s| s.to_string())
+            .collect(),
+            says(2, "--disparity"),
+        ),
+        (
+            "run-frame --right: the Tsukuba pair (fixture)",
+            SERVER_BIN,
+            run_pair(&tsukuba("im3.png"), &tsukuba("im4.png"), &[]),
+            says(0, "status: ok"),
         ),
         (
             "disparity: left file missing",

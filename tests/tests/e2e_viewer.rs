@@ -5,7 +5,8 @@
 //! dir).
 //!
 //! The page closes its stream after `updates=N` updates (a fragment key) and marks its
-//! body `data-done`, which the test waits for. In CI (`CI` set) a missing
+//! body `data-done`, which the test waits for. A stream opened after a frame starts with
+//! that frame's result (checked in the browser, and on the SSE stream itself without one). In CI (`CI` set) a missing
 //! Chromium fails the test; elsewhere the test says so and passes.
 
 use std::io::{BufRead as _, BufReader, Write as _};
@@ -228,6 +229,78 @@ async fn send(
     }
 }
 
+/// The first `update` event of the SSE `response`, as JSON (within the test timeout).
+async fn first_update(response: &mut reqwest::Response) -> serde_json::Value {
+    let mut text = String::new();
+    let event = within("the first update event", async {
+        loop {
+            let chunk = response
+                .chunk()
+                .await
+                .unwrap()
+                .expect("the stream stays open");
+            text.push_str(&String::from_utf8_lossy(&chunk));
+            // An event ends at a blank line; the keep-alive comments carry no event.
+            if let Some(end) = text.find("\n\n") {
+                let event: String = text.drain(..end + 2).collect();
+                if event.starts_with("event: update") {
+                    return event;
+                }
+            }
+        }
+    })
+    .await;
+    let data: String = event
+        .lines()
+        .filter_map(|line| line.strip_prefix("data: "))
+        .collect();
+    serde_json::from_str(&data).unwrap()
+}
+
+/// A stream opened after a vehicle's frame starts with that frame's result: the page is
+/// not blank until the next frame (the SSE stream over real HTTP, no browser).
+#[tokio::test(flavor = "multi_thread")]
+async fn a_stream_opened_after_a_frame_starts_with_its_result() {
+    let server = start_with(
+        test_config(1),
+        pipeline_factory(FrameLimits::default()),
+        None,
+    )
+    .await;
+    let url = server.url();
+    let http = HttpClient::new(&url).unwrap();
+    within("a frame", http.process(&png_frame("ugv-held", 41, W, H)))
+        .await
+        .unwrap();
+    let stream = format!("{url}/v1/viewer/stream?vehicle=ugv-held");
+    let mut first = reqwest::get(&stream).await.unwrap();
+    assert_eq!(first.status().as_u16(), 200);
+    let update = first_update(&mut first).await;
+    assert_eq!(
+        (update["vehicle"].as_str(), update["seq"].as_u64()),
+        (Some("ugv-held"), Some(41))
+    );
+    assert!(
+        update["overlay_jpeg_base64"]
+            .as_str()
+            .is_some_and(|s| !s.is_empty())
+    );
+    assert!(
+        update["costmap_png_base64"]
+            .as_str()
+            .is_some_and(|s| !s.is_empty())
+    );
+    // A second stream while the first is open starts with what the first was shown.
+    let mut second = reqwest::get(&stream).await.unwrap();
+    assert_eq!(first_update(&mut second).await["seq"], 41);
+    drop((first, second));
+    // And once every stream is closed, a new one starts with the result again.
+    let mut third = reqwest::get(&stream).await.unwrap();
+    assert_eq!(first_update(&mut third).await["seq"], 41);
+    drop(third);
+    server.shutdown().await;
+}
+
 /// Open streams, as `GET /v1/viewer/vehicles` reports them.
 async fn viewers(url: &str) -> u64 {
     let list: serde_json::Value = reqwest::Client::new()
@@ -317,17 +390,34 @@ async fn the_page_shows_the_vehicle_live_and_nothing_without_the_token() {
     );
     assert_eq!(viewers(&url).await, 0);
 
-    // With the token in the fragment: three updates, one per transport.
-    let page = format!("{url}/#token={TOKEN}&vehicle={VEHICLE}&updates=3");
+    // With the token in the fragment, before any other frame: the last result at once.
+    let page = format!("{url}/#token={TOKEN}&vehicle={VEHICLE}&updates=1");
+    let mut browser = Browser::open(&binary, &page, (1280, 1100));
+    wait_done(&mut browser).await;
+    let dom = browser.dom();
+    drop(browser);
+    assert_eq!(
+        text_of(&dom, "seqs"),
+        "0",
+        "the held result, shown at once: {dom}"
+    );
+    assert_eq!(viewers(&url).await, 0);
+
+    // Then three live updates, one per transport (after the held one, seq 0, which the
+    // page shows first unless a live frame overtook it).
+    let page = format!("{url}/#token={TOKEN}&vehicle={VEHICLE}&updates=4");
     let mut browser = Browser::open(&binary, &page, (1280, 1100));
     let sent = send_until_done(&mut browser, &url, 1, &http, &zenoh).await;
     let dom = browser.dom();
     drop(browser);
-    let shown: Vec<u64> = text_of(&dom, "seqs")
+    let mut shown: Vec<u64> = text_of(&dom, "seqs")
         .split_whitespace()
         .map(|s| s.parse().unwrap())
         .collect();
     println!("sent {sent:?}; the page showed frames {shown:?}");
+    assert_eq!(shown.len(), 4, "{dom}");
+    shown.retain(|&seq| seq != 0);
+    shown.truncate(3);
     assert_eq!(shown.len(), 3, "{dom}");
     assert!(shown.windows(2).all(|w| w[0] < w[1]), "updates in order");
     let transports: Vec<&str> = shown

@@ -17,12 +17,17 @@ use super::ParamArgs;
 /// Arguments of `run-frame`.
 #[derive(Debug, Args)]
 pub struct RunFrameArgs {
-    /// Reference colour image (PNG or JPEG).
+    /// Reference colour image (PNG or JPEG): the left image of a stereo pair with
+    /// `--right`.
     #[arg(long, value_name = "IMG")]
     pub image: PathBuf,
     /// Its disparity: 16-bit PNG, value = disparity x 256, 0 = invalid.
-    #[arg(long, value_name = "DISP.png")]
-    pub disparity: PathBuf,
+    #[arg(long, value_name = "DISP.png", required_unless_present = "right")]
+    pub disparity: Option<PathBuf>,
+    /// The right image of a rectified stereo pair whose left image is `--image` (PNG or
+    /// JPEG, the same size): the server's matcher computes the disparity.
+    #[arg(long, value_name = "IMG", conflicts_with = "disparity")]
+    pub right: Option<PathBuf>,
     /// Hand labels, 8-bit PNG with codes 0 ground, 1 obstacle, 2 unknown; enables scoring.
     #[arg(long, value_name = "LABELS.png")]
     pub labels: Option<PathBuf>,
@@ -68,9 +73,37 @@ fn image_data(path: &Path, bytes: Vec<u8>) -> anyhow::Result<ImageData> {
     }
 }
 
+/// The second input file: the right image of a stereo pair, or the disparity.
+fn second_file(args: &RunFrameArgs) -> anyhow::Result<&Path> {
+    match (&args.right, &args.disparity) {
+        (Some(right), _) => Ok(right),
+        (None, Some(disparity)) => Ok(disparity),
+        (None, None) => bail!("give --disparity DISP.png, or --right IMG for a stereo pair"),
+    }
+}
+
+/// The frame's images: a stereo pair with `--right`, else the image and its disparity.
+fn images(args: &RunFrameArgs, second: &Path) -> anyhow::Result<FrameImages> {
+    let image = image_data(&args.image, read(&args.image)?)?;
+    Ok(if args.right.is_some() {
+        FrameImages::Stereo {
+            left: image,
+            right: image_data(second, read(second)?)?,
+        }
+    } else {
+        FrameImages::Disparity {
+            image,
+            disparity: ImageData::Png {
+                data: read(second)?,
+            },
+        }
+    })
+}
+
 /// Runs the subcommand.
 pub fn run(args: &RunFrameArgs) -> anyhow::Result<()> {
     let params = args.params.params()?;
+    let second = second_file(args)?;
     let frame = Frame {
         vehicle: "run-frame".into(),
         seq: 0,
@@ -80,29 +113,20 @@ pub fn run(args: &RunFrameArgs) -> anyhow::Result<()> {
             cy_px: args.cy,
             ..Camera::new(args.focal, args.baseline)
         },
-        images: FrameImages::Disparity {
-            image: image_data(&args.image, read(&args.image)?)?,
-            disparity: ImageData::Png {
-                data: read(&args.disparity)?,
-            },
-        },
+        images: images(args, second)?,
         overrides: Default::default(),
     };
     let result = wire::run_frame(&mut Pipeline::new(), &frame, &params).map_err(|e| match &e {
         FrameError::Image { part, source } => {
-            let path = if *part == "image" {
-                &args.image
+            let path = if matches!(*part, "image" | "left") {
+                args.image.as_path()
             } else {
-                &args.disparity
+                second
             };
             anyhow::anyhow!("{}: {source}", path.display())
         }
         FrameError::SizeMismatch { .. } => {
-            anyhow::anyhow!(
-                "{} and {}: {e}",
-                args.image.display(),
-                args.disparity.display()
-            )
+            anyhow::anyhow!("{} and {}: {e}", args.image.display(), second.display())
         }
         _ => anyhow::Error::new(e.clone()),
     })?;

@@ -13,9 +13,16 @@
 //! `tokio::sync::watch` channel. A slot holds the latest frame only: frames that arrive
 //! while the thread is busy replace it (skipped, counted in `updates_skipped`).
 //!
+//! **The last result at once.** The viewer keeps the latest frame and result of the
+//! [`MAX_KEPT_LATEST`] vehicles seen most recently (the frame shared, not copied; its
+//! mask and cost grid copied), so that a stream opened for one of them starts with that
+//! result, drawn by the render thread, instead of waiting for the vehicle's next frame.
+//! A stream opened for a vehicle somebody already watches starts with the update the
+//! others were shown last.
+//!
 //! **Architecture Invariant: the viewer never blocks the pipeline.** With nobody
-//! watching, a frame costs the lock and a few counters; with viewers, it costs copying
-//! the mask. Nothing waits on a viewer: each stream holds only the latest update of its
+//! watching, a frame costs the lock, a few counters and copying its mask and cost grid
+//! (a memory copy, no decoding); with viewers, nothing more. Nothing waits on a viewer: each stream holds only the latest update of its
 //! vehicle (a watch channel, no queue), so a slow viewer skips updates and at most one
 //! update is in flight per viewer. At most `viewer_max` streams are open (503 beyond).
 
@@ -39,6 +46,10 @@ use farsight_core::render::{self, Figures};
 
 /// Most vehicles listed (the most recently seen are kept): names are the clients' choice.
 pub const MAX_LISTED_VEHICLES: usize = 256;
+
+/// Most vehicles whose latest frame and result are kept for a stream to start with (the
+/// most recently seen): each holds a frame in memory.
+pub const MAX_KEPT_LATEST: usize = 16;
 
 /// What the viewer may do.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -121,7 +132,8 @@ impl Seen {
     }
 }
 
-/// A frame waiting for the render thread.
+/// A frame waiting for the render thread, or kept as a vehicle's latest.
+#[derive(Clone)]
 struct Pending {
     frame: Arc<Frame>,
     mask: Vec<u8>,
@@ -142,6 +154,9 @@ struct Inner {
     watched: HashMap<String, Watched>,
     /// At most one frame per watched vehicle, oldest first.
     pending: Vec<(String, Pending)>,
+    /// The latest frame of the [`MAX_KEPT_LATEST`] vehicles seen most recently, oldest
+    /// first.
+    kept: Vec<(String, Pending)>,
     closed: bool,
 }
 
@@ -182,11 +197,6 @@ impl Tap for Hub {
             .entry(result.vehicle.clone())
             .or_insert_with(|| Seen::new(result, now));
         seen.update(result, now);
-        // The check that makes an unwatched frame cost nothing more.
-        if self.viewers.load(Ordering::Relaxed) == 0 || !inner.watched.contains_key(&result.vehicle)
-        {
-            return;
-        }
         let pending = Pending {
             frame: Arc::clone(frame),
             mask: result.mask.clone(),
@@ -194,6 +204,17 @@ impl Tap for Hub {
             figures: Figures::of(result, frame.timestamp_ns),
             stats: seen.stats.clone(),
         };
+        inner.kept.retain(|(v, _)| *v != result.vehicle);
+        if inner.kept.len() >= MAX_KEPT_LATEST {
+            inner.kept.remove(0);
+        }
+        // The check that makes an unwatched frame cost nothing more.
+        if self.viewers.load(Ordering::Relaxed) == 0 || !inner.watched.contains_key(&result.vehicle)
+        {
+            inner.kept.push((result.vehicle.clone(), pending));
+            return;
+        }
+        inner.kept.push((result.vehicle.clone(), pending.clone()));
         match inner.pending.iter_mut().find(|(v, _)| *v == result.vehicle) {
             Some((_, older)) => {
                 *older = pending;
@@ -406,6 +427,7 @@ impl Viewer {
             // Dropping the senders ends the streams.
             inner.watched.clear();
             inner.pending.clear();
+            inner.kept.clear();
         }
         self.hub.work.notify_all();
         let thread = self.thread.lock().unwrap_or_else(|e| e.into_inner()).take();
@@ -458,6 +480,7 @@ impl Streams {
             return Err(WatchRefused::Full(max));
         }
         self.hub.viewers.fetch_add(1, Ordering::Relaxed);
+        let inner = &mut *inner;
         let watched = inner
             .watched
             .entry(vehicle.to_owned())
@@ -466,7 +489,17 @@ impl Streams {
                 viewers: 0,
             });
         watched.viewers += 1;
-        let updates = watched.updates.subscribe();
+        let mut updates = watched.updates.subscribe();
+        if updates.borrow().is_some() {
+            // Somebody watches already: start with what they were shown last.
+            updates.mark_changed();
+        } else if !inner.pending.iter().any(|(v, _)| v == vehicle)
+            && let Some((_, latest)) = inner.kept.iter().find(|(v, _)| v == vehicle)
+        {
+            // The vehicle's latest result, drawn first.
+            inner.pending.push((vehicle.to_owned(), latest.clone()));
+            self.hub.work.notify_one();
+        }
         Ok(Watch {
             hub: Arc::clone(&self.hub),
             vehicle: vehicle.to_owned(),
@@ -562,6 +595,64 @@ mod tests {
             "a closed stream frees its place"
         );
         assert!(!viewer.hub.lock().watched.contains_key("ugv"));
+    }
+
+    /// The next update of `watch` (waiting at most 10 s), as JSON.
+    fn next_update(watch: &mut Watch) -> serde_json::Value {
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .enable_time()
+            .build()
+            .unwrap();
+        let update = runtime.block_on(async {
+            tokio::time::timeout(Duration::from_secs(10), watch.updates.changed())
+                .await
+                .expect("an update within 10 s")
+                .unwrap();
+            watch.updates.borrow_and_update().clone().unwrap()
+        });
+        serde_json::from_str(&update).unwrap()
+    }
+
+    #[test]
+    fn a_stream_starts_with_the_latest_result_kept() {
+        let viewer = viewer(3);
+        processed(&viewer, "ugv", 4);
+        processed(&viewer, "ugv", 5);
+        // Nobody watched: nothing was drawn, the latest frame was kept.
+        assert!(viewer.hub.lock().pending.is_empty());
+        let mut first = viewer.watch("ugv").unwrap();
+        let update = next_update(&mut first);
+        assert_eq!(
+            (update["seq"].as_u64(), update["stats"]["frames"].as_u64()),
+            (Some(5), Some(2))
+        );
+        assert!(
+            update["overlay_jpeg_base64"]
+                .as_str()
+                .is_some_and(|s| !s.is_empty())
+        );
+        // A second stream of the same vehicle starts with what the first was shown.
+        let mut second = viewer.watch("ugv").unwrap();
+        assert_eq!(next_update(&mut second)["seq"], 5);
+        // A vehicle never seen has nothing to start with.
+        let never = viewer.watch("never").unwrap();
+        assert!(never.updates.borrow().is_none());
+        assert!(!never.updates.has_changed().unwrap());
+    }
+
+    #[test]
+    fn latest_results_are_kept_for_the_vehicles_seen_last_only() {
+        let viewer = viewer(1);
+        for i in 0..=MAX_KEPT_LATEST {
+            processed(&viewer, &format!("v{i}"), 1);
+        }
+        processed(&viewer, "v1", 2);
+        let inner = viewer.hub.lock();
+        let kept: Vec<&str> = inner.kept.iter().map(|(v, _)| v.as_str()).collect();
+        assert_eq!(kept.len(), MAX_KEPT_LATEST);
+        assert!(!kept.contains(&"v0"), "the vehicle seen longest ago goes");
+        assert_eq!(kept.last(), Some(&"v1"));
+        assert_eq!(inner.kept.last().unwrap().1.stats.seq, 2);
     }
 
     #[test]
