@@ -5,7 +5,10 @@ Without the variables the tests are skipped."""
 
 import base64
 import os
+import subprocess
+import sys
 import uuid
+from pathlib import Path
 
 import pytest
 
@@ -85,3 +88,17 @@ def test_a_published_frame_brings_its_result_and_grid_to_the_follower():
         follower.close()
     assert (result["vehicle"], result["seq"], result["status"]) == (name, 11, "ok")
     assert grid == result["costmap"]
+
+
+@needs_server
+def test_the_script_runs_end_to_end():
+    script = Path(fx.__file__)
+    run = subprocess.run(
+        [sys.executable, str(script), "--url", URL, "--zenoh", ZENOH, "--vehicle", vehicle()],
+        capture_output=True,
+        text=True,
+        timeout=3 * TIMEOUT,
+    )
+    assert run.returncode == 0, run.stdout + run.stderr
+    lines = run.stdout.splitlines()
+    assert [line.split(":")[0] for line in lines] == ["multipart", "cbor", "zenoh"], run.stdout

@@ -224,7 +224,7 @@ async fn the_python_example_passes_its_tests_against_a_real_server() {
     );
     assert!(output.status.success(), "pytest failed ({})", output.status);
     assert!(
-        stdout.contains("4 passed"),
+        stdout.contains("5 passed"),
         "every Python test ran: {stdout}"
     );
     assert!(!stdout.contains("skipped"), "{stdout}");
