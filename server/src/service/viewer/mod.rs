@@ -21,10 +21,11 @@
 //! others were shown last.
 //!
 //! **Architecture Invariant: the viewer never blocks the pipeline.** With nobody
-//! watching, a frame costs the lock, a few counters and copying its mask and cost grid
-//! (a memory copy, no decoding); with viewers, nothing more. Nothing waits on a viewer: each stream holds only the latest update of its
-//! vehicle (a watch channel, no queue), so a slow viewer skips updates and at most one
-//! update is in flight per viewer. At most `viewer_max` streams are open (503 beyond).
+//! watching, a frame costs the lock, a few counters and a copy of its mask and cost grid
+//! (memory copies, no decoding; none with `viewer_max = 0`); with viewers, one copy more.
+//! Nothing waits on a viewer: each stream holds only the latest update of its vehicle (a
+//! watch channel, no queue), so a slow viewer skips updates and at most one update is in
+//! flight per viewer. At most `viewer_max` streams are open (503 beyond).
 
 pub mod page;
 pub mod stream;
@@ -197,6 +198,10 @@ impl Tap for Hub {
             .entry(result.vehicle.clone())
             .or_insert_with(|| Seen::new(result, now));
         seen.update(result, now);
+        if self.config.viewer_max == 0 {
+            // The page's data is off: no stream will ever start with this frame.
+            return;
+        }
         let pending = Pending {
             frame: Arc::clone(frame),
             mask: result.mask.clone(),
@@ -208,7 +213,7 @@ impl Tap for Hub {
         if inner.kept.len() >= MAX_KEPT_LATEST {
             inner.kept.remove(0);
         }
-        // The check that makes an unwatched frame cost nothing more.
+        // The check that takes an unwatched vehicle's frame no further.
         if self.viewers.load(Ordering::Relaxed) == 0 || !inner.watched.contains_key(&result.vehicle)
         {
             inner.kept.push((result.vehicle.clone(), pending));
@@ -642,6 +647,7 @@ mod tests {
 
     #[test]
     fn latest_results_are_kept_for_the_vehicles_seen_last_only() {
+        let off = viewer(0);
         let viewer = viewer(1);
         for i in 0..=MAX_KEPT_LATEST {
             processed(&viewer, &format!("v{i}"), 1);
@@ -653,6 +659,13 @@ mod tests {
         assert!(!kept.contains(&"v0"), "the vehicle seen longest ago goes");
         assert_eq!(kept.last(), Some(&"v1"));
         assert_eq!(inner.kept.last().unwrap().1.stats.seq, 2);
+        drop(inner);
+        processed(&off, "ugv", 1);
+        assert!(
+            off.hub.lock().kept.is_empty(),
+            "viewer_max = 0 keeps nothing"
+        );
+        assert_eq!(off.vehicles().len(), 1, "but still counts");
     }
 
     #[test]
