@@ -183,7 +183,12 @@ fn python_missing() -> Option<String> {
         Err(e) => Some(format!("python3 does not run: {e}")),
         Ok(output) if !output.status.success() => Some(format!(
             "python3 lacks a package of client/python/requirements.txt: {}",
-            String::from_utf8_lossy(&output.stderr).trim()
+            // The traceback's last line: `ModuleNotFoundError: No module named ...`.
+            String::from_utf8_lossy(&output.stderr)
+                .trim()
+                .lines()
+                .last()
+                .unwrap_or_default()
         )),
         Ok(_) => None,
     }
