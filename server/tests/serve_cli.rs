@@ -98,7 +98,7 @@ fn the_defaults_print_and_the_settings_table_is_readmes() {
         .output()
         .unwrap();
     assert!(table.status.success());
-    let readme =
-        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../README.md")).unwrap();
-    assert!(readme.contains(&*String::from_utf8_lossy(&table.stdout)));
+    let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/SETTINGS.md"))
+        .unwrap();
+    assert!(doc.contains(&*String::from_utf8_lossy(&table.stdout)));
 }

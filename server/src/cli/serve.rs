@@ -29,7 +29,7 @@ pub struct ServeArgs {
     /// Print the resolved configuration as TOML and exit.
     #[arg(long)]
     pub print_config: bool,
-    /// Print the table of settings (Markdown, as in README) and exit.
+    /// Print the table of settings (Markdown, as in docs/SETTINGS.md) and exit.
     #[arg(long)]
     pub print_settings_table: bool,
 }

@@ -1,8 +1,8 @@
 //! Service configuration: what the settings of `farsight-server serve` mean.
 //!
 //! The settings themselves — names, flags, `FARSIGHT_*` environment variables, TOML keys,
-//! defaults, ranges — are one table, [`super::settings`] (README's "Service
-//! configuration" table is generated from it). A [`ConfigLayer`] is one layer of them:
+//! defaults, ranges — are one table, [`super::settings`] (the table of docs/SETTINGS.md is
+//! generated from it). A [`ConfigLayer`] is one layer of them:
 //! the `--config FILE` (`FARSIGHT_CONFIG`), or the flags with their environment
 //! variables. Precedence: flag, then environment, then file, then default. List-valued
 //! environment variables are comma-separated. [`ConfigLayer::resolve`] checks every

@@ -13,8 +13,9 @@
 //! - [`ConfigLayer::check_ranges`], the start-up check of every numeric setting against
 //!   its range, whose error names the setting and its origin (flag, variable, or file and
 //!   key);
-//! - [`SETTINGS`], the descriptors, and [`markdown_table`], README's settings table
-//!   (`farsight-server serve --print-settings-table`; a test keeps README in step).
+//! - [`SETTINGS`], the descriptors, and [`markdown_table`], the settings table of
+//!   docs/SETTINGS.md (`farsight-server serve --print-settings-table`; a test keeps the
+//!   document in step).
 //!
 //! What a setting *means* — defaults computed from other settings, the security rule,
 //! the conversion to the running [`ServiceConfig`](super::ServiceConfig) — is
@@ -242,7 +243,7 @@ macro_rules! settings {
             pub origins: Origins,
         }
 
-        /// Every setting of `serve`, in the order of README's table and of the file
+        /// Every setting of `serve`, in the order of docs/SETTINGS.md's table and of the file
         /// `--print-config` writes.
         pub const SETTINGS: &[Setting] = &[$(
             Setting {
@@ -557,11 +558,11 @@ impl FromArgMatches for SettingArgs {
     }
 }
 
-/// The `[params]` row of README's table, which is no setting of [`SETTINGS`].
+/// The `[params]` row of docs/SETTINGS.md's table, which is no setting of [`SETTINGS`].
 const PARAMS_ROW: &str = "| `[params]` table | `--set KEY=VALUE` | — | `Params` defaults | \
                           each parameter's | pipeline parameters (`GET /v1/params`) |";
 
-/// README's settings table (Markdown), from [`SETTINGS`].
+/// docs/SETTINGS.md's settings table (Markdown), from [`SETTINGS`].
 pub fn markdown_table() -> String {
     let mut out = String::from(
         "| setting (TOML key) | flag | environment | default | range | what |\n\
@@ -780,29 +781,32 @@ mod tests {
         );
     }
 
-    /// README's table is [`markdown_table`]; on a change, regenerate it with
+    /// docs/SETTINGS.md's table is [`markdown_table`]; on a change, regenerate it with
     /// `FARSIGHT_BLESS=1 cargo test -p farsight-server --lib settings` (or paste
     /// `farsight-server serve --print-settings-table` between the markers).
     #[test]
-    fn readme_holds_the_generated_settings_table() {
+    fn settings_doc_holds_the_generated_settings_table() {
         const BEGIN: &str =
             "<!-- settings table: generated, see server/src/service/settings.rs -->\n";
         const END: &str = "<!-- end of settings table -->";
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../README.md");
-        let readme = std::fs::read_to_string(&path).unwrap();
-        let start = readme.find(BEGIN).expect("README's settings table begins") + BEGIN.len();
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/SETTINGS.md");
+        let doc = std::fs::read_to_string(&path).unwrap();
+        let start = doc
+            .find(BEGIN)
+            .expect("docs/SETTINGS.md's settings table begins")
+            + BEGIN.len();
         let end = start
-            + readme[start..]
+            + doc[start..]
                 .find(END)
-                .expect("README's settings table ends");
+                .expect("docs/SETTINGS.md's settings table ends");
         let table = markdown_table();
-        if readme[start..end] != table {
+        if doc[start..end] != table {
             if std::env::var_os("FARSIGHT_BLESS").is_some() {
-                let updated = format!("{}{table}{}", &readme[..start], &readme[end..]);
+                let updated = format!("{}{table}{}", &doc[..start], &doc[end..]);
                 std::fs::write(&path, updated).unwrap();
             } else {
                 panic!(
-                    "README's settings table is not the table of settings.rs: run \
+                    "docs/SETTINGS.md's settings table is not the table of settings.rs: run \
                      `FARSIGHT_BLESS=1 cargo test -p farsight-server --lib settings`"
                 );
             }
