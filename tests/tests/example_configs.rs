@@ -76,7 +76,10 @@ fn documented_keys(part: &[String]) -> BTreeSet<String> {
                 .checked_sub(1)
                 .map(|j| &part[j])
                 .is_some_and(|above| above.starts_with('#') && key_of(above).is_none());
-            assert!(comment, "docs/farsight.toml: `{key}` has no comment line above it");
+            assert!(
+                comment,
+                "docs/farsight.toml: `{key}` has no comment line above it"
+            );
             keys.insert(key.to_owned());
         }
     }
@@ -94,7 +97,11 @@ fn the_example_toml_resolves_to_the_defaults() {
             if ros2.is_some() {
                 layer.ros2_enabled = ros2;
             }
-            layer.resolve().expect("the configuration resolves").to_toml().unwrap()
+            layer
+                .resolve()
+                .expect("the configuration resolves")
+                .to_toml()
+                .unwrap()
         };
         assert_eq!(
             resolve(example.clone()),
@@ -128,7 +135,8 @@ fn the_example_toml_lists_every_setting_and_parameter() {
     let listed = documented_keys(&settings);
     let expected: BTreeSet<String> = SETTINGS.iter().map(|s| s.name.to_owned()).collect();
     assert_eq!(
-        listed, expected,
+        listed,
+        expected,
         "docs/farsight.toml's settings are not the server's (missing: {:?}, unknown: {:?})",
         expected.difference(&listed).collect::<Vec<_>>(),
         listed.difference(&expected).collect::<Vec<_>>()
@@ -136,7 +144,8 @@ fn the_example_toml_lists_every_setting_and_parameter() {
     let listed = documented_keys(&params);
     let expected: BTreeSet<String> = Params::NAMES.iter().map(|n| (*n).to_owned()).collect();
     assert_eq!(
-        listed, expected,
+        listed,
+        expected,
         "docs/farsight.toml's [params] are not the parameters (missing: {:?}, unknown: {:?})",
         expected.difference(&listed).collect::<Vec<_>>(),
         listed.difference(&expected).collect::<Vec<_>>()
@@ -177,8 +186,8 @@ fn the_compose_servers_wait_for_the_router_and_retry() {
     let compose = std::fs::read_to_string(repo("docker/compose.yaml")).unwrap();
     let line = compose
         .lines()
-        .find_map(|l| l.trim().strip_prefix("command: "))
-        .filter(|l| l.starts_with("[\"serve\""))
+        .filter_map(|l| l.trim().strip_prefix("command: "))
+        .find(|l| l.starts_with("[\"serve\""))
         .expect("the server command in docker/compose.yaml");
     let mut argv: Vec<String> = serde_json::from_str(line).unwrap();
     assert_eq!(argv[0], "serve");
@@ -224,10 +233,15 @@ fn every_docker_zenoh_config_loads_with_scouting_off() {
     assert!(files.len() >= 3, "{files:?}");
     for path in files {
         // The file alone, as zenohd reads it: it turns both scouting mechanisms off itself.
-        let raw = zenoh::Config::from_file(&path)
-            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let raw =
+            zenoh::Config::from_file(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         for key in ["scouting/multicast/enabled", "scouting/gossip/enabled"] {
-            assert_eq!(raw.get_json(key).unwrap(), "false", "{key} of {}", path.display());
+            assert_eq!(
+                raw.get_json(key).unwrap(),
+                "false",
+                "{key} of {}",
+                path.display()
+            );
         }
         // As the server reads it (`--zenoh-config`).
         let args = ZenohArgs {
@@ -306,7 +320,10 @@ async fn the_access_control_example_admits_each_role_and_nothing_more() {
                 .await
                 .unwrap();
             vehicle.put("farsight/ugv1/frame", "frame").await.unwrap();
-            if tokio::time::timeout(short, frames.recv_async()).await.is_ok() {
+            if tokio::time::timeout(short, frames.recv_async())
+                .await
+                .is_ok()
+            {
                 break;
             }
         }
@@ -355,7 +372,10 @@ async fn the_access_control_example_admits_each_role_and_nothing_more() {
     within("the server's cost grid reaches the planner", async {
         loop {
             server.put("farsight/ugv1/costmap", "grid").await.unwrap();
-            if tokio::time::timeout(short, grids.recv_async()).await.is_ok() {
+            if tokio::time::timeout(short, grids.recv_async())
+                .await
+                .is_ok()
+            {
                 break;
             }
         }
@@ -380,11 +400,7 @@ async fn the_access_control_example_admits_each_role_and_nothing_more() {
     // The fleet's liveliness tokens: declared by one server, watched and queried by
     // another (`farsight/**` would not cover them: `@servers` is a verbatim chunk).
     let token_key = farsight_proto::keys::server_token_key("a1", 2, None);
-    let _token = server
-        .liveliness()
-        .declare_token(&token_key)
-        .await
-        .unwrap();
+    let _token = server.liveliness().declare_token(&token_key).await.unwrap();
     let watched = other_server
         .liveliness()
         .declare_subscriber(farsight_proto::keys::SERVERS_KEYS)

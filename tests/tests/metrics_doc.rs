@@ -68,10 +68,8 @@ fn documented() -> BTreeMap<String, (String, BTreeSet<String>)> {
 async fn every_exported_metric_is_documented() {
     // Zenoh on and a recording, so that every metric there is gets exported.
     let (mut config, endpoint) = with_zenoh_listener(test_config(1));
-    let recording = std::env::temp_dir().join(format!(
-        "farsight-metrics-doc-{}.mcap",
-        std::process::id()
-    ));
+    let recording =
+        std::env::temp_dir().join(format!("farsight-metrics-doc-{}.mcap", std::process::id()));
     config.record = Some(recording.clone());
     let server = start_with(
         config,
