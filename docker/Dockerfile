@@ -4,7 +4,8 @@
 #   docker build -f docker/Dockerfile --target replay -t farsight-replay .
 #
 # Not built on the development machines (no Docker engine there); the commands are the
-# ones the tests and `cargo build` run.
+# ones the tests and `cargo build` run. The build context is the repository root less
+# what `.dockerignore` leaves out (target/, .git, the test data, the compose secrets).
 FROM rust:1.95-bookworm AS build
 WORKDIR /src
 COPY . .
