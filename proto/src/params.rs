@@ -11,7 +11,7 @@ use std::str::FromStr;
 use serde::{Deserialize, Serialize};
 
 /// Which learning cycle runs: the paper's exactly, or the default one made to transfer
-/// near to far on real images (README, "Right on real scenes").
+/// near to far on real images (BENCHMARKS.md, "Accuracy on real scenes").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
@@ -273,7 +273,7 @@ params! {
     /// disparity exceeds the ground plane's by at least this much is an obstacle. Chosen by
     /// validation, as the paper does: over synth:ds1 and synth:ds3 (20 frames each) and
     /// the LAGR fixture, the default cycle's mean G-means was 0.937 at 0.5 px, 0.933 at 1,
-    /// 0.930 at 1.5, 0.929 at 2 and 0.926 at 3 (README, "Choosing eps").
+    /// 0.930 at 1.5, 0.929 at 2 and 0.926 at 3 (BENCHMARKS.md, "Choosing eps").
     eps_px: f32 = 0.5,
     /// Side of the square, non-overlapping patches in pixels, in `4..=64` (default 10).
     /// The floor bounds the patch count, and with it the feature memory, at
@@ -391,14 +391,14 @@ params! {
     /// (`farsight_core::pipeline::perspective`). Always on, it gained 1.5-4 points of
     /// far-field G-means on the real KITTI frames but lost 5-9 on synth:ds1, synth:ds2 and
     /// sparse KITTI frames; `auto` lets each frame's self-validation decide
-    /// (`farsight_core::pipeline::validate`; README, "Right on real scenes").
+    /// (`farsight_core::pipeline::validate`; BENCHMARKS.md, "Accuracy on real scenes").
     distance_normalised: Choice = Choice::Auto,
     /// Robust profile: each patch's decision value becomes the mean over the patches
     /// within this many patches of it (a `(2r+1)^2` window), in `0..=8` (default 0 =
     /// off). Terrain is coherent over neighbouring patches and single-patch errors are
     /// not, but obstacles one patch wide vanish: radius 1 gained a point of far-field
     /// G-means on the real KITTI frames and lost 2-6 on synth:ds3, synth:ds4 and the LAGR
-    /// fixture (README, "Right on real scenes").
+    /// fixture (BENCHMARKS.md, "Accuracy on real scenes").
     coherence_radius: u32 = 0,
     /// Model memory: `none` (default, the paper's per-frame cycle), `last` (a degenerate
     /// frame uses the vehicle's last good model) or `ensemble` (the frame's model and the
@@ -487,7 +487,7 @@ impl Params {
     }
 
     /// Checks every range rule of the whole set (the ranges are in the field docs and in
-    /// the README's parameter table); returns the first violation. NaN is outside every
+    /// docs/SETTINGS.md's parameter table); returns the first violation. NaN is outside every
     /// range and infinities outside every bounded one, so non-finite numbers are refused.
     pub fn validate(&self) -> Result<(), ParamError> {
         in_range("near_range_m", self.near_range_m, 0.0, 1000.0)?;

@@ -22,7 +22,7 @@ const VEHICLES: usize = 12;
 const ROUND: Duration = Duration::from_millis(40);
 /// The fake processor's time per frame.
 const DELAY_MS: u64 = 2;
-/// The stated worst-case failover gap on one host (README, "Scaling out"): frames of a
+/// The stated worst-case failover gap on one host (docs/API.md, "Scaling out: a fleet"): frames of a
 /// killed server's vehicles published later than this after the kill are served.
 const GAP_BOUND: Duration = Duration::from_secs(1);
 

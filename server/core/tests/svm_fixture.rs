@@ -46,9 +46,9 @@ fn floats(v: &Value) -> Vec<f64> {
 
 struct Case {
     model: &'static str,
-    /// Allowed |obj - obj_libsvm| / |obj_libsvm| of the dual objective (README: 1e-7).
+    /// Allowed |obj - obj_libsvm| / |obj_libsvm| of the dual objective (BENCHMARKS.md: 1e-7).
     objective_tol: f64,
-    /// Allowed |f - f_libsvm| on the first 20 rows, the fixture's decision values (README:
+    /// Allowed |f - f_libsvm| on the first 20 rows, the fixture's decision values (BENCHMARKS.md:
     /// 6.5e-4 RBF, 9e-3 linear).
     decision_tol: f64,
 }
@@ -88,7 +88,7 @@ fn check(case: &Case) {
         .zip(&want)
         .map(|(&g, &w)| (f64::from(g) - w).abs())
         .fold(0.0, f64::max);
-    // The measured deviations, for README's figures (`-- --nocapture` shows them).
+    // The measured deviations, for BENCHMARKS.md's figures (`-- --nocapture` shows them).
     println!(
         "{}: {} SVs (libsvm {}), {} bounded (libsvm {bounded}), dual objective {} vs {obj} \
          (rel {rel:.3e}), max |f - f_libsvm| over the first 20 rows {worst:.3e}",
