@@ -1,8 +1,9 @@
 //! Decoding a frame's images: farsight's decoders ([`pixels::decode_rgb`],
-//! [`pixels::decode_disparity`], on the `image` crate) beside the `zune-png` and
-//! `zune-jpeg` decoders called directly, on the same bytes in alternating rounds, one
-//! thread. Prints each decoder's median milliseconds and the ratio farsight / zune (below
-//! 1: farsight is faster).
+//! [`pixels::decode_disparity`], on the `image` crate, whose JPEG decoder wraps
+//! `zune-jpeg` and whose PNG decoder is the `png` crate's) beside the `image` crate's own decode and the `zune-png` / `zune-jpeg`
+//! decoders called directly, on the same bytes in alternating rounds, one thread. Prints
+//! each decoder's median milliseconds and the ratio of farsight's to the fastest other
+//! (at or below 1: farsight decodes at the best crate's speed).
 //!
 //! Inputs: KITTI 2015 000000_10's left image (1242x375 RGB PNG) and its lidar disparity
 //! (16-bit grey PNG) from the fixtures, a 640x480 resize of the left image as PNG, and
@@ -96,8 +97,8 @@ fn main() {
         ),
     ];
     println!("decode, one thread, median of {ROUNDS} rounds x {runs} runs, ms");
-    println!("| input | bytes | farsight (image crate) | zune direct | ratio farsight / zune |");
-    println!("|---|---|---|---|---|");
+    println!("| input | bytes | farsight | image crate | zune direct | farsight / fastest other |");
+    println!("|---|---|---|---|---|---|");
     for (name, bytes, jpeg) in cases {
         let disparity = name.contains("disparity");
         let data = if jpeg {
@@ -109,8 +110,16 @@ fn main() {
                 data: bytes.clone(),
             }
         };
-        let (mut ours, mut zune) = (Vec::new(), Vec::new());
+        let (mut ours, mut crate_image, mut zune) = (Vec::new(), Vec::new(), Vec::new());
         for _ in 0..ROUNDS {
+            crate_image.push(time(runs, || {
+                let decoded = image::load_from_memory(&bytes).expect("decodes");
+                std::hint::black_box(if disparity {
+                    decoded.into_luma16().into_raw().len()
+                } else {
+                    decoded.into_rgb8().into_raw().len()
+                });
+            }));
             ours.push(time(runs, || {
                 if disparity {
                     pixels::decode_disparity(&data, pixels::DEFAULT_MAX_PIXELS).expect("decodes");
@@ -126,11 +135,11 @@ fn main() {
                 });
             }));
         }
-        let (ours, zune) = (median(ours), median(zune));
+        let (ours, crate_image, zune) = (median(ours), median(crate_image), median(zune));
         println!(
-            "| {name} | {} | {ours:.2} | {zune:.2} | {:.2}x |",
+            "| {name} | {} | {ours:.2} | {crate_image:.2} | {zune:.2} | {:.2}x |",
             bytes.len(),
-            ours / zune
+            ours / crate_image.min(zune)
         );
     }
 }

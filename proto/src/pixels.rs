@@ -504,6 +504,36 @@ mod tests {
         }
     }
 
+    /// A JPEG decodes to the `image` crate's pixels, a grey one as RGB, and one over the
+    /// pixel limit is refused from its headers.
+    #[test]
+    fn jpeg_decodes_as_the_image_crate_does() {
+        let (w, h) = (96u32, 40u32);
+        let encode = |data: &[u8], color| {
+            let mut jpeg = Vec::new();
+            image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 90)
+                .encode(data, w, h, color)
+                .unwrap();
+            jpeg
+        };
+        let rgb: Vec<u8> = (0..w * h * 3).map(|i| (i * 13 % 241) as u8).collect();
+        let grey: Vec<u8> = (0..w * h).map(|i| (i * 5 % 233) as u8).collect();
+        for jpeg in [
+            encode(&rgb, image::ExtendedColorType::Rgb8),
+            encode(&grey, image::ExtendedColorType::L8),
+        ] {
+            let ours = decode_rgb(&ImageData::Jpeg { data: jpeg.clone() }, DEFAULT_MAX_PIXELS)
+                .expect("decodes");
+            let theirs = image::load_from_memory(&jpeg).unwrap().into_rgb8();
+            assert_eq!((ours.width, ours.height), (w as usize, h as usize));
+            assert_eq!(ours.data, theirs.into_raw());
+            assert!(matches!(
+                decode_rgb(&ImageData::Jpeg { data: jpeg }, u64::from(w * h) - 1),
+                Err(PixelError::TooLarge { .. })
+            ));
+        }
+    }
+
     #[test]
     fn raw_buffers_are_length_checked() {
         let bad = ImageData::Rgb8 {
