@@ -17,8 +17,9 @@
 //! label code a pixel, row-major): the two LAGR fixture frames (image + disparity, as
 //! above) and KITTI 2015 000000_10 as a stereo pair (matched first), cropped to
 //! 1240x360 (rows 15..375), so that its patches and pyramid levels divide exactly. Each
-//! runs with the cost grid off (the Python cycle has none) and on; one line per case and
-//! grid setting: `cycle <case> grid=<off|on> median_ms M min_ms m cpu_mean_ms C` (wall-clock
+//! runs the paper's cycle with the cost grid off (the Python cycle has none) and on, then
+//! the default parameters (`robust`, grid on); one line per case and setting:
+//! `cycle <case> grid=<off|on|default> median_ms M min_ms m cpu_mean_ms C` (wall-clock
 //! median and minimum, the thread's mean CPU time a cycle), then the stage medians.
 
 use std::path::Path;
@@ -299,11 +300,21 @@ fn compare(dir: &Path, dataset: &mut LagrDataset, runs: usize) {
     cases.push(("kitti_000000_stereo", kitti_stereo_frame()));
     let mut pipeline = Pipeline::new();
     for (name, frame) in &cases {
-        for grid in [false, true] {
-            // The paper's cycle, the one the Python side writes.
+        // The paper's cycle, the one the Python side writes, with the grid off and on;
+        // then the default parameters (`robust`, grid on), which serve a user who sets
+        // none (on a stereo pair: the half-size match).
+        for (setting, paper, grid) in [
+            ("off", true, false),
+            ("on", true, true),
+            ("default", false, true),
+        ] {
             let params = Params {
                 costmap_enabled: grid,
-                profile: Profile::Paper,
+                profile: if paper {
+                    Profile::Paper
+                } else {
+                    Profile::Robust
+                },
                 ..Params::default()
             };
             let warm = wire::run_frame(&mut pipeline, frame, &params).expect("frame runs");
@@ -320,15 +331,14 @@ fn compare(dir: &Path, dataset: &mut LagrDataset, runs: usize) {
             let cpu_mean = (thread_cpu_ns() - cpu) as f64 / 1e6 / runs as f64;
             let min = wall.iter().copied().fold(f64::INFINITY, f64::min);
             println!(
-                "cycle {name} grid={} median_ms {:.3} min_ms {min:.3} cpu_mean_ms {cpu_mean:.3}",
-                if grid { "on" } else { "off" },
+                "cycle {name} grid={setting} median_ms {:.3} min_ms {min:.3} cpu_mean_ms {cpu_mean:.3}",
                 median(wall),
             );
             for (i, (stage, _)) in warm.timings_ms.stages().iter().enumerate() {
                 let ms = median(stages.iter().map(|t| t.stages()[i].1).collect());
                 println!("  stage {stage:<10} median_ms {ms:8.3}");
             }
-            if !grid {
+            if setting == "off" {
                 let path = dir.join(format!("{name}.mask"));
                 std::fs::write(&path, &warm.mask).expect("writing the mask");
                 let c = warm.label_counts;

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The whole learning cycle written with OpenCV, numpy and scikit-learn, timed beside farsight's.
 
-One cycle per frame, as farsight's `Pipeline::run` with the default parameters runs it
+One cycle per frame, as farsight's `Pipeline::run` runs it with `profile = paper`
 (*Computationally Efficient Navigation System for Unmanned Ground Vehicles*): disparity (OpenCV StereoSGBM for a stereo pair, set up as
 stereo_opencv.py's speed runs set it up: grey images, MODE_SGBM_3WAY, blockSize 5, P1 = 8*25,
 P2 = 32*25, 128 disparities), the near field (range <= 7 m), a RANSAC ground plane in
@@ -319,7 +319,7 @@ def farsight_side(binary, dump):
     print(text, file=sys.stderr)
     out, current = {}, None
     for line in text.splitlines():
-        m = re.match(r"^cycle (\S+) grid=(on|off) median_ms (\S+) min_ms (\S+) cpu_mean_ms (\S+)", line)
+        m = re.match(r"^cycle (\S+) grid=(on|off|default) median_ms (\S+) min_ms (\S+) cpu_mean_ms (\S+)", line)
         if m:
             current = out.setdefault(m.group(1), {}).setdefault(m.group(2), {"stages": {}})
             current.update(median=float(m.group(3)), min=float(m.group(4)), cpu=float(m.group(5)))
@@ -367,13 +367,16 @@ def main():
     print(f"{'case':<21} {'side':<24} {'median':>8} {'min':>8} {'cpu':>8} {'Python / farsight':>18} {'cpu ratio':>10}")
     for name, p in py.items():
         print(f"{name:<21} {'OpenCV + scikit-learn':<24} {p['median']:8.1f} {p['min']:8.1f} {p['cpu']:8.1f}")
-        for grid in ["off", "on"]:
+        for grid in ["off", "on", "default"]:
             f = fs.get(name, {}).get(grid)
+            side = "farsight, default params" if grid == "default" else "farsight, grid " + grid
             if f:
-                print(f"{'':<21} {'farsight, grid ' + grid:<24} {f['median']:8.1f} {f['min']:8.1f} {f['cpu']:8.1f} "
+                print(f"{'':<21} {side:<24} {f['median']:8.1f} {f['min']:8.1f} {f['cpu']:8.1f} "
                       f"{p['median'] / f['median']:17.1f}x {p['cpu'] / f['cpu']:9.1f}x")
     print("(median and min: wall time; cpu: mean thread CPU time; Python / farsight: ratio of the wall-time\n"
-          " medians; cpu ratio: of the CPU times, steadier on a loaded machine)\n")
+          " medians; cpu ratio: of the CPU times, steadier on a loaded machine; grid off / on: the paper's\n"
+          " cycle, as the Python side; default params: the robust profile with the grid, a stereo pair\n"
+          " matched at half size)\n")
 
     print("stage medians, Python / farsight grid off (ms):")
     print(f"{'case':<21} " + " ".join(f"{s:>15}" for s in STAGES))
