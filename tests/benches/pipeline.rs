@@ -12,6 +12,9 @@
 //!
 //! Run: `cargo bench -p farsight-tests --bench pipeline`.
 //!
+//! Last, a stereo frame's latency with its match on one and on two cores (`-- --latency`
+//! runs only that).
+//!
 //! `-- --compare DIR` runs only the cases `tests/compare/cycle_opencv_sklearn.py` puts
 //! beside OpenCV + scikit-learn, and writes each case's mask to `DIR/<case>.mask` (one
 //! label code a pixel, row-major): the two LAGR fixture frames (image + disparity, as
@@ -61,6 +64,10 @@ fn main() {
         compare(Path::new(dir), &mut dataset, runs);
         return;
     }
+    if args.iter().any(|a| a == "--latency") {
+        latency(runs);
+        return;
+    }
     let frame = dataset.frame(0).expect("frame001.mat").frame;
     let mut pipeline = Pipeline::new();
     for kernel in [Kernel::Linear, Kernel::Rbf] {
@@ -95,6 +102,7 @@ fn main() {
     costmap_cost(&frame, runs);
     memory_cost(&mut dataset, &frame, runs);
     profile_cost(&frame, runs);
+    latency(runs);
 }
 
 /// KITTI 2015 000000_10 as a stereo pair, cropped to [`KITTI_CROP`].
@@ -142,6 +150,51 @@ fn kitti_near_frame() -> Frame {
             disparity: pixels::disparity_f32_le(lidar.width, lidar.height, &disparity),
         },
         overrides: Default::default(),
+    }
+}
+
+/// A stereo frame's latency with its match on 1 and on 2 row bands (a 2-thread pool: the
+/// second core idle), alternating, wall-clock medians, under both profiles: `latency
+/// <case> <profile> bands1_ms A bands2_ms B speedup A/B`.
+fn latency(runs: usize) {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .expect("a 2-thread pool");
+    let stereo = kitti_stereo_frame();
+    for (profile, params) in [
+        (
+            "paper",
+            Params {
+                profile: Profile::Paper,
+                ..Params::default()
+            },
+        ),
+        ("robust", Params::default()),
+    ] {
+        let mut pipelines = [1, 2].map(|bands| {
+            let mut p = Pipeline::new();
+            p.set_stereo_bands(bands);
+            p
+        });
+        let mut times = [Vec::new(), Vec::new()];
+        pool.install(|| {
+            for _ in 0..=runs {
+                for (pipeline, times) in pipelines.iter_mut().zip(&mut times) {
+                    let t = Instant::now();
+                    wire::run_frame(pipeline, &stereo, &params).expect("frame runs");
+                    times.push(t.elapsed().as_secs_f64() * 1e3);
+                }
+            }
+        });
+        let [one, two] = times.map(|mut t| {
+            t.remove(0); // the warm-up run, which sizes the buffers
+            median(t)
+        });
+        println!(
+            "latency kitti_000000_stereo {profile} bands1_ms {one:8.3} bands2_ms {two:8.3} speedup {:.2}",
+            one / two
+        );
     }
 }
 

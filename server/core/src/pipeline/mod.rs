@@ -379,6 +379,15 @@ impl Pipeline {
         }
     }
 
+    /// Splits a stereo pair's match into `bands` row bands, run on rayon's current pool
+    /// (the default 1: the calling thread alone, as the service's workers run, one
+    /// pipeline per core). With more bands an idle core can take part of one frame,
+    /// which shortens its latency; the bands overlap, so the disparity depends slightly
+    /// on their count (never on scheduling).
+    pub fn set_stereo_bands(&mut self, bands: usize) {
+        self.matcher.set_threads(bands.max(1));
+    }
+
     /// Runs one full learning cycle on `input` with `params`, without model memory.
     pub fn run(&mut self, input: &Input<'_>, params: &Params) -> Result<FrameResult, FrameError> {
         self.run_with_memory(input, params, &[], &|| false)
@@ -419,7 +428,9 @@ impl Pipeline {
     /// Frees every scratch buffer (a fresh pipeline with the same limits), and returns
     /// what the allocator can of it to the system.
     fn free_scratch(&mut self) {
+        let bands = self.matcher.threads();
         *self = Pipeline::with_limits(self.limits);
+        self.set_stereo_bands(bands);
         // glibc keeps freed memory below its mmap threshold (up to 32 MiB a block) in
         // its arenas; `malloc_trim` hands it back. It only reads and edits the
         // allocator's own state, under its locks: sound from any thread at any time.

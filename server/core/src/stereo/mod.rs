@@ -207,6 +207,11 @@ impl SgmMatcher {
         self.threads = threads;
     }
 
+    /// The bands a frame is split into (0: one per thread of rayon's current pool).
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
     /// Bytes held in scratch buffers (the matcher's peak working memory after a frame).
     pub fn buffer_bytes(&self) -> usize {
         self.bands
