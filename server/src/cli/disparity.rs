@@ -195,6 +195,7 @@ mod tests {
             json: false,
             repeat: 1,
             threads: 1,
+            scale: 1,
             kernels: Kernels::Best,
             params: ParamArgs::default(),
         }
@@ -218,6 +219,42 @@ mod tests {
         assert!(centre > 0.0 && centre < 16.0, "{centre}");
     }
 
+    /// `--scale 2` matches at half size and writes the full-size map, close to the
+    /// full-size match where both find the surface.
+    #[test]
+    fn half_size_writes_a_full_size_map() {
+        let out = |name: &str| {
+            std::env::temp_dir().join(format!(
+                "farsight-disparity-{name}-{}.png",
+                std::process::id()
+            ))
+        };
+        let (full, half) = (out("full"), out("half"));
+        let (left, right) = (format!("{TSUKUBA}im3.png"), format!("{TSUKUBA}im4.png"));
+        run(&args(&left, &right, full.clone())).unwrap();
+        run(&DisparityArgs {
+            scale: 2,
+            ..args(&left, &right, half.clone())
+        })
+        .unwrap();
+        let read = |p: &PathBuf| {
+            let png = image::open(p).unwrap().to_luma16();
+            std::fs::remove_file(p).unwrap();
+            png
+        };
+        let (full, half) = (read(&full), read(&half));
+        assert_eq!(half.dimensions(), full.dimensions());
+        let (mut both, mut close) = (0, 0);
+        for (a, b) in full.pixels().zip(half.pixels()) {
+            if a[0] > 0 && b[0] > 0 {
+                both += 1;
+                close += usize::from((f32::from(a[0]) - f32::from(b[0])).abs() <= 2.0 * 256.0);
+            }
+        }
+        assert!(both > full.len() / 2, "{both} pixels valid in both");
+        assert!(close * 10 > both * 8, "{close} of {both} within 2 px");
+    }
+
     #[test]
     fn a_missing_file_is_named_in_the_error() {
         let err = run(&args(
@@ -231,7 +268,7 @@ mod tests {
             "{err:#}"
         );
         let err = run(&DisparityArgs {
-            max_disp: Some(48),
+            max_disp: Some(40),
             ..args(
                 &format!("{TSUKUBA}im3.png"),
                 &format!("{TSUKUBA}im4.png"),
