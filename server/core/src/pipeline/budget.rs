@@ -62,7 +62,15 @@ pub fn frame_bytes(width: u32, height: u32, input: Input, params: &Params) -> u6
     let n = w * h;
     let ps = params.patch_size.max(1) as u64;
     let patches = w.div_ceil(ps) * h.div_ceil(ps);
-    let training = (params.max_training_patches as u64).min(patches);
+    // The robust profile's class cap keeps at most `max_class_patches` of each class.
+    let class_cap = if params.robust() && params.max_class_patches > 0 {
+        2 * u64::from(params.max_class_patches)
+    } else {
+        u64::MAX
+    };
+    let training = (params.max_training_patches as u64)
+        .min(class_cap)
+        .min(patches);
     let row = 4 * FEATURE_COUNT as u64;
     // Decoded images: RGB planes and a decoder's intermediate one (grey or RGBA files are
     // converted), or the image, a 16-bit disparity file and its f32 map.
@@ -72,11 +80,31 @@ pub fn frame_bytes(width: u32, height: u32, input: Input, params: &Params) -> u6
     };
     let stereo = match input {
         Input::Stereo => {
-            let d = params.max_disparity as u64;
+            // The match runs at `stereo_scale` (half size: the halved pair and its
+            // disparity besides), over the search padded to whole vectors.
+            let scale = u64::from(params.stereo_scale());
+            let (mw, mh) = (w.div_ceil(scale), h.div_ceil(scale));
+            let mn = mw * mh;
+            let searched = if scale == 1 {
+                params.max_disparity as usize
+            } else {
+                (params.max_disparity as usize / 2)
+                    .next_multiple_of(16)
+                    .max(16)
+            };
+            let d = crate::stereo::padded_disparities(searched) as u64;
             let path_bytes = if params.sgm_directions == 4 { 1 } else { 2 };
-            // Grey pair, census codes, right-image bit planes, speckle regions; the
-            // volume of upward paths; the cost, sum and path rows.
-            2 * n + 8 * n + 4 * (n + h * d) + 9 * n + path_bytes * n * d + 12 * w * d + 32 * w
+            let halved = if scale == 1 { 0 } else { 2 * mn + 4 * mn };
+            // Grey pair; census codes, right-image bit planes, speckle regions; the
+            // volume of upward paths; the cost, sum and path rows (two rows of each).
+            2 * n
+                + halved
+                + 8 * mn
+                + 4 * (mn + mh * d)
+                + 9 * mn
+                + path_bytes * mn * d
+                + 18 * mw * d
+                + 32 * mw
         }
         Input::Disparity => 0,
     };
