@@ -38,6 +38,9 @@ type Fifo = Subscriber<FifoChannelHandler<Sample>>;
 
 /// One vehicle's answer subscriptions and declared tokens.
 struct Vehicle {
+    /// Each input publisher's GID, derived from its liveliness token as rmw_zenoh
+    /// derives it ([`names::gid_of`]).
+    gids: Vec<(Input, [u8; 16])>,
     stats: Fifo,
     masks: Fifo,
     grids: Fifo,
@@ -106,6 +109,7 @@ impl Ros2Client {
             let node = self.names.node_token(self.session.zid(), 0);
             tokens.push(liveliness.declare_token(node).await.map_err(z)?);
         }
+        let mut gids = Vec::new();
         for input in Input::ALL {
             let token = self.token(
                 true,
@@ -114,6 +118,7 @@ impl Ros2Client {
                 input.topic_type(),
                 input.qos(),
             );
+            gids.push((input, names::gid_of(&token)));
             tokens.push(liveliness.declare_token(token).await.map_err(z)?);
         }
         let subscribe = |output: Output| {
@@ -137,6 +142,7 @@ impl Ros2Client {
             tokens.push(liveliness.declare_token(token).await.map_err(z)?);
         }
         let declared = std::sync::Arc::new(Vehicle {
+            gids,
             stats,
             masks,
             grids,
@@ -149,6 +155,7 @@ impl Ros2Client {
     async fn put<M: Message>(
         &self,
         vehicle: &str,
+        declared: &Vehicle,
         input: Input,
         message: &M,
     ) -> Result<(), ZenohError> {
@@ -162,30 +169,48 @@ impl Ros2Client {
             *next += 1;
             *next
         };
-        let gid = names::gid_of(&key);
+        let gid = declared
+            .gids
+            .iter()
+            .find(|(i, _)| *i == input)
+            .map_or([0; 16], |(_, gid)| *gid);
         // The source time of the attachment: when the sample is published, as rmw_zenoh
         // writes it.
         let now = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_nanos() as i64);
+        // As rmw_zenoh sends a keep-last publisher's samples: dropped rather than waited
+        // for when the link is congested, best effort as the QoS says.
+        let reliability = match input.qos().reliability {
+            names::Reliability::Reliable => zenoh::qos::Reliability::Reliable,
+            names::Reliability::BestEffort => zenoh::qos::Reliability::BestEffort,
+        };
         self.session
             .put(key, to_cdr(message))
+            .congestion_control(zenoh::qos::CongestionControl::Drop)
+            .reliability(reliability)
             .attachment(names::attachment(sequence, now, gid))
             .await
             .map_err(|e| ZenohError::Session(e.to_string()))
     }
 
-    async fn send(&self, vehicle: &str, messages: &FrameMessages) -> Result<(), ZenohError> {
-        self.put(vehicle, Input::LeftInfo, &messages.left_info)
+    async fn send(
+        &self,
+        vehicle: &str,
+        declared: &Vehicle,
+        messages: &FrameMessages,
+    ) -> Result<(), ZenohError> {
+        let v = (vehicle, declared);
+        self.put(v.0, v.1, Input::LeftInfo, &messages.left_info)
             .await?;
-        self.put(vehicle, Input::RightInfo, &messages.right_info)
+        self.put(v.0, v.1, Input::RightInfo, &messages.right_info)
             .await?;
-        self.put(vehicle, Input::LeftColor, &messages.left).await?;
+        self.put(v.0, v.1, Input::LeftColor, &messages.left).await?;
         if let Some(right) = &messages.right {
-            self.put(vehicle, Input::Right, right).await?;
+            self.put(v.0, v.1, Input::Right, right).await?;
         }
         if let Some(disparity) = &messages.disparity {
-            self.put(vehicle, Input::Disparity, disparity).await?;
+            self.put(v.0, v.1, Input::Disparity, disparity).await?;
         }
         Ok(())
     }
@@ -224,7 +249,7 @@ impl Ros2Client {
         let mut stats = None;
         let mut mask = None;
         let (stats, mask) = loop {
-            self.send(&frame.vehicle, &messages).await?;
+            self.send(&frame.vehicle, &vehicle, &messages).await?;
             let wait = ATTEMPT_WAIT.min(deadline.saturating_duration_since(Instant::now()));
             let answer = async {
                 while stats.is_none() || mask.is_none() {
@@ -259,7 +284,15 @@ impl Ros2Client {
                 (got_stats, got_mask) => (stats, mask) = (got_stats, got_mask),
             }
             if Instant::now() >= deadline {
-                return Err(ZenohError::Timeout(self.timeout));
+                let missing = match (&stats, &mask) {
+                    (None, None) => "neither the stats nor the mask came",
+                    (None, Some(_)) => "the mask came, the stats did not",
+                    _ => "the stats came, the mask did not",
+                };
+                return Err(ZenohError::Lost {
+                    waited: self.timeout,
+                    missing: missing.to_owned(),
+                });
             }
         };
         // The grid went out before the mask and the stats: it is here if it exists.

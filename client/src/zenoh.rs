@@ -61,6 +61,15 @@ pub enum ZenohError {
         /// Queries sent.
         attempts: u32,
     },
+    /// A frame of a stream that may lose frames (ROS 2 topics) got no answer: it was
+    /// sent again and again within `waited`, and `missing` never came.
+    #[error("frame lost: no answer within {waited:?} ({missing})")]
+    Lost {
+        /// How long the frame was sent and waited for.
+        waited: Duration,
+        /// What of the answer never came, e.g. `the stats and the mask`.
+        missing: String,
+    },
     /// A payload that does not decode.
     #[error("undecodable payload: {0}")]
     Decode(String),

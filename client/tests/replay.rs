@@ -296,6 +296,79 @@ fn processor_failures_are_recorded_and_frames_limited() {
     std::fs::remove_dir_all(&data).unwrap();
 }
 
+/// A [`PlaneProcessor`] over a stream that loses the frame whose `seq` is `lost_seq`
+/// (no answer, as ROS 2 topics may lose a frame).
+struct LosesOne {
+    lost_seq: u64,
+}
+
+impl FrameProcessor for LosesOne {
+    fn describe(&self) -> String {
+        "lossy".into()
+    }
+
+    fn process(&mut self, frame: &Frame, params: &Params) -> Result<FrameResult, ProcessError> {
+        if frame.seq == self.lost_seq {
+            return Err(ProcessError {
+                processor: self.describe(),
+                source: Box::new(farsight_client::zenoh::ZenohError::Lost {
+                    waited: std::time::Duration::from_secs(30),
+                    missing: "the stats came, the mask did not".into(),
+                }),
+            });
+        }
+        PlaneProcessor { fail_seq: None }.process(frame, params)
+    }
+
+    fn fork(&self) -> Result<Box<dyn FrameProcessor>, ProcessError> {
+        Ok(Box::new(LosesOne {
+            lost_seq: self.lost_seq,
+        }))
+    }
+}
+
+/// Issue 23, item 5: a frame lost on the way failed the whole replay (`no answer within
+/// 30s`, exit 1). Now it is counted as lost, named, and the replay goes on and passes.
+#[test]
+fn a_lost_frame_is_counted_and_the_replay_goes_on() {
+    use clap::Parser;
+    use farsight_client::replay::args::ReplayCli;
+    use farsight_client::replay::cli::run_replay;
+
+    let data = scratch_dir("replay-lost");
+    write_tiny_dataset(&data, 3);
+    let mut dataset = DirDataset::open(&data).unwrap();
+    let rows = vec![Row::new(Labeling::Basic, farsight_proto::Weighting::None)];
+    let mut processor = LosesOne { lost_seq: 1 };
+    let run = run_dataset(
+        &mut dataset,
+        &mut processor,
+        &config(rows.clone(), None, None),
+        &mut |_| {},
+    )
+    .unwrap();
+    assert!(
+        matches!(&run.records[1].outcome, Outcome::Lost(m) if m.contains("the mask did not")),
+        "{:?}",
+        run.records[1].outcome
+    );
+    assert_eq!(run.records[1].outcome.status(), "lost");
+    let summary = summarize("lossy", &Params::default(), &rows, &[run]);
+    let row = &summary.datasets[0].rows[0];
+    assert_eq!((row.ok, row.errors, row.lost, row.scored), (2, 0, 1, 2));
+    assert!(table::render_text(&summary).contains("2/0/0/1"));
+
+    let cli = ReplayCli::parse_from([
+        "farsight-replay",
+        data.to_str().unwrap(),
+        "--no-progress",
+        "--json",
+    ]);
+    let summary = run_replay(&cli.replay, &mut processor).expect("a lost frame fails no run");
+    assert_eq!(summary.datasets[0].rows[0].lost, 1);
+    std::fs::remove_dir_all(&data).unwrap();
+}
+
 /// A [`PlaneProcessor`] whose server "dies" after `answered` calls: every later call
 /// fails, as a request to a closed port does. Counts the calls over all its forks.
 struct DiesAfter {

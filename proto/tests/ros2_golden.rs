@@ -79,6 +79,18 @@ fn images_match_rosbags() {
         data: vec![0, 0, 1, 2, 0, 1, 1, 2, 0, 0, 0, 2],
     };
     both_ways(&shared("image_mono8.cdr"), &mono);
+    // The colour mask of those codes (issue 23: the mono8 codes render black).
+    let colour = Image {
+        encoding: "rgb8".into(),
+        step: 12,
+        data: [0u8, 0, 1, 2, 0, 1, 1, 2, 0, 0, 0, 2]
+            .iter()
+            .flat_map(|&c| [[0, 200, 0], [230, 0, 0], [128, 128, 128]][c as usize])
+            .collect(),
+        ..mono.clone()
+    };
+    both_ways(&shared("mask_colour.cdr"), &colour);
+    assert_eq!(convert::mask_colour(&mono), colour);
     let rgb = Image {
         height: 2,
         width: 2,
@@ -161,6 +173,30 @@ fn grids_match_rosbags() {
         grid
     );
     assert_eq!(convert::costmap(&grid), costmap);
+}
+
+/// The `camera_info` farsight publishes beside the overlay and the colour mask.
+#[test]
+fn the_drawn_images_camera_info_matches_rosbags() {
+    let (f, cx, cy) = (500.0, 319.5, 239.5);
+    let info = CameraInfo {
+        header: header("ugv1/left_camera"),
+        height: 480,
+        width: 640,
+        distortion_model: "plumb_bob".into(),
+        d: vec![0.0; 5],
+        k: [f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0],
+        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        p: [f, 0.0, cx, 0.0, 0.0, f, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        binning_x: 0,
+        binning_y: 0,
+        roi: RegionOfInterest::default(),
+    };
+    both_ways(&shared("camera_info_image.cdr"), &info);
+    // The frame's camera, its principal point the image centre.
+    let camera = Camera::new(f, 0.5);
+    let ours = convert::image_camera_info(&camera, 640, 480, &header("ugv1/left_camera"));
+    assert_eq!(to_cdr(&ours), shared("camera_info_image.cdr"));
 }
 
 #[test]

@@ -198,10 +198,24 @@ async fn a_stereo_robot_gets_the_in_process_grid_mask_and_stats() {
         StringMsg::TYPE_HASH,
     );
     let mask_key = key("ugv1/farsight/mask", IMAGE, Image::TYPE_HASH);
+    // image_transport's names: the overlay is the `compressed` topic of base
+    // `farsight/overlay/image`, the colour mask the raw topic of base
+    // `farsight/mask/image`; each base's `camera_info` is beside it.
     let overlay_key = key(
-        "ugv1/farsight/overlay",
+        "ugv1/farsight/overlay/image/compressed",
         "sensor_msgs::msg::dds_::CompressedImage_",
         CompressedImage::TYPE_HASH,
+    );
+    let overlay_info_key = key(
+        "ugv1/farsight/overlay/camera_info",
+        INFO,
+        CameraInfo::TYPE_HASH,
+    );
+    let colour_key = key("ugv1/farsight/mask/image", IMAGE, Image::TYPE_HASH);
+    let colour_info_key = key(
+        "ugv1/farsight/mask/camera_info",
+        INFO,
+        CameraInfo::TYPE_HASH,
     );
     let grid_key = key(
         "ugv1/farsight/costmap",
@@ -211,6 +225,9 @@ async fn a_stereo_robot_gets_the_in_process_grid_mask_and_stats() {
     let stats = session.declare_subscriber(&stats_key).await.unwrap();
     let masks = session.declare_subscriber(&mask_key).await.unwrap();
     let overlays = session.declare_subscriber(&overlay_key).await.unwrap();
+    let overlay_infos = session.declare_subscriber(&overlay_info_key).await.unwrap();
+    let colours = session.declare_subscriber(&colour_key).await.unwrap();
+    let colour_infos = session.declare_subscriber(&colour_info_key).await.unwrap();
 
     let (width, height, left_rgb) = kitti_rgb("image_2");
     let (_, _, right_rgb) = kitti_rgb("image_3");
@@ -218,7 +235,7 @@ async fn a_stereo_robot_gets_the_in_process_grid_mask_and_stats() {
     let right = rgb_message(0, width, height, &right_rgb);
     // Until the routes are up, publications may go nowhere: send pairs (a new stamp each)
     // until stats come back.
-    let (stamp, summary) = within("the first ROS 2 result", async {
+    let (stamp, summary, attachment) = within("the first ROS 2 result", async {
         for attempt in 1u64.. {
             let stamp = 1_700_000_000_000_000_000 + attempt * 100_000_000;
             send_kitti(&session, stamp, &left, &right).await;
@@ -228,6 +245,7 @@ async fn a_stereo_robot_gets_the_in_process_grid_mask_and_stats() {
                 return (
                     stamp,
                     from_cdr::<StringMsg>(&sample.payload().to_bytes()).unwrap(),
+                    sample.attachment().map(|a| a.to_bytes().to_vec()),
                 );
             }
         }
@@ -236,6 +254,9 @@ async fn a_stereo_robot_gets_the_in_process_grid_mask_and_stats() {
     .await;
     let mask: Image = within("the mask", next(&masks)).await;
     let overlay: CompressedImage = within("the overlay", next(&overlays)).await;
+    let overlay_info: CameraInfo = within("the overlay's camera", next(&overlay_infos)).await;
+    let colour: Image = within("the colour mask", next(&colours)).await;
+    let colour_info: CameraInfo = within("the colour mask's camera", next(&colour_infos)).await;
 
     // The frame the node made of the pair, through the in-process pipeline.
     let info = |name| from_cdr::<CameraInfo>(&shared_cdr(name)).unwrap();
@@ -285,6 +306,20 @@ async fn a_stereo_robot_gets_the_in_process_grid_mask_and_stats() {
     assert_eq!(mask.data, expected.mask, "the in-process mask");
     assert_eq!(overlay.format, "jpeg");
     assert_eq!(&overlay.data[..2], &[0xff, 0xd8], "a JPEG");
+    // What an image panel shows: the codes in colour, of the mask's size and stamp.
+    assert_eq!(colour.encoding, "rgb8");
+    assert_eq!(colour, convert::mask_colour(&mask), "the mask in colour");
+    assert_eq!(
+        &colour.data[..3],
+        &convert::MASK_COLOURS[mask.data[0] as usize]
+    );
+    // Each drawn image's camera: the frame's (KITTI's), at the image's size and stamp.
+    let camera_info =
+        convert::image_camera_info(&frame.camera, width as u32, height as u32, &mask.header);
+    assert_eq!(overlay_info, camera_info, "the overlay's camera_info");
+    assert_eq!(colour_info, camera_info, "the colour mask's camera_info");
+    assert_eq!((camera_info.k[0], camera_info.k[2]), (721.5377, 609.5593));
+    assert_eq!(overlay.header, mask.header);
 
     let grid: OccupancyGrid = within("the grid", async {
         // Transient local: a planner that subscribes only now still gets the latest grid.
@@ -394,6 +429,45 @@ async fn a_stereo_robot_gets_the_in_process_grid_mask_and_stats() {
         )),
         "the grid publisher, reliable and transient local: {tokens:#?}"
     );
+    // The stats' attachment carries its publisher's GID as rmw_zenoh derives it: the
+    // XXH3-128 of the publisher's liveliness token (low half first, little-endian).
+    let stats_token = tokens
+        .iter()
+        .find(|t| t.contains("/MP/%/%/farsight/%ugv1%farsight%stats/"))
+        .expect("the stats publisher's token");
+    let attachment = attachment.expect("rmw_zenoh's attachment");
+    assert_eq!(
+        attachment[17..],
+        farsight_proto::ros2::names::gid_of(stats_token),
+        "the GID of {stats_token}"
+    );
+    // The drawn images and their cameras, best effort (rmw_zenoh's keys above).
+    for (topic, dds, hash) in [
+        (
+            "%ugv1%farsight%overlay%image%compressed",
+            "sensor_msgs::msg::dds_::CompressedImage_",
+            CompressedImage::TYPE_HASH,
+        ),
+        (
+            "%ugv1%farsight%overlay%camera_info",
+            INFO,
+            CameraInfo::TYPE_HASH,
+        ),
+        ("%ugv1%farsight%mask", IMAGE, Image::TYPE_HASH),
+        ("%ugv1%farsight%mask%image", IMAGE, Image::TYPE_HASH),
+        (
+            "%ugv1%farsight%mask%camera_info",
+            INFO,
+            CameraInfo::TYPE_HASH,
+        ),
+    ] {
+        assert!(
+            has(&format!(
+                "/MP/%/%/farsight/{topic}/{dds}/{hash}/2::,1:,:,:,,"
+            )),
+            "the publisher of {topic}: {tokens:#?}"
+        );
+    }
     server.shutdown().await;
 }
 

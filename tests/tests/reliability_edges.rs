@@ -202,6 +202,90 @@ mod ros2_storm {
         drop(client);
         server.shutdown().await;
     }
+
+    /// Issue 24, item 1 (the rest): the same kind of storm sent without gaps, on the
+    /// topics a real vehicle uses, filled the node's shared 8-sample input ring, so a
+    /// real vehicle's images were pushed out and its pairs lost. Now every vehicle has a
+    /// queue of its own, taken in turn (`ros2_inbox`): each pair ugv1 sends in the
+    /// middle of 900 junk images on 300 namespaces gets its answer.
+    #[tokio::test(flavor = "multi_thread")]
+    async fn a_storm_without_gaps_loses_no_pair_of_a_real_vehicle() {
+        let (mut config, endpoint) = with_zenoh_listener(test_config(1));
+        config.ros2 = Some(Ros2Config {
+            names: farsight_proto::ros2::names::Ros2Names::new(0, "").unwrap(),
+            stamp_tolerance: Duration::from_millis(5),
+            tf_topic: "/tf".into(),
+            trinary_costmap: false,
+        });
+        let server = start_with(
+            config,
+            pipeline_factory(FrameLimits::default()),
+            Some(endpoint.clone()),
+        )
+        .await;
+        let client = zenoh_client(&endpoint, Duration::from_secs(30)).await;
+        let session = client.session().clone();
+        assert!(
+            served(&session, "ugv1", TIMEOUT).await,
+            "ugv1 is served before the storm"
+        );
+        let stats = session
+            .declare_subscriber(key(
+                "ugv1/farsight/stats",
+                "std_msgs::msg::dds_::String_",
+                StringMsg::TYPE_HASH,
+            ))
+            .await
+            .unwrap();
+        // A junk namespace's 2x2 left image: it pairs with nothing.
+        let junk = |stamp_ns| {
+            to_cdr(&Image {
+                header: header(stamp_ns),
+                height: 2,
+                width: 2,
+                encoding: "rgb8".into(),
+                is_bigendian: 0,
+                step: 6,
+                data: vec![0; 12],
+            })
+        };
+        let mut sent = Vec::new();
+        for round in 0..3u64 {
+            for i in 0..300u64 {
+                let topic = format!("junk{i}/left/image_rect_color");
+                let stamp = 1_800_000_000_000_000_000 + (round * 300 + i) * 1_000_000;
+                put(&session, &key(&topic, IMAGE, Image::TYPE_HASH), junk(stamp)).await;
+                if i % 150 == 75 {
+                    let stamp = 1_900_000_000_000_000_000 + (round * 2 + i / 150) * 100_000_000;
+                    send_pair(&session, "ugv1", stamp).await;
+                    sent.push(stamp);
+                }
+            }
+        }
+        let mut answered = std::collections::BTreeSet::new();
+        let all = tokio::time::timeout(Duration::from_secs(120), async {
+            while answered.len() < sent.len() {
+                let sample = stats.recv_async().await.expect("stats");
+                let message = from_cdr::<StringMsg>(&sample.payload().to_bytes()).unwrap();
+                let stamp = farsight_proto::ros2::convert::read_stats(&message)
+                    .unwrap()
+                    .stamp
+                    .as_nanos();
+                if sent.contains(&stamp) {
+                    answered.insert(stamp);
+                }
+            }
+        })
+        .await;
+        assert!(
+            all.is_ok(),
+            "ugv1's pairs answered during the storm: {} of {} ({answered:?} of {sent:?})",
+            answered.len(),
+            sent.len()
+        );
+        drop(client);
+        server.shutdown().await;
+    }
 }
 
 mod http_edges {

@@ -37,9 +37,11 @@ fn progress_bar(total: u64, hidden: bool) -> ProgressBar {
 }
 
 /// Replays every dataset of `args` through `processor`: prints the tables (or, with
-/// `--json`, the JSON summary) on stdout and writes the reports with `--out`. Then, if
-/// any frame failed and `--allow-failures` is not given, returns an error naming how many
-/// and the first failure with its causes (the binary exits 1).
+/// `--json`, the JSON summary) on stdout and writes the reports with `--out`. Frames lost
+/// on the way (ROS 2 topics may lose some) are counted in the summary and named on
+/// stderr, and the run goes on. Then, if any frame failed and `--allow-failures` is not
+/// given, returns an error naming how many and the first failure with its causes (the
+/// binary exits 1).
 pub fn run_replay(
     args: &ReplayArgs,
     processor: &mut dyn FrameProcessor,
@@ -81,6 +83,23 @@ pub fn run_replay(
         text
     };
     print_stdout(&text)?;
+    let lost: Vec<&FrameRecord> = runs
+        .iter()
+        .flat_map(|run| &run.records)
+        .filter(|r| matches!(r.outcome, Outcome::Lost(_)))
+        .collect();
+    if let Some(first) = lost.first() {
+        // A stream that may lose frames lost some: said, counted (`lost` in the summary),
+        // and not a failure of the run.
+        eprintln!(
+            "{} frame runs lost on the way and not scored; the first, {} {} ({}): {}",
+            lost.len(),
+            first.dataset,
+            first.frame,
+            first.row,
+            first.outcome.detail(),
+        );
+    }
     let failed: Vec<&FrameRecord> = runs
         .iter()
         .flat_map(|run| &run.records)

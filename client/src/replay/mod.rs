@@ -165,15 +165,19 @@ pub enum Outcome {
     Degenerate(String),
     /// The processor failed; its message.
     Error(String),
+    /// The frame was lost on the way (no answer from a stream that may lose frames, as
+    /// ROS 2 topics may); its message. Counted, and the replay goes on.
+    Lost(String),
 }
 
 impl Outcome {
-    /// `ok`, `degenerate` or `error`.
+    /// `ok`, `degenerate`, `error` or `lost`.
     pub fn status(&self) -> &'static str {
         match self {
             Outcome::Ok => "ok",
             Outcome::Degenerate(_) => "degenerate",
             Outcome::Error(_) => "error",
+            Outcome::Lost(_) => "lost",
         }
     }
 
@@ -181,7 +185,7 @@ impl Outcome {
     pub fn detail(&self) -> &str {
         match self {
             Outcome::Ok => "",
-            Outcome::Degenerate(s) | Outcome::Error(s) => s,
+            Outcome::Degenerate(s) | Outcome::Error(s) | Outcome::Lost(s) => s,
         }
     }
 }
@@ -736,6 +740,7 @@ impl<'a> Replay<'a> {
                         masks.push((row.name.clone(), result.mask));
                     }
                 }
+                Err(e) if e.is_lost() => record.outcome = Outcome::Lost(error_chain(&e)),
                 Err(e) => record.outcome = Outcome::Error(error_chain(&e)),
             }
             (self.on_record)(&record);
@@ -770,7 +775,7 @@ impl<'a> Replay<'a> {
         if recorded.is_empty()
             || !recorded
                 .iter()
-                .all(|r| matches!(r.outcome, Outcome::Error(_)))
+                .all(|r| matches!(r.outcome, Outcome::Error(_) | Outcome::Lost(_)))
         {
             self.failed_in_a_row = 0;
             return Ok(());

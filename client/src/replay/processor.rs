@@ -15,6 +15,17 @@ pub struct ProcessError {
     pub source: Box<dyn Error + Send + Sync + 'static>,
 }
 
+impl ProcessError {
+    /// Whether the frame was lost on the way (a stream that may lose frames, such as ROS
+    /// 2 topics, gave no answer: [`crate::zenoh::ZenohError::Lost`]) rather than failed.
+    pub fn is_lost(&self) -> bool {
+        matches!(
+            self.source.downcast_ref::<crate::zenoh::ZenohError>(),
+            Some(crate::zenoh::ZenohError::Lost { .. })
+        )
+    }
+}
+
 /// Runs one learning cycle per frame: the embedded pipeline, or a client of a running
 /// service (HTTP or Zenoh) implementing the same trait.
 ///

@@ -69,6 +69,9 @@ pub struct RowSummary {
     pub degenerate: usize,
     /// Frames the processor failed on.
     pub errors: usize,
+    /// Frames lost on the way (no answer from a stream that may lose frames, such as ROS
+    /// 2 topics): neither an error of the service nor scored.
+    pub lost: usize,
     /// Of the `ok` frames, those classified by past models alone (model memory).
     pub from_memory: usize,
     /// Frames with a mask: `ok` over all frames of the row.
@@ -175,7 +178,7 @@ pub fn summarize(processor: &str, params: &Params, rows: &[Row], runs: &[Dataset
                         |f: fn(&Outcome) -> bool| records.iter().filter(|r| f(&r.outcome)).count();
                     let answered: Vec<_> = records
                         .iter()
-                        .filter(|r| !matches!(r.outcome, Outcome::Error(_)))
+                        .filter(|r| !matches!(r.outcome, Outcome::Error(_) | Outcome::Lost(_)))
                         .collect();
                     let scores: Vec<FrameScore> = records.iter().filter_map(|r| r.score).collect();
                     let mut score = FrameScore::default();
@@ -200,6 +203,7 @@ pub fn summarize(processor: &str, params: &Params, rows: &[Row], runs: &[Dataset
                         ok,
                         degenerate: count(|o| matches!(o, Outcome::Degenerate(_))),
                         errors: count(|o| matches!(o, Outcome::Error(_))),
+                        lost: count(|o| matches!(o, Outcome::Lost(_))),
                         from_memory: records
                             .iter()
                             .filter(|r| r.model_source == Some(ModelSource::Memory))

@@ -168,8 +168,8 @@ pub fn block_lines(summary: &Summary, row: &str) -> Vec<(&'static str, Vec<Strin
         ),
         ("coverage, all", cells(&|r| percent(r.coverage_all))),
         (
-            "frames ok/degenerate/error",
-            cells(&|r| format!("{}/{}/{}", r.ok, r.degenerate, r.errors)),
+            "frames ok/degenerate/error/lost",
+            cells(&|r| format!("{}/{}/{}/{}", r.ok, r.degenerate, r.errors, r.lost)),
         ),
         (
             "frames with a mask (from memory)",

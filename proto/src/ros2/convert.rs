@@ -240,17 +240,28 @@ fn rgb_image(image: &ImageData, header: &Header, max_pixels: u64) -> Result<Imag
 }
 
 fn camera_info(camera: &Camera, image: &Image, tx: f64) -> CameraInfo {
+    let mut info = image_camera_info(camera, image.width, image.height, &image.header);
+    info.p[3] = tx;
+    info
+}
+
+/// The `camera_info` beside an image of `width x height` pixels that farsight draws on
+/// the left camera's pixels (the overlay, the colour mask), with that image's `header`:
+/// the frame's pinhole camera (`K` and `P` from its focal length and principal point,
+/// `Tx = 0`), rectified (no distortion, `R` the identity). image_transport and RViz's
+/// Camera display look for it at `<the image topic's namespace>/camera_info`.
+pub fn image_camera_info(camera: &Camera, width: u32, height: u32, header: &Header) -> CameraInfo {
     let f = camera.focal_px;
-    let (cx, cy) = camera.principal_point(image.width as usize, image.height as usize);
+    let (cx, cy) = camera.principal_point(width as usize, height as usize);
     CameraInfo {
-        header: image.header.clone(),
-        height: image.height,
-        width: image.width,
+        header: header.clone(),
+        height,
+        width,
         distortion_model: "plumb_bob".to_owned(),
         d: vec![0.0; 5],
         k: [f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0],
         r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        p: [f, 0.0, cx, tx, 0.0, f, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        p: [f, 0.0, cx, 0.0, 0.0, f, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
         ..CameraInfo::default()
     }
 }
@@ -381,6 +392,42 @@ pub fn mask_image(result: &FrameResult, header: &Header) -> Image {
         is_bigendian: 0,
         step: result.width,
         data: result.mask.clone(),
+    }
+}
+
+/// The colours of the colour mask, by label code: ground green, obstacle red (the
+/// overlay's tints, `crate::overlay`), unknown grey.
+pub const MASK_COLOURS: [[u8; 3]; 3] = [
+    crate::overlay::GROUND_TINT,
+    crate::overlay::OBSTACLE_TINT,
+    [128, 128, 128],
+];
+
+/// A mask of label codes ([`mask_image`]) as an `rgb8` image a person can read in any
+/// image panel ([`MASK_COLOURS`]; a code past them drawn black), with its header and
+/// size (its rows read `width` codes each, past any padding of `step`).
+pub fn mask_colour(codes: &Image) -> Image {
+    let (width, step) = (codes.width as usize, codes.step as usize);
+    let data = codes
+        .data
+        .chunks(step.max(1))
+        .take(codes.height as usize)
+        .flat_map(|row| &row[..width.min(row.len())])
+        .flat_map(|&code| {
+            MASK_COLOURS
+                .get(code as usize)
+                .copied()
+                .unwrap_or([0, 0, 0])
+        })
+        .collect();
+    Image {
+        header: codes.header.clone(),
+        height: codes.height,
+        width: codes.width,
+        encoding: "rgb8".to_owned(),
+        is_bigendian: 0,
+        step: codes.width * 3,
+        data,
     }
 }
 

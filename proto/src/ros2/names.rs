@@ -162,10 +162,20 @@ impl Input {
 pub enum Output {
     /// `farsight/costmap`, `nav_msgs/OccupancyGrid` in the vehicle's ground frame.
     Costmap,
-    /// `farsight/mask`, `sensor_msgs/Image`, `mono8` label codes.
+    /// `farsight/mask`, `sensor_msgs/Image`, `mono8` label codes (0 ground, 1 obstacle,
+    /// 2 unknown: black in an image panel).
     Mask,
-    /// `farsight/overlay`, `sensor_msgs/CompressedImage`, JPEG.
+    /// `farsight/mask/image`, `sensor_msgs/Image`, the mask in colour (`rgb8`) for
+    /// people: image_transport's raw topic of base `farsight/mask/image`.
+    MaskImage,
+    /// `farsight/mask/camera_info`, `sensor_msgs/CameraInfo`: the colour mask's camera,
+    /// where image_transport looks for it.
+    MaskInfo,
+    /// `farsight/overlay/image/compressed`, `sensor_msgs/CompressedImage`, JPEG:
+    /// image_transport's `compressed` topic of base `farsight/overlay/image`.
     Overlay,
+    /// `farsight/overlay/camera_info`, `sensor_msgs/CameraInfo`: the overlay's camera.
+    OverlayInfo,
     /// `farsight/stats`, `std_msgs/String`: the result's JSON summary.
     Stats,
     /// `farsight/obstacles`, `sensor_msgs/PointCloud2`: a point per obstacle patch.
@@ -176,10 +186,13 @@ pub enum Output {
 
 impl Output {
     /// Every output.
-    pub const ALL: [Output; 6] = [
+    pub const ALL: [Output; 9] = [
         Output::Costmap,
         Output::Mask,
+        Output::MaskImage,
+        Output::MaskInfo,
         Output::Overlay,
+        Output::OverlayInfo,
         Output::Stats,
         Output::Obstacles,
         Output::Ground,
@@ -190,7 +203,10 @@ impl Output {
         match self {
             Output::Costmap => "farsight/costmap",
             Output::Mask => "farsight/mask",
-            Output::Overlay => "farsight/overlay",
+            Output::MaskImage => "farsight/mask/image",
+            Output::MaskInfo => "farsight/mask/camera_info",
+            Output::Overlay => "farsight/overlay/image/compressed",
+            Output::OverlayInfo => "farsight/overlay/camera_info",
             Output::Stats => "farsight/stats",
             Output::Obstacles => "farsight/obstacles",
             Output::Ground => "farsight/ground",
@@ -201,7 +217,8 @@ impl Output {
     pub fn topic_type(self) -> TopicType {
         match self {
             Output::Costmap => TopicType::of::<OccupancyGrid>(),
-            Output::Mask => TopicType::of::<Image>(),
+            Output::Mask | Output::MaskImage => TopicType::of::<Image>(),
+            Output::MaskInfo | Output::OverlayInfo => TopicType::of::<CameraInfo>(),
             Output::Overlay => TopicType::of::<CompressedImage>(),
             Output::Stats => TopicType::of::<StringMsg>(),
             Output::Obstacles | Output::Ground => TopicType::of::<PointCloud2>(),
@@ -209,8 +226,8 @@ impl Output {
     }
 
     /// Its QoS: the grid reliable, keep-last 1 and transient local (a planner that starts
-    /// late gets the latest grid); the images and clouds best effort (the sensor-data
-    /// profile); the stats reliable.
+    /// late gets the latest grid); the images, their `camera_info` and the clouds best
+    /// effort (the sensor-data profile); the stats reliable.
     pub fn qos(self) -> Qos {
         match self {
             Output::Costmap => Qos {
@@ -218,7 +235,13 @@ impl Output {
                 durability: Durability::TransientLocal,
                 depth: 1,
             },
-            Output::Mask | Output::Overlay | Output::Obstacles | Output::Ground => best_effort(),
+            Output::Mask
+            | Output::MaskImage
+            | Output::MaskInfo
+            | Output::Overlay
+            | Output::OverlayInfo
+            | Output::Obstacles
+            | Output::Ground => best_effort(),
             Output::Stats => Qos {
                 reliability: Reliability::Reliable,
                 durability: Durability::Volatile,
@@ -258,6 +281,30 @@ fn mangle(name: &str) -> String {
     } else {
         name.replace('/', "%")
     }
+}
+
+/// The environment variable ROS 2 takes its domain from.
+pub const DOMAIN_ID_VAR: &str = "ROS_DOMAIN_ID";
+
+/// The largest domain id (ROS 2's limit for the ports of DDS; farsight's range too).
+pub const MAX_DOMAIN_ID: u32 = 232;
+
+/// Why a `ROS_DOMAIN_ID` is refused.
+#[derive(Debug, thiserror::Error)]
+#[error("{DOMAIN_ID_VAR} `{0}`: expected a domain id 0..={MAX_DOMAIN_ID}, or nothing for 0")]
+pub struct DomainIdError(pub String);
+
+/// The domain a ROS 2 node takes from `ROS_DOMAIN_ID`'s `value`, as rcl reads it: unset
+/// or empty, domain 0; else a decimal number, here at most [`MAX_DOMAIN_ID`].
+pub fn domain_id_of(value: Option<&str>) -> Result<u32, DomainIdError> {
+    let Some(value) = value.map(str::trim).filter(|v| !v.is_empty()) else {
+        return Ok(0);
+    };
+    value
+        .parse::<u32>()
+        .ok()
+        .filter(|&id| id <= MAX_DOMAIN_ID && value.bytes().all(|b| b.is_ascii_digit()))
+        .ok_or_else(|| DomainIdError(value.to_owned()))
 }
 
 /// Why a ROS 2 namespace is refused.
@@ -412,17 +459,12 @@ pub fn attachment(sequence: i64, source_ns: i64, gid: [u8; 16]) -> ZBytes {
     ser.finish()
 }
 
-/// A publisher's GID from its liveliness token (unique per endpoint, stable for it).
+/// An endpoint's GID as rmw_zenoh derives it from its liveliness token (`Entity`'s
+/// constructor, `liveliness_utils.cpp`): the XXH3 128-bit hash of the token's key
+/// expression, its low 64 bits then its high 64 bits, each little-endian (a `memcpy` of
+/// the two halves on a little-endian host).
 pub fn gid_of(token: &str) -> [u8; 16] {
-    use std::hash::{Hash, Hasher};
-    let mut gid = [0u8; 16];
-    for (half, seed) in gid.chunks_exact_mut(8).zip([0x5eed_u64, 0xfa25_1647]) {
-        let mut hasher = std::collections::hash_map::DefaultHasher::new();
-        seed.hash(&mut hasher);
-        token.hash(&mut hasher);
-        half.copy_from_slice(&hasher.finish().to_le_bytes());
-    }
-    gid
+    xxhash_rust::xxh3::xxh3_128(token.as_bytes()).to_le_bytes()
 }
 
 #[cfg(test)]
@@ -465,6 +507,19 @@ mod tests {
         );
         assert!(Ros2Names::new(0, "/bad-name").is_err());
         assert!(Ros2Names::new(0, "/9lives").is_err());
+    }
+
+    /// Issue 23, item 6: `ROS_DOMAIN_ID` was not read.
+    #[test]
+    fn the_domain_is_read_as_rcl_reads_ros_domain_id() {
+        assert_eq!(domain_id_of(None).unwrap(), 0);
+        assert_eq!(domain_id_of(Some("")).unwrap(), 0);
+        assert_eq!(domain_id_of(Some(" 42 ")).unwrap(), 42);
+        assert_eq!(domain_id_of(Some("232")).unwrap(), 232);
+        for bad in ["233", "-1", "+3", "7a", "0x10", "99999999999"] {
+            let e = domain_id_of(Some(bad)).expect_err(bad);
+            assert!(e.to_string().contains("ROS_DOMAIN_ID"), "{e}");
+        }
     }
 
     #[test]
@@ -516,5 +571,37 @@ mod tests {
             "the GID's length, as zenoh-ext writes arrays"
         );
         assert_ne!(gid_of("a"), gid_of("b"));
+    }
+
+    /// The GIDs Python's `xxhash` (an independent XXH3) computes for a few tokens, as
+    /// rmw_zenoh lays them out (`tests/fixtures/ros2/gids.json`, written by
+    /// `generate.py`); before issue 23 a GID was farsight's own hash of the token.
+    #[test]
+    fn gids_are_rmw_zenohs_xxh3_of_the_token() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../tests/fixtures/ros2/gids.json"
+        );
+        let text = std::fs::read_to_string(path).expect("gids.json");
+        let gids: std::collections::BTreeMap<String, String> =
+            serde_json::from_str(&text).expect("a JSON object");
+        assert!(gids.len() >= 4);
+        for (token, hex) in gids {
+            let ours: String = gid_of(&token).iter().map(|b| format!("{b:02x}")).collect();
+            assert_eq!(ours, hex, "{token}");
+        }
+        // One of them is the token farsight declares for a vehicle's stats publisher.
+        let zid: ZenohId = "1234567890abcdef1234567890abcdef".parse().unwrap();
+        let names = Ros2Names::new(0, "").unwrap();
+        let token = names.endpoint_token(
+            zid,
+            0,
+            2,
+            true,
+            "/ugv1/farsight/stats",
+            Output::Stats.topic_type(),
+            Output::Stats.qos(),
+        );
+        assert!(text.contains(&token), "{token}");
     }
 }

@@ -10,7 +10,7 @@
 //! | `/V/image` | `foxglove.CompressedImage` | the left image (PNG or JPEG as sent; raw pixels as JPEG) |
 //! | `/V/overlay` | `foxglove.CompressedImage` | the mask over it, JPEG: ground green, obstacle red |
 //! | `/V/costmap` | `foxglove.Grid` | the cost grid, one `int8` field `cost` per cell, in frame `V/ground` |
-//! | `/V/figures` | `farsight.Figures` | support vectors, weights, timings, status ([`Figures`]) |
+//! | `/V/figures` | `farsight.Figures` | support vectors, weights, timings, status ([`Figures`]); its schema in the subset Foxglove reads ([`foxglove_schema`]: no `$ref`, no alternatives) |
 //!
 //! Byte fields are base64 in JSON, as Foxglove's JSON schemas say. A message's log time
 //! is the frame's capture time (`timestamp_ns`), or the time it was recorded when the
@@ -35,6 +35,8 @@
 //! nothing after; [`Recorder::finish`] returns the failure. Before issue 24 the file
 //! ended inside a chunk and the `mcap` reader refused it (`RecordLengthLimitExceeded`).
 #![deny(missing_docs)]
+
+pub mod foxglove_schema;
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
@@ -310,8 +312,10 @@ impl Writer {
             figures: schema(
                 &mut mcap,
                 "farsight.Figures",
-                serde_json::to_value(schemars::schema_for!(Figures))
-                    .expect("a JSON Schema is JSON"),
+                foxglove_schema::for_foxglove(
+                    &serde_json::to_value(schemars::schema_for!(Figures))
+                        .expect("a JSON Schema is JSON"),
+                ),
             )
             .map_err(fail)?,
         };

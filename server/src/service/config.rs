@@ -44,7 +44,7 @@ use farsight_zenoh_config::{
 };
 
 use farsight_core::model_bank::MemoryLimits;
-use farsight_proto::ros2::names::Ros2Names;
+use farsight_proto::ros2::names::{self, Ros2Names};
 
 use super::listener::ConnectionLimits;
 pub use super::settings::ConfigError;
@@ -187,7 +187,16 @@ impl ConfigLayer {
                     "the ROS 2 node needs Zenoh (zenoh_enabled = true)",
                 ));
             }
-            let domain_id = self.ros2_domain_id.unwrap_or(0);
+            // Unset, the domain is ROS 2's own: `ROS_DOMAIN_ID`, else 0.
+            let domain_id = match self.ros2_domain_id {
+                Some(id) => id,
+                None => {
+                    let env = std::env::var_os(names::DOMAIN_ID_VAR);
+                    let env = env.as_ref().map(|v| v.to_string_lossy());
+                    names::domain_id_of(env.as_deref())
+                        .map_err(|e| self.invalid("ros2_domain_id", e.to_string()))?
+                }
+            };
             let tolerance_ms = self.ros2_stamp_tolerance_ms.unwrap_or(0);
             let names = Ros2Names::new(domain_id, self.ros2_namespace.as_deref().unwrap_or(""))
                 .map_err(|e| self.invalid("ros2_namespace", e.to_string()))?;

@@ -48,6 +48,7 @@ pub mod listener;
 pub mod metrics;
 pub mod openapi;
 pub mod ros2;
+pub mod ros2_inbox;
 mod ros2_publish;
 pub mod ros2_slots;
 pub mod settings;

@@ -53,9 +53,7 @@ use farsight_proto::{Frame, FrameImages, FrameResult, ImageData};
 use tokio::sync::watch;
 use tokio::task::{JoinHandle, JoinSet};
 use zenoh::Session;
-use zenoh::handlers::RingChannel;
 use zenoh::liveliness::LivelinessToken;
-use zenoh::pubsub::Subscriber;
 use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
 use zenoh_ext::{AdvancedPublisher, AdvancedPublisherBuilderExt, CacheConfig, MissDetectionConfig};
@@ -66,6 +64,7 @@ use super::error::{ApiError, ErrorCode};
 use super::finish::{Latency, Recipient, finish_latest, unanswered};
 use super::fleet::Fleet;
 use super::metrics::{DropReason, Transport};
+use super::ros2_inbox::Inbox;
 use super::ros2_publish::{Geometry, nav_messages};
 pub use super::ros2_slots::VEHICLE_IDLE;
 use super::ros2_slots::{Full, Slots};
@@ -77,8 +76,6 @@ pub const MAX_VEHICLES: usize = 256;
 pub const PENDING_PER_SIDE: usize = 4;
 /// Most bytes of unmatched images kept over all vehicles (256 MiB).
 pub const PENDING_BYTES: usize = 256 << 20;
-/// Samples a subscriber holds before dropping the oldest.
-const SUBSCRIBER_RING: usize = 8;
 /// rmw_zenoh's heartbeat period of reliable transient-local publishers.
 const HEARTBEAT: Duration = Duration::from_millis(500);
 
@@ -364,7 +361,10 @@ impl Publisher {
 struct Outputs {
     costmap: Publisher,
     mask: Publisher,
+    mask_image: Publisher,
+    mask_info: Publisher,
     overlay: Publisher,
+    overlay_info: Publisher,
     stats: Publisher,
     obstacles: Publisher,
     ground: Publisher,
@@ -373,8 +373,10 @@ struct Outputs {
 
 impl Outputs {
     /// Publishes a result on every output with the left image's `header`; the overlay
-    /// only when `left` is given (somebody subscribes to it). The messages are drawn and
-    /// encoded off the runtime, then published in order: grid, mask, overlay, stats.
+    /// only when `left` is given and the colour mask only when `colour` (somebody
+    /// subscribes to them), each with its `camera_info`. The messages are drawn and
+    /// encoded off the runtime, then published in order: transform, grid, clouds, mask,
+    /// colour mask, overlay, stats.
     async fn publish(&self, topics: Topics, result: FrameResult) {
         let Topics {
             vehicle,
@@ -385,12 +387,25 @@ impl Outputs {
             geometry,
             trinary,
             tf,
+            colour,
             ..
         } = topics;
         let encoded = off_runtime(move || {
             let nav = geometry
-                .map(|geometry| nav_messages(&result, &geometry, &header, &vehicle, trinary));
-            let mask = to_cdr(&convert::mask_image(&result, &header));
+                .as_ref()
+                .map(|geometry| nav_messages(&result, geometry, &header, &vehicle, trinary));
+            let codes = convert::mask_image(&result, &header);
+            let mask = to_cdr(&codes);
+            // The drawn images' camera: the frame's, at the result's size.
+            let info = geometry.as_ref().map(|geometry| {
+                to_cdr(&convert::image_camera_info(
+                    &geometry.camera,
+                    result.width,
+                    result.height,
+                    &header,
+                ))
+            });
+            let colour = colour.then(|| to_cdr(&convert::mask_colour(&codes)));
             let overlay = left.map(|image| {
                 farsight_core::render::image_overlay(&image, &result.mask, jpeg_quality, max_pixels)
                     .map(|overlay| {
@@ -402,10 +417,10 @@ impl Outputs {
                     })
             });
             let stats = to_cdr(&convert::stats(&result, &header));
-            (nav, mask, overlay, stats)
+            (nav, mask, info, colour, overlay, stats)
         })
         .await;
-        let Ok((nav, mask, overlay, stats)) = encoded else {
+        let Ok((nav, mask, info, colour, overlay, stats)) = encoded else {
             return;
         };
         // The transform first, so that the grid and the clouds find it.
@@ -420,8 +435,19 @@ impl Outputs {
             self.ground.publish(nav.ground).await;
         }
         self.mask.publish(mask).await;
+        if let Some(colour) = colour {
+            if let Some(info) = &info {
+                self.mask_info.publish(info.clone()).await;
+            }
+            self.mask_image.publish(colour).await;
+        }
         match overlay {
-            Some(Ok(overlay)) => self.overlay.publish(overlay).await,
+            Some(Ok(overlay)) => {
+                if let Some(info) = info {
+                    self.overlay_info.publish(info).await;
+                }
+                self.overlay.publish(overlay).await;
+            }
             Some(Err(e)) => tracing::warn!("drawing an overlay failed: {e}"),
             None => {}
         }
@@ -438,6 +464,8 @@ struct Topics {
     header: Header,
     /// The left image, when somebody subscribes to the overlay.
     left: Option<ImageData>,
+    /// Whether somebody subscribes to the colour mask.
+    colour: bool,
     jpeg_quality: u8,
     max_pixels: u64,
     /// The frame's camera and disparity, for the transform and the clouds.
@@ -520,7 +548,10 @@ impl Node {
         Ok(Outputs {
             costmap: self.publisher(vehicle, Output::Costmap).await?,
             mask: self.publisher(vehicle, Output::Mask).await?,
+            mask_image: self.publisher(vehicle, Output::MaskImage).await?,
+            mask_info: self.publisher(vehicle, Output::MaskInfo).await?,
             overlay: self.publisher(vehicle, Output::Overlay).await?,
+            overlay_info: self.publisher(vehicle, Output::OverlayInfo).await?,
             stats: self.publisher(vehicle, Output::Stats).await?,
             obstacles: self.publisher(vehicle, Output::Obstacles).await?,
             ground: self.publisher(vehicle, Output::Ground).await?,
@@ -542,11 +573,7 @@ async fn declare_publisher(
     let key = ros2_names.key(topic, topic_type);
     let token =
         ros2_names.endpoint_token(session.zid(), NODE_ID, entity, true, topic, topic_type, qos);
-    let (congestion, reliability) = match qos.reliability {
-        Reliability::Reliable => (CongestionControl::Block, zenoh::qos::Reliability::Reliable),
-        Reliability::BestEffort => (CongestionControl::Drop, zenoh::qos::Reliability::BestEffort),
-    };
-    // Zenoh's reliability marker, as rmw_zenoh sets it from the QoS.
+    let (congestion, reliability) = zenoh_qos(qos);
     let mut builder = session
         .declare_publisher(key)
         .congestion_control(congestion)
@@ -567,6 +594,19 @@ async fn declare_publisher(
         sequence: AtomicI64::new(0),
         _token: token,
     })
+}
+
+/// The Zenoh congestion control and reliability rmw_zenoh gives a publisher of `qos`
+/// (`rmw_publisher_data.cpp`): the reliability the QoS names, and `Block` only for a
+/// reliable keep-all history, else `Drop` (a full link drops the sample rather than
+/// stall the publisher). Every [`Qos`] is keep-last: always `Drop`. Before issue 23 the
+/// reliable outputs (grid, stats, transform) blocked.
+fn zenoh_qos(qos: Qos) -> (CongestionControl, zenoh::qos::Reliability) {
+    let reliability = match qos.reliability {
+        Reliability::Reliable => zenoh::qos::Reliability::Reliable,
+        Reliability::BestEffort => zenoh::qos::Reliability::BestEffort,
+    };
+    (CongestionControl::Drop, reliability)
 }
 
 /// The running node.
@@ -594,19 +634,22 @@ impl Ros2FrontEnd {
             .liveliness()
             .declare_token(config.names.node_token(session.zid(), NODE_ID))
             .await?;
+        // Each sample into its vehicle's queue (`super::ros2_inbox`: fair per vehicle).
+        let inbox = Arc::new(Inbox::new(Arc::clone(&state.metrics)));
         let mut subscribers = Vec::new();
         for input in Input::ALL {
+            let (inbox, names) = (Arc::clone(&inbox), config.names.clone());
             let subscriber = session
                 .declare_subscriber(config.names.input_pattern(input))
-                .with(RingChannel::new(SUBSCRIBER_RING))
+                .callback(move |sample| {
+                    if let Some(vehicle) = names.vehicle_of(sample.key_expr().as_str()) {
+                        let vehicle = vehicle.to_owned();
+                        inbox.push(&vehicle, input, sample);
+                    }
+                })
                 .await?;
-            subscribers.push((input, subscriber));
+            subscribers.push(subscriber);
         }
-        // Calibration first: `next_sample` takes the first ready subscriber in this
-        // order, so a camera_info that came with a pair is in before the pair is made
-        // (images first refused the very first pair of a vehicle: "a stereo pair arrived
-        // before both left/camera_info and right/camera_info").
-        subscribers.sort_by_key(|(input, _)| !matches!(input, Input::LeftInfo | Input::RightInfo));
         tracing::info!(
             domain_id = config.names.domain_id(),
             namespace = config.names.node_namespace(),
@@ -631,7 +674,8 @@ impl Ros2FrontEnd {
         let mut loops = JoinSet::new();
         loops.spawn(async move {
             let _node_token = node_token;
-            run(node, config, state, fleet, subscribers, stop).await;
+            let _subscribers = subscribers;
+            run(node, config, state, fleet, &inbox, stop).await;
         });
         Ok(Ros2FrontEnd { loops })
     }
@@ -641,16 +685,6 @@ impl Ros2FrontEnd {
     pub async fn close(mut self) {
         while self.loops.join_next().await.is_some() {}
     }
-}
-
-type RingSubscriber = Subscriber<zenoh::handlers::RingChannelHandler<Sample>>;
-
-/// Waits for the next sample of any subscriber.
-async fn next_sample(subscribers: &[(Input, RingSubscriber)]) -> Option<(Input, Sample)> {
-    let receives = subscribers.iter().map(|(input, subscriber)| {
-        Box::pin(async move { subscriber.recv_async().await.ok().map(|s| (*input, s)) })
-    });
-    futures_util::future::select_all(receives).await.0
 }
 
 /// Samples decoded at once, ahead of the oldest one not yet paired; and pairs made
@@ -690,7 +724,7 @@ async fn run(
     config: Ros2Config,
     state: Arc<ServiceState>,
     fleet: Arc<Fleet>,
-    subscribers: Vec<(Input, RingSubscriber)>,
+    inbox: &Inbox,
     mut stop: watch::Receiver<bool>,
 ) {
     let mut pairing = Pairing::new(config.stamp_tolerance);
@@ -716,13 +750,10 @@ async fn run(
                 building.pop_front();
                 Event::Built(built)
             }
-            next = next_sample(&subscribers),
+            next = inbox.next(),
                 if decoding.len() < DECODE_AHEAD && building.len() < DECODE_AHEAD =>
             {
-                match next {
-                    Some(next) => Event::Sample(next),
-                    None => break,
-                }
+                Event::Sample(next)
             }
         };
         match event {
@@ -841,6 +872,7 @@ async fn pair(
     let seq = entry.seq;
     let outputs = Arc::clone(&entry.outputs);
     let overlay = outputs.overlay.has_subscribers().await;
+    let colour = outputs.mask_image.has_subscribers().await;
     let (tf, trinary) = (Arc::clone(&node.tf), node.trinary);
     let state = Arc::clone(state);
     Some(tokio::task::spawn_blocking(move || {
@@ -864,6 +896,7 @@ async fn pair(
                 vehicle,
                 header: pair.left.header,
                 left,
+                colour,
                 jpeg_quality: config.viewer_jpeg_quality,
                 max_pixels: config.max_pixels,
                 geometry,
@@ -950,6 +983,28 @@ fn refuse(state: &ServiceState, key: &str, e: &ApiError) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Issue 23, item 6: as rmw_zenoh, every (keep-last) publisher drops under
+    /// congestion, the reliable ones too; best-effort topics are best effort on Zenoh.
+    #[test]
+    fn publishers_drop_under_congestion_as_rmw_zenohs_keep_last_ones() {
+        use zenoh::qos::Reliability as Z;
+        for output in Output::ALL {
+            let (congestion, reliability) = zenoh_qos(output.qos());
+            assert_eq!(congestion, CongestionControl::Drop, "{output:?}");
+            let expected = match output.qos().reliability {
+                Reliability::Reliable => Z::Reliable,
+                Reliability::BestEffort => Z::BestEffort,
+            };
+            assert_eq!(reliability, expected, "{output:?}");
+        }
+        assert_eq!(zenoh_qos(Output::Mask.qos()).1, Z::BestEffort);
+        assert_eq!(zenoh_qos(Output::Stats.qos()).1, Z::Reliable);
+        assert_eq!(
+            zenoh_qos(names::tf_qos()),
+            (CongestionControl::Drop, Z::Reliable)
+        );
+    }
 
     /// Issue 24, item 3: a negative `sec` was read as 0 and an out-of-range `nanosec`
     /// clamped, so (-5 s) paired with (-7 s) and (1 s, 1.5e9 ns) with (1 s, 999999999 ns).

@@ -13,7 +13,8 @@ use farsight_proto::{Camera, Frame, FrameImages, FrameResult, pixels};
 /// kept: its patches are placed by the flat-ground rule).
 #[derive(Debug, Clone)]
 pub(super) struct Geometry {
-    camera: Camera,
+    /// The frame's camera.
+    pub(super) camera: Camera,
     disparity: Option<Vec<f32>>,
 }
 
