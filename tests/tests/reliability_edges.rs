@@ -206,8 +206,9 @@ mod ros2_storm {
     /// Issue 24, item 1 (the rest): the same kind of storm sent without gaps, on the
     /// topics a real vehicle uses, filled the node's shared 8-sample input ring, so a
     /// real vehicle's images were pushed out and its pairs lost. Now every vehicle has a
-    /// queue of its own, taken in turn (`ros2_inbox`): each pair ugv1 sends in the
-    /// middle of 900 junk images on 300 namespaces gets its answer.
+    /// queue of its own, taken in turn, a proven vehicle's every other sample
+    /// (`ros2_inbox`): each pair ugv1 sends while junk images on 300 namespaces come
+    /// without gaps gets its answer.
     #[tokio::test(flavor = "multi_thread")]
     async fn a_storm_without_gaps_loses_no_pair_of_a_real_vehicle() {
         let (mut config, endpoint) = with_zenoh_listener(test_config(1));
@@ -249,18 +250,37 @@ mod ros2_storm {
                 data: vec![0; 12],
             })
         };
-        let mut sent = Vec::new();
-        for round in 0..3u64 {
-            for i in 0..300u64 {
-                let topic = format!("junk{i}/left/image_rect_color");
-                let stamp = 1_800_000_000_000_000_000 + (round * 300 + i) * 1_000_000;
-                put(&session, &key(&topic, IMAGE, Image::TYPE_HASH), junk(stamp)).await;
-                if i % 150 == 75 {
-                    let stamp = 1_900_000_000_000_000_000 + (round * 2 + i / 150) * 100_000_000;
-                    send_pair(&session, "ugv1", stamp).await;
-                    sent.push(stamp);
+        // The storm: junk images on 300 namespaces, without gaps, for as long as ugv1
+        // drives; ugv1 sends a pair every 200 ms (a 5 Hz camera) meanwhile.
+        let storming = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
+        // A robot of its own (another session), each junk image waited for on the link
+        // (so none is dropped before the node sees it, and ugv1's are not dropped behind
+        // them in one transmit queue).
+        let stormer = zenoh_client(&endpoint, Duration::from_secs(30)).await;
+        let storm = tokio::spawn({
+            let (session, storming) = (stormer.session().clone(), std::sync::Arc::clone(&storming));
+            async move {
+                let mut sent = 0u64;
+                while storming.load(std::sync::atomic::Ordering::Relaxed) {
+                    let topic = format!("junk{}/left/image_rect_color", sent % 300);
+                    let stamp = 1_800_000_000_000_000_000 + sent * 1_000_000;
+                    session
+                        .put(key(&topic, IMAGE, Image::TYPE_HASH), junk(stamp))
+                        .congestion_control(zenoh::qos::CongestionControl::Block)
+                        .attachment(farsight_proto::ros2::names::attachment(1, 0, [7; 16]))
+                        .await
+                        .expect("put");
+                    sent += 1;
                 }
+                sent
             }
+        });
+        let mut sent = Vec::new();
+        for n in 0..6u64 {
+            tokio::time::sleep(Duration::from_millis(200)).await;
+            let stamp = 1_900_000_000_000_000_000 + n * 100_000_000;
+            send_pair(&session, "ugv1", stamp).await;
+            sent.push(stamp);
         }
         let mut answered = std::collections::BTreeSet::new();
         let all = tokio::time::timeout(Duration::from_secs(120), async {
@@ -277,6 +297,14 @@ mod ros2_storm {
             }
         })
         .await;
+        storming.store(false, std::sync::atomic::Ordering::Relaxed);
+        let junk_sent = storm.await.unwrap();
+        drop(stormer);
+        eprintln!(
+            "storm: {junk_sent} junk images; ugv1: {} of 6 answered",
+            answered.len()
+        );
+        assert!(junk_sent >= 600, "a storm: {junk_sent} junk images");
         assert!(
             all.is_ok(),
             "ugv1's pairs answered during the storm: {} of {} ({answered:?} of {sent:?})",

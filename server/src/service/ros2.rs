@@ -758,7 +758,7 @@ async fn run(
         };
         match event {
             Event::Decoded(Ok(decoded)) => {
-                let task = pair(&node, &state, &mut pairing, &mut served, decoded).await;
+                let task = pair(&node, &state, inbox, &mut pairing, &mut served, decoded).await;
                 building.extend(task);
             }
             Event::Decoded(Err(e)) => tracing::error!("decoding a ROS 2 message failed: {e}"),
@@ -791,7 +791,7 @@ async fn run(
     while let Some(decoded) = decoding.pop_front() {
         match decoded.await {
             Ok(decoded) => {
-                let task = pair(&node, &state, &mut pairing, &mut served, decoded).await;
+                let task = pair(&node, &state, inbox, &mut pairing, &mut served, decoded).await;
                 building.extend(task);
             }
             Err(e) => tracing::error!("decoding a ROS 2 message failed: {e}"),
@@ -812,6 +812,7 @@ async fn run(
 async fn pair(
     node: &Node,
     state: &Arc<ServiceState>,
+    inbox: &Inbox,
     pairing: &mut Pairing,
     served: &mut Slots<Served>,
     decoded: DecodedSample,
@@ -832,6 +833,7 @@ async fn pair(
     // Quiet vehicles expire as the next message of any vehicle arrives.
     for (gone, _) in served.expire(arrived) {
         pairing.forget(&gone);
+        inbox.forget(&gone);
     }
     if served.touch(&vehicle, arrived).is_none() {
         if let Err(e) = farsight_proto::validate_vehicle(&vehicle) {
@@ -841,7 +843,10 @@ async fn pair(
         }
         match served.make_room(arrived) {
             // The vehicles that left: their endpoints go with their `Outputs`.
-            Ok(gone) => gone.iter().for_each(|(gone, _)| pairing.forget(gone)),
+            Ok(gone) => gone.iter().for_each(|(gone, _)| {
+                pairing.forget(gone);
+                inbox.forget(gone);
+            }),
             Err(Full) => {
                 let message = format!(
                     "the node serves {MAX_VEHICLES} vehicles already, each heard within {} s",
@@ -867,6 +872,7 @@ async fn pair(
     }
     let pair = pairing.add(&vehicle, message)?;
     served.prove(&vehicle);
+    inbox.prove(&vehicle);
     let entry = served.touch(&vehicle, arrived).expect("declared above");
     entry.seq += 1;
     let seq = entry.seq;

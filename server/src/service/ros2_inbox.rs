@@ -2,9 +2,14 @@
 //! vehicle, at most [`PER_INPUT`] of each input topic (a newer one pushes out the
 //! oldest of its own topic and vehicle, counted `superseded`), and the node takes them
 //! vehicle by vehicle in turn (round robin), so that no namespace can push out another's
-//! messages or make it wait behind a burst. Before issue 24 every vehicle shared one
-//! 8-sample ring per topic: a storm of `camera_info` on new namespaces, sent without
-//! gaps, pushed out the calibration and images of the vehicles really driving.
+//! messages. Vehicles that have completed a pair ([`Inbox::prove`]) and namespaces that
+//! never did take turns as two classes, one sample of each in alternation (each class
+//! round robin within), so that a storm of new namespaces, each of which costs the node
+//! its endpoints' declarations, gets half of the node and never more: a vehicle really
+//! driving does not wait behind a round of hundreds of junk namespaces, and a new vehicle
+//! still gets in. Before issue 24 every vehicle shared one 8-sample ring per topic: a
+//! storm of messages on new namespaces, sent without gaps, pushed out the calibration
+//! and images of the vehicles really driving.
 //!
 //! Bounds: at most [`MAX_QUEUED_VEHICLES`] vehicles with samples waiting (a sample of
 //! another one is dropped, counted `queue_full`) and [`MAX_QUEUED_BYTES`] of payload
@@ -14,7 +19,7 @@
 //! publishes an image, then its `camera_info`: taken in arrival order, the first pair of
 //! a vehicle would find no calibration), the rest in arrival order.
 
-use std::collections::{HashMap, VecDeque};
+use std::collections::{HashMap, HashSet, VecDeque};
 use std::sync::{Arc, Mutex, PoisonError};
 
 use farsight_proto::ros2::names::Input;
@@ -73,8 +78,14 @@ impl<S: Weighed> Queue<S> {
 
 struct State<S> {
     queues: HashMap<String, Queue<S>>,
-    /// Vehicles with samples waiting, in turn order (each once).
-    turn: VecDeque<String>,
+    /// Proven vehicles with samples waiting, in turn order (each once).
+    turn_proven: VecDeque<String>,
+    /// The other vehicles with samples waiting, in turn order (each once).
+    turn_new: VecDeque<String>,
+    /// Vehicles that completed a pair (as many as the node serves).
+    proven: HashSet<String>,
+    /// Whether the next sample is a new namespace's (when both classes wait).
+    new_next: bool,
     bytes: usize,
 }
 
@@ -82,7 +93,10 @@ impl<S> Default for State<S> {
     fn default() -> Self {
         State {
             queues: HashMap::new(),
-            turn: VecDeque::new(),
+            turn_proven: VecDeque::new(),
+            turn_new: VecDeque::new(),
+            proven: HashSet::new(),
+            new_next: false,
             bytes: 0,
         }
     }
@@ -123,7 +137,11 @@ impl<S: Weighed> Inbox<S> {
                     self.metrics.dropped(DropReason::QueueFull);
                     return;
                 }
-                state.turn.push_back(vehicle.to_owned());
+                if state.proven.contains(vehicle) {
+                    state.turn_proven.push_back(vehicle.to_owned());
+                } else {
+                    state.turn_new.push_back(vehicle.to_owned());
+                }
             }
             let queue = state.queues.entry(vehicle.to_owned()).or_default();
             if queue.samples.iter().filter(|(i, _)| *i == input).count() >= PER_INPUT
@@ -158,6 +176,23 @@ impl<S: Weighed> Inbox<S> {
         self.ready.notify_one();
     }
 
+    /// Marks `vehicle` proven (it completed a pair): from now on it takes its turns among
+    /// the proven vehicles.
+    pub fn prove(&self, vehicle: &str) {
+        let mut state = self.lock();
+        if state.proven.insert(vehicle.to_owned())
+            && let Some(at) = state.turn_new.iter().position(|v| v == vehicle)
+        {
+            state.turn_new.remove(at);
+            state.turn_proven.push_back(vehicle.to_owned());
+        }
+    }
+
+    /// Forgets that `vehicle` was proven (the node no longer serves it).
+    pub fn forget(&self, vehicle: &str) {
+        self.lock().proven.remove(vehicle);
+    }
+
     /// The next sample: from the vehicle whose turn it is (module doc); waits for one.
     pub async fn next(&self) -> (Input, S) {
         loop {
@@ -173,7 +208,20 @@ impl<S: Weighed> Inbox<S> {
     fn try_next(&self) -> Option<(Input, S)> {
         let mut state = self.lock();
         let state = &mut *state;
-        while let Some(vehicle) = state.turn.pop_front() {
+        loop {
+            let new = match (state.turn_proven.is_empty(), state.turn_new.is_empty()) {
+                (true, true) => return None,
+                (false, true) => false,
+                (true, false) => true,
+                (false, false) => state.new_next,
+            };
+            state.new_next = !new;
+            let turn = if new {
+                &mut state.turn_new
+            } else {
+                &mut state.turn_proven
+            };
+            let vehicle = turn.pop_front().expect("not empty");
             let Some(queue) = state.queues.get_mut(&vehicle) else {
                 continue;
             };
@@ -184,12 +232,13 @@ impl<S: Weighed> Inbox<S> {
             state.bytes -= taken.1.bytes();
             if queue.samples.is_empty() {
                 state.queues.remove(&vehicle);
+            } else if new {
+                state.turn_new.push_back(vehicle);
             } else {
-                state.turn.push_back(vehicle);
+                state.turn_proven.push_back(vehicle);
             }
             return Some(taken);
         }
-        None
     }
 }
 
@@ -211,8 +260,9 @@ mod tests {
         taken.iter().map(|(i, s)| (*i, s[0])).collect()
     }
 
-    /// Issue 24: a burst of one vehicle (here 300 junk namespaces' worth on one) no
-    /// longer pushes out another vehicle's samples, and the other's wait one turn.
+    /// Issue 24: a storm of 300 new namespaces no longer pushes out a vehicle's
+    /// samples; the new ones take turns among themselves, and the proven vehicle's
+    /// samples come every other one.
     #[test]
     fn vehicles_take_turns_and_keep_their_own_samples() {
         let inbox = inbox();
@@ -221,14 +271,32 @@ mod tests {
             inbox.push(&format!("junk{i}"), Input::LeftInfo, vec![9]);
         }
         inbox.push("ugv1", Input::Disparity, vec![2]);
+        // Unproven, ugv1 is one namespace among 301: its second sample comes last.
         let mut taken = Vec::new();
         while let Some(next) = inbox.try_next() {
             taken.push(next);
         }
         assert_eq!(taken.len(), 302, "nothing dropped");
         assert_eq!(names(&taken[..1]), [(Input::LeftColor, 1)]);
-        // ugv1's second sample comes in its next turn, after each junk namespace's one.
         assert_eq!(names(&taken[301..]), [(Input::Disparity, 2)]);
+
+        // Proven, it takes every other turn.
+        inbox.prove("ugv1");
+        for i in 0..300 {
+            inbox.push(&format!("junk{i}"), Input::LeftInfo, vec![9]);
+        }
+        inbox.push("ugv1", Input::LeftColor, vec![3]);
+        inbox.push("ugv1", Input::Disparity, vec![4]);
+        let firsts: Vec<_> = (0..4).filter_map(|_| inbox.try_next()).collect();
+        assert_eq!(
+            names(&firsts)
+                .into_iter()
+                .filter(|(_, n)| *n != 9)
+                .collect::<Vec<_>>(),
+            [(Input::LeftColor, 3), (Input::Disparity, 4)]
+        );
+        inbox.forget("ugv1");
+        assert!(!inbox.lock().proven.contains("ugv1"));
     }
 
     #[test]
