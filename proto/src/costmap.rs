@@ -34,6 +34,8 @@ use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use crate::Camera;
 
+pub mod placement;
+
 /// Cost of a cell nothing was observed in.
 pub const COST_UNKNOWN: i8 = -1;
 /// Lowest cost of a cell the classifier called an obstacle.

@@ -8,9 +8,9 @@
 //! - **Ground** (`/<vehicle>/farsight/ground`): one point per traversable patch, for
 //!   clearing; unknown patches are in neither.
 //!
-//! A patch's point is the middle of where the cost grid places it (`farsight-core`'s
-//! `pipeline/costmap.rs`, whose rules this module follows; a test holds the two
-//! together): an obstacle with measured disparity at the median disparity of its
+//! A patch's point is the middle of where the cost grid places it, by the same rules
+//! ([`crate::costmap::placement`], which the grid uses too): an obstacle with measured
+//! disparity at the median disparity of its
 //! nearer half, at the centre of its width and of that half; a traversable patch with
 //! measured disparity at its centre, its disparity interpolated between its two halves'
 //! medians (or one half's); a patch without: a traversable one at its centre on the
@@ -23,6 +23,7 @@
 //! `z`, `intensity` float32 at offsets 0, 4, 8, 12, little-endian, dense.
 
 use crate::costmap::cost_of;
+use crate::costmap::placement::{foot_rows, measured_corners, measured_halves, middle};
 use crate::ros2::msg::{Header, PointCloud2, PointField};
 use crate::{Camera, FrameResult, GROUND, OBSTACLE};
 
@@ -43,9 +44,6 @@ pub struct PatchPoint {
 
 /// Bytes a point: four float32.
 pub const POINT_STEP: u32 = 16;
-
-/// A half patch's measured disparity: `(median disparity, centre row)`.
-type Half = Option<(f64, f64)>;
 
 /// The points of every classified patch of `result` (module doc), seen by `camera`,
 /// with `disparity` (`width * height`, NaN or `<= 0` invalid) when the frame's is known;
@@ -86,22 +84,11 @@ pub fn patch_points(
     let on_plane = |u: f64, v: f64| plane.a * u + plane.b * v + plane.c;
     let (cx, cy) = camera.principal_point(width, height);
     let (f, baseline) = (camera.focal_px, camera.baseline_m);
-    // The foot row of each obstacle patch: the bottom edge of the lowest obstacle patch
-    // of its run in its column.
-    let mut foot = vec![0.0; patches];
-    for px in 0..patches_x {
-        for py in (0..patches_y).rev() {
-            if code_of(px, py) != OBSTACLE {
-                continue;
-            }
-            foot[py * patches_x + px] = if py + 1 < patches_y && code_of(px, py + 1) == OBSTACLE {
-                foot[(py + 1) * patches_x + px]
-            } else {
-                let (_, y0, _, h) = rect(px, py);
-                (y0 + h) as f64 - 0.5
-            };
-        }
-    }
+    let codes: Vec<u8> = (0..patches)
+        .map(|i| code_of(i % patches_x, i / patches_x))
+        .collect();
+    let mut foot = Vec::new();
+    foot_rows(&codes, (patches_x, patches_y), rect, &mut foot);
     let mut values = Vec::new();
     let mut points = Vec::new();
     for py in 0..patches_y {
@@ -112,15 +99,20 @@ pub fn patch_points(
             }
             let index = py * patches_x + px;
             let (x0, y0, w, h) = rect(px, py);
-            let u = (x0 as f64 - 0.5 + (x0 + w) as f64 - 0.5) / 2.0;
+            let (u_left, u_right) = (x0 as f64 - 0.5, (x0 + w) as f64 - 0.5);
+            let u = (u_left + u_right) / 2.0;
             let (v_top, v_bottom) = (y0 as f64 - 0.5, (y0 + h) as f64 - 0.5);
-            let halves = disparity.and_then(|d| measured(d, width, (x0, y0, w, h), &mut values));
+            let halves =
+                disparity.and_then(|d| measured_halves(d, width, (x0, y0, w, h), &mut values));
             let (v, d) = match halves {
                 Some(halves) => {
-                    let Some(at) = measured_point(code, halves, (v_top, v_bottom)) else {
+                    let Some(corners) =
+                        measured_corners(code, halves, (u_left, u_right), (v_top, v_bottom))
+                    else {
                         continue;
                     };
-                    at
+                    let (_, v, d) = middle(&corners);
+                    (v, d)
                 }
                 None if code == OBSTACLE => (foot[index], on_plane(u, foot[index])),
                 None => {
@@ -146,71 +138,6 @@ pub fn patch_points(
         }
     }
     points
-}
-
-/// The medians of the valid disparities of a patch's top and bottom halves (every second
-/// row and column; each half needs a quarter of those valid), or `None` where neither
-/// half has enough: the cost grid's rule.
-fn measured(
-    disparity: &[f32],
-    width: usize,
-    (x0, y0, w, h): (usize, usize, usize, usize),
-    values: &mut Vec<u32>,
-) -> Option<(Half, Half)> {
-    let half = h.div_ceil(2);
-    let mut median_of_rows = |rows: std::ops::Range<usize>| {
-        if rows.is_empty() {
-            return None;
-        }
-        values.clear();
-        for y in rows.clone().step_by(2) {
-            let row = &disparity[y * width + x0..y * width + x0 + w];
-            for x in (0..w).step_by(2) {
-                let d = row[x];
-                if d > 0.0 && d.is_finite() {
-                    values.push(d.to_bits());
-                }
-            }
-        }
-        if values.len() < (rows.len().div_ceil(2) * w.div_ceil(2)).div_ceil(4) {
-            return None;
-        }
-        let mid = values.len() / 2;
-        let (_, median, _) = values.select_nth_unstable(mid);
-        Some((
-            f32::from_bits(*median) as f64,
-            (rows.start + rows.end - 1) as f64 / 2.0,
-        ))
-    };
-    let top = median_of_rows(y0..y0 + half);
-    let bottom = median_of_rows(y0 + half..y0 + h);
-    (top.is_some() || bottom.is_some()).then_some((top, bottom))
-}
-
-/// The `(row, disparity)` of a patch with measured halves: the middle of where the cost
-/// grid places it.
-fn measured_point(
-    code: u8,
-    (top, bottom): (Half, Half),
-    (v_top, v_bottom): (f64, f64),
-) -> Option<(f64, f64)> {
-    match (top, bottom) {
-        (Some(t), Some(b)) if code == OBSTACLE => {
-            Some(if t.0 >= b.0 { (t.1, t.0) } else { (b.1, b.0) })
-        }
-        (Some((dt, vt)), Some((db, vb))) => {
-            let slope = (db - dt) / (vb - vt);
-            let (d_top, d_bottom) = (dt + slope * (v_top - vt), db + slope * (v_bottom - vb));
-            if d_top.min(d_bottom) <= 0.5 * dt.min(db) {
-                Some(((vt + vb) / 2.0, (dt + db) / 2.0))
-            } else {
-                Some(((v_top + v_bottom) / 2.0, (d_top + d_bottom) / 2.0))
-            }
-        }
-        (Some((d, v)), None) | (None, Some((d, v))) if code == OBSTACLE => Some((v, d)),
-        (Some((d, _)), None) | (None, Some((d, _))) => Some(((v_top + v_bottom) / 2.0, d)),
-        (None, None) => None,
-    }
 }
 
 /// An unorganised cloud of `points` (`[x, y, z, intensity]`) with `header`.

@@ -21,6 +21,9 @@
 //!   the ground, at the foot of the run of obstacle patches it belongs to (the bottom edge
 //!   of the lowest obstacle patch below it in its column), as a line across its width.
 //!
+//! These rules are `farsight_proto::costmap::placement`'s, which the ROS 2 clouds place
+//! their points by too.
+//!
 //! Corner disparities are clamped to at least that of the grid's farthest corner (times
 //! 1.25), so a patch reaching the horizon fills the ground out to the end of the grid and
 //! no further. Every cell the quadrilateral touches is marked (`fill_quad`).
@@ -35,6 +38,7 @@
 pub use farsight_proto::costmap::{GroundFrame, cost_of};
 
 use farsight_proto::costmap::COST_UNKNOWN;
+use farsight_proto::costmap::placement::{foot_rows, measured_corners, measured_halves};
 use farsight_proto::{Camera, Costmap, GROUND, OBSTACLE, Params};
 
 use super::buffers::PatchGrid;
@@ -119,7 +123,12 @@ pub fn build_costmap(
     if input.codes.len() != grid.len() || input.decisions.len() != grid.len() {
         return true;
     }
-    foot_rows(input.codes, grid, &mut scratch.foot_rows);
+    foot_rows(
+        input.codes,
+        (grid.patches_x, grid.patches_y),
+        |px, py| grid.patch_rect(px, py),
+        &mut scratch.foot_rows,
+    );
     let min_disparity =
         input.camera.focal_px * input.camera.baseline_m / (1.25 * spec.farthest_m());
     let origin_y = spec.origin_y_m();
@@ -137,7 +146,13 @@ pub fn build_costmap(
             let (u_left, u_right) = (x0 as f64 - 0.5, (x0 + w) as f64 - 0.5);
             let (mut v_top, mut v_bottom) = (y0 as f64 - 0.5, (y0 + h) as f64 - 0.5);
             // Each corner as (u, v, disparity).
-            let corners = match measured(input.disparity, grid, (x0, y0, w, h), scratch) {
+            let halves = measured_halves(
+                input.disparity,
+                grid.width,
+                (x0, y0, w, h),
+                &mut scratch.values,
+            );
+            let corners = match halves {
                 Some(halves) => {
                     let Some(corners) =
                         measured_corners(code, halves, (u_left, u_right), (v_top, v_bottom))
@@ -174,127 +189,6 @@ pub fn build_costmap(
         }
     }
     true
-}
-
-/// The foot row of each patch: for an obstacle patch, the bottom pixel edge of the lowest
-/// obstacle patch of the run it belongs to in its column; unused for other patches.
-fn foot_rows(codes: &[u8], grid: PatchGrid, out: &mut Vec<f64>) {
-    out.clear();
-    out.resize(grid.len(), 0.0);
-    for px in 0..grid.patches_x {
-        for py in (0..grid.patches_y).rev() {
-            let index = py * grid.patches_x + px;
-            if codes[index] != OBSTACLE {
-                continue;
-            }
-            let below = index + grid.patches_x;
-            out[index] = if py + 1 < grid.patches_y && codes[below] == OBSTACLE {
-                out[below]
-            } else {
-                let (_, y0, _, h) = grid.patch_rect(px, py);
-                (y0 + h) as f64 - 0.5
-            };
-        }
-    }
-}
-
-/// A half patch's measured disparity: `(median disparity, centre row)`.
-type Half = Option<(f64, f64)>;
-
-/// The medians of the valid disparities of a patch's top and bottom halves (every second
-/// row and column; each half needs a quarter of those valid), or `None` where neither
-/// half has enough.
-fn measured(
-    disparity: &[f32],
-    grid: PatchGrid,
-    (x0, y0, w, h): (usize, usize, usize, usize),
-    scratch: &mut CostmapScratch,
-) -> Option<(Half, Half)> {
-    let half = h.div_ceil(2);
-    let mut median_of_rows = |rows: std::ops::Range<usize>| {
-        if rows.is_empty() {
-            return None;
-        }
-        let values = &mut scratch.values;
-        values.clear();
-        // Every second row and column: a median of a quarter of the pixels is as good a
-        // placement (a patch is a few cells wide at most) at a quarter of the cost.
-        for y in rows.clone().step_by(2) {
-            let row = &disparity[y * grid.width + x0..y * grid.width + x0 + w];
-            for x in (0..w).step_by(2) {
-                let d = row[x];
-                if d > 0.0 && d.is_finite() {
-                    values.push(d.to_bits());
-                }
-            }
-        }
-        if values.len() < (rows.len().div_ceil(2) * w.div_ceil(2)).div_ceil(4) {
-            return None;
-        }
-        let mid = values.len() / 2;
-        let (_, median, _) = values.select_nth_unstable(mid);
-        Some((
-            f32::from_bits(*median) as f64,
-            (rows.start + rows.end - 1) as f64 / 2.0,
-        ))
-    };
-    let top = median_of_rows(y0..y0 + half);
-    let bottom = median_of_rows(y0 + half..y0 + h);
-    (top.is_some() || bottom.is_some()).then_some((top, bottom))
-}
-
-/// The corners `(u, v, disparity)` of a patch placed at its measured disparity (module
-/// doc): an obstacle at the nearer half's disparity, a line across its width; ground
-/// through both halves' medians, extrapolated to the patch's edges while that stays a
-/// plausible plane (the edges' disparities above half the halves' smaller one: a patch
-/// that straddles a depth edge keeps its halves' rows instead). `None` when nothing
-/// positive was measured.
-fn measured_corners(
-    code: u8,
-    (top, bottom): (Half, Half),
-    (u_left, u_right): (f64, f64),
-    (v_top, v_bottom): (f64, f64),
-) -> Option<[(f64, f64, f64); 4]> {
-    let line = |(d, v): (f64, f64)| {
-        [
-            (u_left, v, d),
-            (u_right, v, d),
-            (u_left, v, d),
-            (u_right, v, d),
-        ]
-    };
-    let corners = match (top, bottom) {
-        (Some(t), Some(b)) if code == OBSTACLE => line(if t.0 >= b.0 { t } else { b }),
-        (Some((dt, vt)), Some((db, vb))) => {
-            let slope = (db - dt) / (vb - vt);
-            let (mut d_top, mut d_bottom) =
-                (dt + slope * (v_top - vt), db + slope * (v_bottom - vb));
-            let (mut v_top, mut v_bottom) = (v_top, v_bottom);
-            if d_top.min(d_bottom) <= 0.5 * dt.min(db) {
-                (d_top, d_bottom, v_top, v_bottom) = (dt, db, vt, vb);
-            }
-            [
-                (u_left, v_top, d_top),
-                (u_right, v_top, d_top),
-                (u_left, v_bottom, d_bottom),
-                (u_right, v_bottom, d_bottom),
-            ]
-        }
-        (Some(half), None) | (None, Some(half)) if code == OBSTACLE => line(half),
-        (Some((d, _)), None) | (None, Some((d, _))) => [
-            (u_left, v_top, d),
-            (u_right, v_top, d),
-            (u_left, v_bottom, d),
-            (u_right, v_bottom, d),
-        ],
-        (None, None) => return None,
-    };
-    (corners
-        .iter()
-        .map(|c| c.2)
-        .fold(f64::NEG_INFINITY, f64::max)
-        > 0.0)
-        .then_some(corners)
 }
 
 /// Marks every cell that the quadrilateral `[top-left, top-right, bottom-left,
