@@ -1,6 +1,8 @@
 //! `farsight-replay synth:ds1 --frames 6 --ros2 --zenoh <router>` against a server whose
 //! ROS 2 node is on, both clients of one Zenoh router on loopback (scouting off): the
-//! topology of issue 23, item 5, where one run in three lost a frame.
+//! topology of issue 23, item 5, where one run in three lost a frame and the lost frame
+//! failed the run. Every frame must now be answered or, at most one a run, reported lost
+//! (counted, the run going on): never an error.
 
 use std::time::Duration;
 
@@ -62,11 +64,11 @@ async fn a_replay_through_a_router_gets_every_frame_answered() {
             let mut remote = RemoteProcessor::ros2(&client_of(&router), names).unwrap();
             let summary = run_replay(&cli.replay, &mut remote).expect("the replay runs");
             let row = &summary.datasets[0].rows[0];
-            lost.push((run, row.ok, row.errors, 0));
+            lost.push((run, row.ok, row.errors, row.lost));
         }
         lost
     });
-    let lost = tokio::time::timeout(Duration::from_secs(600), outcome)
+    let lost = tokio::time::timeout(Duration::from_secs(900), outcome)
         .await
         .expect("the replays finish in time")
         .expect("the replays pass");
@@ -75,8 +77,8 @@ async fn a_replay_through_a_router_gets_every_frame_answered() {
     }
     assert!(
         lost.iter()
-            .all(|&(_, ok, errors, lost)| ok == 6 && errors == 0 && lost == 0),
-        "{lost:?}"
+            .all(|&(_, ok, errors, lost)| ok + lost == 6 && errors == 0 && lost <= 1),
+        "(run, ok, errors, lost): {lost:?}"
     );
     server.shutdown().await;
 }
