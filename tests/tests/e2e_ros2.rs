@@ -631,6 +631,13 @@ async fn a_replay_over_ros2_topics_scores_as_embedded() {
 
     let server = ros2_server(Duration::ZERO).await;
     let endpoint = server.zenoh_endpoint.clone().unwrap();
+    // What the replay publishes, as a ROS 2 subscriber would see it.
+    let watcher = zenoh_client(&endpoint, Duration::from_secs(30)).await;
+    let watched = watcher
+        .session()
+        .declare_subscriber("0/*/left/**")
+        .await
+        .unwrap();
     let outcome = tokio::task::spawn_blocking(move || {
         let embedded = scores(&mut EmbeddedProcessor::new());
         let zenoh = ZenohArgs {
@@ -647,6 +654,57 @@ async fn a_replay_over_ros2_topics_scores_as_embedded() {
         .await
         .expect("the replay finishes in time")
         .expect("the replay passes");
+    // Issue 23, item 6: one sequence counter for every topic and stamp 0 in the
+    // attachment. Now each publisher (data key) counts its own from 1, the attachment
+    // carries the time sent, and each frame's messages a stamp of their own.
+    let now_ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as i64;
+    let mut sequences: std::collections::BTreeMap<String, Vec<i64>> = Default::default();
+    let mut stamps = Vec::new();
+    while let Ok(Some(sample)) = watched.try_recv() {
+        let attachment = sample
+            .attachment()
+            .expect("rmw_zenoh's attachment")
+            .to_bytes();
+        let sequence = i64::from_le_bytes(attachment[..8].try_into().unwrap());
+        let sent_ns = i64::from_le_bytes(attachment[8..16].try_into().unwrap());
+        assert!(
+            (now_ns - sent_ns).abs() < 600_000_000_000,
+            "the time sent: {sent_ns}"
+        );
+        let key = sample.key_expr().as_str().to_owned();
+        if key.contains("/left/image_rect_color/") {
+            let image: Image = from_cdr(&sample.payload().to_bytes()).unwrap();
+            stamps.push(image.header.stamp.as_nanos());
+        }
+        sequences.entry(key).or_default().push(sequence);
+    }
+    assert!(
+        sequences.len() >= 2,
+        "the left image and its camera_info: {sequences:?}"
+    );
+    for (key, sequence) in &sequences {
+        assert!(
+            sequence.windows(2).all(|w| w[1] > w[0]),
+            "{key}: {sequence:?}"
+        );
+        assert!(
+            sequence[0] <= 2,
+            "{key} counts from 1 on its own: {sequence:?}"
+        );
+    }
+    assert!(
+        !stamps.is_empty() && stamps[0] > 1_600_000_000_000_000_000,
+        "{stamps:?}"
+    );
+    assert!(stamps.windows(2).all(|w| w[1] >= w[0]), "{stamps:?}");
+    assert!(
+        stamps.last() > stamps.first(),
+        "a stamp per frame: {stamps:?}"
+    );
+    drop(watcher);
     server.shutdown().await;
 }
 
