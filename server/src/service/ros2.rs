@@ -12,9 +12,12 @@
 //!   and `t`). Frames go latest-wins per vehicle, as Zenoh pub/sub frames do.
 //! - **Out**, with the left image's header: `farsight/costmap` (`nav_msgs/OccupancyGrid`,
 //!   in `<vehicle>/farsight_ground`, reliable and transient local with depth 1, so a planner that
-//!   starts late gets the latest grid), `farsight/mask` (`mono8` label codes) and
-//!   `farsight/overlay` (JPEG, encoded only while somebody subscribes), both best
-//!   effort, and `farsight/stats` (`std_msgs/String`, the result's JSON summary); for
+//!   starts late gets the latest grid), `farsight/mask` (`mono8` label codes), in
+//!   image_transport's names the colour mask `farsight/mask/image` (`rgb8`) and the
+//!   overlay `farsight/overlay/image/compressed` (JPEG), each drawn only while somebody
+//!   subscribes and with its `camera_info` beside it (`farsight/mask/camera_info`,
+//!   `farsight/overlay/camera_info`), all best effort, and `farsight/stats`
+//!   (`std_msgs/String`, the result's JSON summary); for
 //!   Nav2 (`super::ros2_publish`), the ground plane's transform from the left image's
 //!   optical frame to `<vehicle>/farsight_ground` on `ros2_tf_topic` (`/tf`; tf2's
 //!   broadcaster QoS: reliable, volatile, depth 100), published first, the grid in
@@ -24,6 +27,12 @@
 //!   subscriptions and publishers declare the liveliness tokens rmw_zenoh declares, so
 //!   `ros2 node list` and `ros2 topic list` show them; every sample carries rmw_zenoh's
 //!   attachment (sequence number, time, publisher GID).
+//! - **In, fair per vehicle** (`super::ros2_inbox`): each sample waits in its vehicle's
+//!   queue (the latest 2 a topic), and vehicles take turns, proven ones and new
+//!   namespaces in alternation, so no namespace pushes out or starves another's.
+//! - **On Zenoh as rmw_zenoh**: every publisher drops under congestion (rmw_zenoh blocks
+//!   only for reliable keep-all), best-effort topics are best effort, GIDs are the XXH3
+//!   of the liveliness token.
 //! - **Bounds**: payloads over `max_body_bytes` and images over `max_pixels` are refused
 //!   before they are decoded or copied; at most [`MAX_VEHICLES`] vehicles, a vehicle
 //!   unheard for [`VEHICLE_IDLE`] forgotten and, when the node is full, a namespace that
