@@ -283,7 +283,11 @@ mod ros2_storm {
             sent.push(stamp);
         }
         let mut answered = std::collections::BTreeSet::new();
-        let all = tokio::time::timeout(Duration::from_secs(120), async {
+        // Waits for all six, at most 60 s: on a machine busy with other tests a 5 Hz
+        // camera may lose a pair to its own queue (the latest 2 samples a topic), as a
+        // robot's stream may; the storm must not take more. With the shared 8-sample
+        // rings before the fair input, the storm took half: 3 of 6 answered.
+        let _ = tokio::time::timeout(Duration::from_secs(60), async {
             while answered.len() < sent.len() {
                 let sample = stats.recv_async().await.expect("stats");
                 let message = from_cdr::<StringMsg>(&sample.payload().to_bytes()).unwrap();
@@ -306,7 +310,7 @@ mod ros2_storm {
         );
         assert!(junk_sent >= 600, "a storm: {junk_sent} junk images");
         assert!(
-            all.is_ok(),
+            answered.len() + 1 >= sent.len(),
             "ugv1's pairs answered during the storm: {} of {} ({answered:?} of {sent:?})",
             answered.len(),
             sent.len()

@@ -485,7 +485,7 @@ settings! {
     /// ROS 2 domain id.
     ros2_domain_id: u32, Value {
         flag: "--ros2-domain-id", env: "FARSIGHT_ROS2_DOMAIN_ID", value: "ID",
-        default: "0", range: [0, 232],
+        default: "0 (`ROS_DOMAIN_ID` when set)", range: [0, 232],
     }
     /// ROS 2 namespace in front of each vehicle's, e.g. `/fleet`.
     ros2_namespace: String, Value {
