@@ -184,7 +184,18 @@ impl GaborPyramid {
             #[cfg(target_arch = "x86_64")]
             // Safety: `Isa::Avx2` is only constructed after `is_x86_feature_detected!("avx2")`.
             Isa::Avx2 => unsafe { self.compute_avx2(l, width, height) },
+            #[cfg(target_arch = "x86_64")]
+            // Safety: `Isa::Avx512` is only constructed after AVX2 and AVX-512 F are
+            // detected.
+            Isa::Avx512 => unsafe { self.compute_avx512(l, width, height) },
         }
+    }
+
+    /// [`GaborPyramid::compute_impl`] compiled with AVX-512 F (16 lanes).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx2")]
+    fn compute_avx512(&mut self, l: &[f32], width: usize, height: usize) {
+        self.compute_impl(l, width, height);
     }
 
     /// [`GaborPyramid::compute_impl`] compiled with AVX2 (8 lanes instead of 4). Benefit,

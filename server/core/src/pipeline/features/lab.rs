@@ -97,7 +97,17 @@ pub(super) fn srgb_to_lab_with(isa: Isa, image: Rgb8<'_>, lab: &mut LabPlanes) {
         #[cfg(target_arch = "x86_64")]
         // Safety: `Isa::Avx2` is only constructed after `is_x86_feature_detected!("avx2")`.
         Isa::Avx2 => unsafe { convert_avx2(image.data, &mut lab.l, &mut lab.a, &mut lab.b) },
+        #[cfg(target_arch = "x86_64")]
+        // Safety: `Isa::Avx512` is only constructed after AVX2 and AVX-512 F are detected.
+        Isa::Avx512 => unsafe { convert_avx512(image.data, &mut lab.l, &mut lab.a, &mut lab.b) },
     }
+}
+
+/// [`convert`] compiled with AVX-512 F (16 lanes).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2")]
+fn convert_avx512(rgb: &[u8], l: &mut [f32], a: &mut [f32], b: &mut [f32]) {
+    convert(rgb, l, a, b);
 }
 
 /// [`convert`] compiled with AVX2 (8 lanes instead of SSE2's 4). Benefit, from the

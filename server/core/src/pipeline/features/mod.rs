@@ -127,6 +127,10 @@ enum Isa {
     /// x86-64 with AVX2, detected at run time.
     #[cfg(target_arch = "x86_64")]
     Avx2,
+    /// x86-64 with AVX-512 F (and AVX2), detected at run time: the same loops in 16
+    /// lanes.
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
 }
 
 impl Isa {
@@ -134,6 +138,9 @@ impl Isa {
     fn detect() -> Self {
         #[cfg(target_arch = "x86_64")]
         if is_x86_feature_detected!("avx2") {
+            if is_x86_feature_detected!("avx512f") {
+                return Isa::Avx512;
+            }
             return Isa::Avx2;
         }
         Isa::Baseline
@@ -145,10 +152,13 @@ impl Isa {
     #[cfg(test)]
     fn fast_sets() -> Vec<Isa> {
         use crate::stereo::aggregate::IsaLevel;
-        let sets: Vec<Isa> = Some(Isa::detect())
-            .filter(|&isa| isa != Isa::Baseline)
-            .into_iter()
-            .collect();
+        let sets: Vec<Isa> = match Isa::detect() {
+            Isa::Baseline => vec![],
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => vec![Isa::Avx2],
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => vec![Isa::Avx2, Isa::Avx512],
+        };
         assert!(
             !sets.is_empty() || crate::isa_coverage::expected_level() < IsaLevel::Avx2,
             "the machine is expected to run AVX2 (FARSIGHT_EXPECT_ISA) but the features \
@@ -196,7 +206,24 @@ impl StatsScratch {
             #[cfg(target_arch = "x86_64")]
             // Safety: `Isa::Avx2` is only constructed after `is_x86_feature_detected!("avx2")`.
             Isa::Avx2 => unsafe { self.accumulate_avx2(plane, grid, k, out) },
+            #[cfg(target_arch = "x86_64")]
+            // Safety: `Isa::Avx512` is only constructed after AVX2 and AVX-512 F are
+            // detected.
+            Isa::Avx512 => unsafe { self.accumulate_avx512(plane, grid, k, out) },
         }
+    }
+
+    /// [`StatsScratch::accumulate_impl`] compiled with AVX-512 F.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx2")]
+    fn accumulate_avx512(
+        &mut self,
+        plane: LevelPlane<'_>,
+        grid: PatchGrid,
+        k: usize,
+        out: &mut [f32],
+    ) {
+        self.accumulate_impl(plane, grid, k, out);
     }
 
     /// [`StatsScratch::accumulate_impl`] compiled with AVX2: together with the other two
