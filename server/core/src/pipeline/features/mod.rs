@@ -117,9 +117,9 @@ fn extract_features_with(
 }
 
 /// Instruction set of the vectorised loops. The same Rust loops are compiled once for
-/// the target's baseline (SSE2 on x86-64) and, on x86-64, once more with AVX2, picked at
-/// run time; both give bit-identical results (tested), since no step is reassociated or
-/// fused differently.
+/// the target's baseline (SSE2 on x86-64) and, on x86-64, once more with AVX2 and once
+/// with AVX-512 F, picked at run time; all give bit-identical results (tested), since no
+/// step is reassociated or fused differently.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Isa {
     /// The compile target's own features.
