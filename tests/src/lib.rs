@@ -32,8 +32,30 @@ pub async fn within<T>(what: &str, future: impl IntoFuture<Output = T>) -> T {
         .unwrap_or_else(|_| panic!("timed out: {what}"))
 }
 
-/// A free TCP port on 127.0.0.1 (bound, read back and released; a tiny race is possible).
+/// A free TCP port on 127.0.0.1 for a listener a test starts later (Zenoh binds its own
+/// endpoint, so it cannot take a bound socket). Ports come from below the kernel's
+/// ephemeral range: a port found free *inside* it, by `bind(0)`, can be taken by another
+/// test's outgoing connection or `bind(0)` before the listener binds it (it happened in
+/// CI: "Address already in use"). Each test process walks its own sequence from an
+/// offset of its process id, and each port is checked free by binding it.
 pub fn free_port() -> u16 {
+    use std::sync::atomic::{AtomicU32, Ordering};
+    static NEXT: AtomicU32 = AtomicU32::new(0);
+    const LOWEST: u32 = 10_000;
+    let ephemeral_start = std::fs::read_to_string("/proc/sys/net/ipv4/ip_local_port_range")
+        .ok()
+        .and_then(|s| s.split_whitespace().next()?.parse::<u32>().ok())
+        .unwrap_or(32_768);
+    if ephemeral_start > LOWEST + 1_000 {
+        let span = ephemeral_start - LOWEST;
+        let offset = std::process::id().wrapping_mul(97) % span;
+        for _ in 0..span {
+            let port = LOWEST + (offset + NEXT.fetch_add(1, Ordering::Relaxed)) % span;
+            if TcpListener::bind(("127.0.0.1", port as u16)).is_ok() {
+                return port as u16;
+            }
+        }
+    }
     TcpListener::bind("127.0.0.1:0")
         .and_then(|l| l.local_addr())
         .expect("a free loopback port")
