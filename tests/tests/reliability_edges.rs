@@ -139,13 +139,9 @@ mod ros2_storm {
         vehicles
     }
 
-    /// Issue 24, item 1: 300 namespaces that each send one `camera_info` used to take
-    /// every one of the node's 256 vehicle slots for good, so that a real vehicle's good
-    /// pair was refused `overloaded` until a restart. Now the storm evicts only its own
-    /// kind (unproven namespaces, least recently heard first): the vehicle served before
-    /// it stays served, and a new one is served at once.
-    #[tokio::test(flavor = "multi_thread")]
-    async fn a_namespace_storm_locks_out_no_vehicle() {
+    /// A server running the ROS 2 node (one worker, a Zenoh listener of its own), its
+    /// endpoint, and a client session whose vehicle `ugv1` the node already serves.
+    async fn node_serving_ugv1() -> (TestServer, String, farsight_client::zenoh::ZenohClient) {
         let (mut config, endpoint) = with_zenoh_listener(test_config(1));
         config.ros2 = Some(Ros2Config {
             names: farsight_proto::ros2::names::Ros2Names::new(0, "").unwrap(),
@@ -160,11 +156,22 @@ mod ros2_storm {
         )
         .await;
         let client = zenoh_client(&endpoint, Duration::from_secs(30)).await;
-        let session = client.session().clone();
         assert!(
-            served(&session, "ugv1", TIMEOUT).await,
+            served(client.session(), "ugv1", TIMEOUT).await,
             "ugv1 is served before the storm"
         );
+        (server, endpoint, client)
+    }
+
+    /// Issue 24, item 1: 300 namespaces that each send one `camera_info` used to take
+    /// every one of the node's 256 vehicle slots for good, so that a real vehicle's good
+    /// pair was refused `overloaded` until a restart. Now the storm evicts only its own
+    /// kind (unproven namespaces, least recently heard first): the vehicle served before
+    /// it stays served, and a new one is served at once.
+    #[tokio::test(flavor = "multi_thread")]
+    async fn a_namespace_storm_locks_out_no_vehicle() {
+        let (server, _, client) = node_serving_ugv1().await;
+        let session = client.session().clone();
 
         // The storm, sent without gaps, until the node has declared 256 vehicles (the
         // subscriber ring drops some of a burst; those namespaces are sent again).
@@ -211,25 +218,8 @@ mod ros2_storm {
     /// without gaps gets its answer.
     #[tokio::test(flavor = "multi_thread")]
     async fn a_storm_without_gaps_loses_no_pair_of_a_real_vehicle() {
-        let (mut config, endpoint) = with_zenoh_listener(test_config(1));
-        config.ros2 = Some(Ros2Config {
-            names: farsight_proto::ros2::names::Ros2Names::new(0, "").unwrap(),
-            stamp_tolerance: Duration::from_millis(5),
-            tf_topic: "/tf".into(),
-            trinary_costmap: false,
-        });
-        let server = start_with(
-            config,
-            pipeline_factory(FrameLimits::default()),
-            Some(endpoint.clone()),
-        )
-        .await;
-        let client = zenoh_client(&endpoint, Duration::from_secs(30)).await;
+        let (server, endpoint, client) = node_serving_ugv1().await;
         let session = client.session().clone();
-        assert!(
-            served(&session, "ugv1", TIMEOUT).await,
-            "ugv1 is served before the storm"
-        );
         let stats = session
             .declare_subscriber(key(
                 "ugv1/farsight/stats",

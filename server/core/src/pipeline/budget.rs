@@ -85,12 +85,11 @@ pub fn frame_bytes(width: u32, height: u32, input: Input, params: &Params) -> u6
             let scale = u64::from(params.stereo_scale());
             let (mw, mh) = (w.div_ceil(scale), h.div_ceil(scale));
             let mn = mw * mh;
+            let sgm = crate::stereo::SgmParams::from_params(params);
             let searched = if scale == 1 {
-                params.max_disparity as usize
+                sgm.max_disparity
             } else {
-                (params.max_disparity as usize / 2)
-                    .next_multiple_of(16)
-                    .max(16)
+                crate::stereo::scale::halved(&sgm).max_disparity
             };
             let d = crate::stereo::padded_disparities(searched) as u64;
             let path_bytes = if params.sgm_directions == 4 { 1 } else { 2 };

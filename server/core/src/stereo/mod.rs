@@ -237,22 +237,8 @@ impl SgmMatcher {
         height: usize,
         out: &mut Vec<f32>,
     ) -> Result<(), StereoError> {
-        params.validate()?;
-        if width == 0 || height == 0 {
-            return Err(StereoError::Empty { width, height });
-        }
+        check_input(params, left, right, width, height)?;
         let expected = width * height;
-        for (image, buf) in [("left", left), ("right", right)] {
-            if buf.len() != expected {
-                return Err(StereoError::ImageSize {
-                    image,
-                    width,
-                    height,
-                    got: buf.len(),
-                    expected,
-                });
-            }
-        }
         out.clear();
         out.resize(expected, f32::NAN);
 
@@ -314,22 +300,7 @@ impl SgmMatcher {
         match scale {
             1 => self.compute(params, left, right, width, height, out),
             2 => {
-                params.validate()?;
-                if width == 0 || height == 0 {
-                    return Err(StereoError::Empty { width, height });
-                }
-                let expected = width * height;
-                for (image, buf) in [("left", left), ("right", right)] {
-                    if buf.len() != expected {
-                        return Err(StereoError::ImageSize {
-                            image,
-                            width,
-                            height,
-                            got: buf.len(),
-                            expected,
-                        });
-                    }
-                }
+                check_input(params, left, right, width, height)?;
                 let mut half = std::mem::take(&mut self.half);
                 let (half_w, half_h) = scale::halve(left, width, height, &mut half.left);
                 scale::halve(right, width, height, &mut half.right);
@@ -352,6 +323,34 @@ impl SgmMatcher {
             ))),
         }
     }
+}
+
+/// The checks of [`SgmMatcher::compute`] before any work: the parameters' ranges, a
+/// non-empty frame, and both images of `width * height` bytes.
+fn check_input(
+    params: &SgmParams,
+    left: &[u8],
+    right: &[u8],
+    width: usize,
+    height: usize,
+) -> Result<(), StereoError> {
+    params.validate()?;
+    if width == 0 || height == 0 {
+        return Err(StereoError::Empty { width, height });
+    }
+    let expected = width * height;
+    for (image, buf) in [("left", left), ("right", right)] {
+        if buf.len() != expected {
+            return Err(StereoError::ImageSize {
+                image,
+                width,
+                height,
+                got: buf.len(),
+                expected,
+            });
+        }
+    }
+    Ok(())
 }
 
 /// Converts RGB to 8-bit grey (BT.601 luma).
